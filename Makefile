@@ -1,0 +1,33 @@
+# runcurve: every target builds (once) and reuses the virtual environment .venv
+# from pyproject.toml, so a fresh clone needs nothing but python3.
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed-from-pyproject
+STUDIES := $(sort $(basename $(notdir $(wildcard studies/*.yaml))))
+
+.DEFAULT_GOAL := help
+.PHONY: help test study bench list-studies
+
+help:  ## list the targets
+	@echo "runcurve targets:"
+	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | sed -E 's/:.*## /\t/' | sed 's/^/  make /'
+	@echo "studies: $(STUDIES)"
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e '.[dev]'
+	touch $(STAMP)
+
+test: $(STAMP)  ## run the tests (kernels also with NUMBA_DISABLE_JIT=1)
+	$(PY) -m pytest -q
+	NUMBA_DISABLE_JIT=1 $(PY) -m pytest -q tests/kernels
+
+study: $(STAMP)  ## run one study: make study STUDY=paper_cases
+	@if [ -z "$(STUDY)" ] || [ ! -f "studies/$(STUDY).yaml" ]; then \
+	  echo "make study: STUDY='$(STUDY)' is not a study; choose one of: $(STUDIES)" >&2; exit 2; fi
+	$(PY) -m pipeline simulate studies/$(STUDY).yaml
+
+bench: $(STAMP)  ## time the kernels (medians of repeated runs)
+	$(PY) -m pipeline.bench

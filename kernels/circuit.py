@@ -1,0 +1,185 @@
+"""The DC feeding circuit at one time step (eqn 9).
+
+One conductor along the line coordinate; nodes are the substations and the
+trains, sorted by position, neighbours joined by r |dx|. Substations are a
+source E behind R with a diode (never absorbs current); trains are
+voltage-dependent loads i = P(e) / e (sources when regenerating).
+
+Newton linearises every node into a Norton equivalent (current J into the
+node, conductance G to ground) and solves the path network exactly. The
+linear solve is the tridiagonal (Thomas) elimination written in Norton form:
+folding the left part of the line into one equivalent and passing it through
+a segment of resistance R maps (G, J) to (G, J) / (1 + G R), which stays exact
+when two nodes coincide (R = 0), as a train at a substation's station does.
+"""
+from kernels._jit import kernel
+from kernels.train import step_train
+
+CIRCUIT_OK = 0
+CIRCUIT_NOT_CONVERGED = 1
+CIRCUIT_SINGULAR = 2
+
+
+@kernel
+def sort_nodes(position, order):
+    """Insertion sort of ``order`` by ``position``: cheap since the order from
+    the last step is almost always still right."""
+    n = order.shape[0]
+    for a in range(1, n):
+        node = order[a]
+        x = position[node]
+        b = a - 1
+        while b >= 0 and position[order[b]] > x:
+            order[b + 1] = order[b]
+            b -= 1
+        order[b + 1] = node
+
+
+@kernel
+def train_injection(j, e, u, v, grade_sin, active, traction_scale, trains, dt):
+    """Current train j injects into its node at voltage e [A], and d/de [A/V]."""
+    if active:
+        result = step_train(u, v, e, grade_sin, traction_scale, j, trains, dt)
+        power = result[8]
+        dpower_de = result[9]
+    else:
+        power = trains.aux_power_W[j]
+        dpower_de = 0.0
+    return -power / e, -(dpower_de * e - power) / (e * e)
+
+
+@kernel
+def solve_circuit(train_x, train_u, train_v, train_grade_sin, train_active, traction_scale,
+                  trains, feeding, numerics, voltage, order, position,
+                  node_g, node_j, seg_g, seg_j, seg_r,
+                  out_substation_current, out_train_current):
+    """Node voltages of the feeding circuit at one step.
+
+    Parameters
+    ----------
+    train_x, train_u, train_v, train_grade_sin : (N,) float arrays
+        Line position [m], control [-], speed [m/s], slope sine along the route [-].
+    train_active : (N,) bool array
+        Running trains; the others sit at their station drawing aux power.
+    traction_scale : float
+        Share of traction demand kept. [-]
+    trains, feeding, numerics : kernels.layout named tuples
+    voltage : (M + N,) float array
+        In: initial guess; out: node voltages, substations first. [V]
+    order : (M + N,) int64 array
+        In/out: node ids sorted by position (kept between calls).
+    position, node_g, node_j, seg_g, seg_j, seg_r : (M + N,) float arrays
+        Work space.
+    out_substation_current : (M,) float array
+        Current delivered by each substation. [A]
+    out_train_current : (N,) float array
+        Current drawn by each train, < 0 when regenerating. [A]
+
+    Returns
+    -------
+    status : int
+        CIRCUIT_OK, CIRCUIT_NOT_CONVERGED or CIRCUIT_SINGULAR.
+    iterations : int
+    line_loss : float
+        Joule loss in the line [W], from the branch currents that KCL gives at
+        the final voltages.
+    """
+    n_sub = feeding.substation_emf_V.shape[0]
+    n = order.shape[0]
+    dt = numerics.dt_s
+    r_line = feeding.line_resistance_ohm_per_m
+    for m in range(n_sub):
+        position[m] = feeding.substation_position_m[m]
+    for j in range(n - n_sub):
+        position[n_sub + j] = train_x[j]
+    sort_nodes(position, order)
+    for p in range(n - 1):
+        seg_r[p] = r_line * (position[order[p + 1]] - position[order[p]])
+
+    status = CIRCUIT_NOT_CONVERGED
+    iterations = 0
+    singular = False
+    g_acc = 0.0
+    j_acc = 0.0
+    for it in range(numerics.newton_max_iterations):
+        iterations = it + 1
+        # A network with no conductance at all (diodes blocked, no train
+        # current depends on voltage) floats; it then sits at the substations'
+        # no-load voltage, so retry with every diode conducting.
+        for force_conducting in (False, True):
+            for p in range(n):
+                node = order[p]
+                e = voltage[node]
+                if node < n_sub:
+                    if force_conducting or e <= feeding.substation_emf_V[node]:
+                        node_g[p] = 1.0 / feeding.substation_resistance_ohm[node]
+                        node_j[p] = feeding.substation_emf_V[node] * node_g[p]
+                    else:
+                        node_g[p] = 0.0
+                        node_j[p] = 0.0
+                else:
+                    j = node - n_sub
+                    h, dh = train_injection(j, e, train_u[j], train_v[j], train_grade_sin[j],
+                                            train_active[j], traction_scale, trains, dt)
+                    node_g[p] = -dh
+                    node_j[p] = h - dh * e
+            g_acc = node_g[0]
+            j_acc = node_j[0]
+            singular = False
+            for p in range(n - 1):
+                den = 1.0 + g_acc * seg_r[p]
+                if den <= 0.0:
+                    singular = True
+                    break
+                seg_g[p] = g_acc / den
+                seg_j[p] = j_acc / den
+                g_acc = seg_g[p] + node_g[p + 1]
+                j_acc = seg_j[p] + node_j[p + 1]
+            if not singular and g_acc <= 0.0:
+                singular = True
+            if not singular:
+                break
+        if singular:
+            status = CIRCUIT_SINGULAR
+            break
+        # Back substitution, node voltages written into node_j (free now).
+        node_j[n - 1] = j_acc / g_acc
+        for p in range(n - 2, -1, -1):
+            branch = seg_j[p] - seg_g[p] * node_j[p + 1]
+            node_j[p] = node_j[p + 1] + seg_r[p] * branch
+        largest_change = 0.0
+        for p in range(n):
+            node = order[p]
+            change = node_j[p] - voltage[node]
+            if change > numerics.newton_max_step_V:
+                change = numerics.newton_max_step_V
+            elif change < -numerics.newton_max_step_V:
+                change = -numerics.newton_max_step_V
+            voltage[node] += change
+            if abs(change) > largest_change:
+                largest_change = abs(change)
+        if largest_change <= numerics.newton_tolerance_V:
+            status = CIRCUIT_OK
+            break
+
+    # Currents at the final voltages; branch currents from KCL, left to right.
+    line_loss = 0.0
+    branch = 0.0
+    for p in range(n):
+        node = order[p]
+        e = voltage[node]
+        if node < n_sub:
+            current = (feeding.substation_emf_V[node] - e) / feeding.substation_resistance_ohm[node]
+            if current < 0.0:
+                current = 0.0
+            out_substation_current[node] = current
+            branch += current
+        else:
+            j = node - n_sub
+            h, _ = train_injection(j, e, train_u[j], train_v[j], train_grade_sin[j],
+                                   train_active[j], traction_scale, trains, dt)
+            out_train_current[j] = -h
+            branch += h
+        if p < n - 1:
+            line_loss += seg_r[p] * branch * branch
+    return status, iterations, line_loss

@@ -1,0 +1,205 @@
+"""Forward sweep of all trains on one time grid, the circuit solved every step.
+
+Step k: the trains' states at t_k and their controls u[:, k] fix the loads;
+the circuit gives every pantograph voltage; each train then moves over the
+step at that voltage (eqns 2-5). Controls are replayed from ``traj.u`` or, for
+trains with the baseline driver enabled, computed from the driver's rule and
+written into ``traj.u`` so the run can be replayed (and optimised) later.
+"""
+import numpy as np
+
+from kernels._jit import kernel
+from kernels.circuit import CIRCUIT_OK, solve_circuit
+from kernels.train import profile_value, running_resistance, step_train, voltage_scaled_force
+from kernels.layout import GRAVITY_MPS2
+
+# Bits of Trajectory.step_flags.
+STEP_TRACTION_LIMITED = 1  # no solution at full demand: traction cut to hold min voltage
+STEP_NO_SOLUTION = 2       # no solution even without traction
+STEP_NOT_CONVERGED = 4     # Newton hit its iteration limit at the kept traction
+
+# Baseline driver phases.
+PHASE_POWER = 0   # full traction up to the target speed, then hold it
+PHASE_COAST = 1
+PHASE_BRAKE = 2
+
+
+@kernel
+def force_to_control(force, traction_max, brake_max):
+    """Control that asks for a net drive force (> 0 traction, < 0 brake)."""
+    if force >= 0.0:
+        return min(1.0, force / traction_max) if traction_max > 0.0 else 1.0
+    return max(-1.0, force / brake_max)
+
+
+@kernel
+def driver_control(j, phase, reached, distance, v, x, e_prev, grade_sin_route,
+                   trains, line, driver, dt):
+    """Baseline driver: power to a target speed (hold it up to coast_start_m),
+    coast, then brake so as to stop exactly at the end of the route.
+
+    ``phase`` and ``reached`` are (N,) state arrays updated in place.
+    """
+    mass_eff = trains.mass_eff_kg[j]
+    brake_max = mass_eff * trains.max_decel_mps2[j]
+    resistance, _ = running_resistance(
+        v, trains.davis_a_N[j], trains.davis_b_N_per_mps[j], trains.davis_c_N_per_mps2[j])
+    opposing = resistance + trains.mass_kg[j] * GRAVITY_MPS2 * grade_sin_route
+    traction_max, _, _ = voltage_scaled_force(
+        v, e_prev, trains.base_voltage_V[j], trains.traction_speed_mps, trains.traction_force_N,
+        trains.traction_offset[j], trains.traction_offset[j + 1])
+    to_go = trains.route_length_m[j] - distance
+    if phase[j] != PHASE_BRAKE and (
+            to_go <= 0.0 or v * v >= 2.0 * to_go * driver.brake_fraction[j] * trains.max_decel_mps2[j]):
+        phase[j] = PHASE_BRAKE
+    if phase[j] == PHASE_BRAKE:
+        if v <= 0.0 or to_go <= 0.0:
+            return -1.0
+        # Constant deceleration v^2 / 2d lands exactly on the stop: the step is exact for it.
+        return force_to_control(opposing - mass_eff * v * v / (2.0 * to_go), traction_max, brake_max)
+    if phase[j] == PHASE_POWER and reached[j] and distance >= driver.coast_start_m[j]:
+        phase[j] = PHASE_COAST
+    limit = profile_value(x, line.speed_limit_breaks_m, line.speed_limit_mps)
+    if phase[j] == PHASE_COAST:
+        if v <= limit:
+            return 0.0
+        return force_to_control(opposing + mass_eff * (limit - v) / dt, traction_max, brake_max)
+    target = min(limit, driver.coast_speed_mps[j])
+    u = force_to_control(opposing + mass_eff * (target - v) / dt, traction_max, brake_max)
+    if u < 1.0:
+        reached[j] = True
+    return u
+
+
+@kernel
+def circuit_acceptable(status, voltage, n_sub, min_voltage):
+    if status != CIRCUIT_OK:
+        return False
+    for node in range(n_sub, voltage.shape[0]):
+        if voltage[node] < min_voltage:
+            return False
+    return True
+
+
+@kernel
+def simulate(trains, feeding, line, numerics, driver, traj):
+    """Run every train over the whole grid; fills ``traj`` (kernels.layout).
+
+    Returns the number of steps whose circuit was flagged (see STEP_* bits).
+    """
+    n_trains = trains.mass_kg.shape[0]
+    n_sub = feeding.substation_emf_V.shape[0]
+    n = n_trains + n_sub
+    n_steps = traj.u.shape[1]
+    dt = numerics.dt_s
+    no_load_voltage = feeding.substation_emf_V.max()
+
+    voltage = np.full(n, no_load_voltage)
+    order = np.arange(n)
+    position = np.empty(n)
+    node_g = np.empty(n)
+    node_j = np.empty(n)
+    seg_g = np.empty(n)
+    seg_j = np.empty(n)
+    seg_r = np.empty(n)
+    train_x = np.empty(n_trains)
+    train_u = np.zeros(n_trains)
+    train_v = np.empty(n_trains)
+    train_grade = np.empty(n_trains)
+    train_active = np.zeros(n_trains, dtype=np.bool_)
+    train_current = np.empty(n_trains)
+    sub_current = np.empty(n_sub)
+    phase = np.zeros(n_trains, dtype=np.int64)
+    reached = np.zeros(n_trains, dtype=np.bool_)
+    e_prev = np.full(n_trains, no_load_voltage)
+
+    traj.distance_m[:, 0] = 0.0
+    traj.speed_mps[:, 0] = 0.0
+    flagged = 0
+    for k in range(n_steps):
+        for j in range(n_trains):
+            distance = traj.distance_m[j, k]
+            x = trains.origin_m[j] + trains.direction[j] * distance
+            train_x[j] = x
+            train_v[j] = traj.speed_mps[j, k]
+            train_grade[j] = trains.direction[j] * profile_value(x, line.grade_breaks_m, line.grade_sin)
+            train_active[j] = trains.departure_step[j] <= k < trains.arrival_step[j]
+            if train_active[j] and driver.enabled[j]:
+                traj.u[j, k] = driver_control(j, phase, reached, distance, train_v[j], x, e_prev[j],
+                                              train_grade[j], trains, line, driver, dt)
+            train_u[j] = traj.u[j, k] if train_active[j] else 0.0
+
+        status, iterations, line_loss = solve_circuit(
+            train_x, train_u, train_v, train_grade, train_active, 1.0, trains, feeding, numerics,
+            voltage, order, position, node_g, node_j, seg_g, seg_j, seg_r, sub_current, train_current)
+        scale = 1.0
+        flags = 0
+        if not circuit_acceptable(status, voltage, n_sub, feeding.min_voltage_V):
+            # No acceptable solution at full demand: keep the largest share of
+            # traction that holds every train at or above min_voltage_V.
+            flags |= STEP_TRACTION_LIMITED
+            low = 0.0
+            high = 1.0
+            for b in range(numerics.fallback_bisections + 1):
+                trial = 0.0 if b == 0 else 0.5 * (low + high)
+                voltage[:] = no_load_voltage
+                status, _, _ = solve_circuit(
+                    train_x, train_u, train_v, train_grade, train_active, trial, trains, feeding,
+                    numerics, voltage, order, position, node_g, node_j, seg_g, seg_j, seg_r,
+                    sub_current, train_current)
+                good = circuit_acceptable(status, voltage, n_sub, feeding.min_voltage_V)
+                if b == 0 and not good:
+                    flags |= STEP_NO_SOLUTION
+                    break
+                if b > 0:
+                    if good:
+                        low = trial
+                    else:
+                        high = trial
+            scale = low
+            voltage[:] = no_load_voltage
+            status, iterations, line_loss = solve_circuit(
+                train_x, train_u, train_v, train_grade, train_active, scale, trains, feeding,
+                numerics, voltage, order, position, node_g, node_j, seg_g, seg_j, seg_r,
+                sub_current, train_current)
+        if status != CIRCUIT_OK:
+            flags |= STEP_NOT_CONVERGED
+        if flags != 0:
+            flagged += 1
+        traj.step_flags[k] = flags
+        traj.traction_scale[k] = scale
+        traj.newton_iterations[k] = iterations
+        traj.line_loss_W[k] = line_loss
+        for m in range(n_sub):
+            traj.substation_voltage_V[m, k] = voltage[m]
+            traj.substation_current_A[m, k] = sub_current[m]
+
+        for j in range(n_trains):
+            e = voltage[n_sub + j]
+            traj.voltage_V[j, k] = e
+            traj.current_A[j, k] = train_current[j]
+            if train_active[j]:
+                e_prev[j] = e
+                (v_next, ds, tractive, brake, electric, capacity, resistance, grade_force,
+                 power, _) = step_train(train_u[j], train_v[j], e, train_grade[j], scale, j, trains, dt)
+            else:
+                v_next = train_v[j]
+                ds = 0.0
+                tractive = 0.0
+                brake = 0.0
+                electric = 0.0
+                capacity = 0.0
+                resistance = 0.0
+                grade_force = 0.0
+                power = trains.aux_power_W[j]
+            traj.speed_mps[j, k + 1] = v_next
+            traj.distance_m[j, k + 1] = traj.distance_m[j, k] + ds
+            traj.mean_speed_mps[j, k] = ds / dt
+            traj.power_W[j, k] = power
+            traj.tractive_force_N[j, k] = tractive
+            traj.brake_force_N[j, k] = brake
+            traj.electric_brake_force_N[j, k] = electric
+            traj.electric_brake_capacity_N[j, k] = capacity
+            traj.resistance_force_N[j, k] = resistance
+            traj.grade_force_N[j, k] = grade_force
+    return flagged

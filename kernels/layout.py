@@ -1,0 +1,113 @@
+"""The flat arrays the kernels take, grouped in named tuples.
+
+The model layer (:mod:`pipeline.model`) builds these; kernels only read them
+(and write the ``Trajectory`` arrays). Every field is SI; shapes use
+N = trains, M = substations, K = time steps.
+"""
+from collections import namedtuple
+
+GRAVITY_MPS2 = 9.80665
+
+# Per-train arrays, shape (N,) unless noted. Tabulated characteristics are
+# stored end to end: train j's knots are [offset[j], offset[j + 1]).
+Trains = namedtuple(
+    "Trains",
+    [
+        "mass_kg",                 # static mass, for gravity [kg]
+        "mass_eff_kg",             # mass with rotary allowance, for inertia [kg]
+        "max_decel_mps2",          # blended-brake deceleration at u = -1 [m/s^2]
+        "base_voltage_V",          # voltage at which the tables hold [V]
+        "eta_motoring",            # pantograph -> wheel efficiency [-]
+        "eta_braking",             # wheel -> pantograph efficiency [-]
+        "squeeze_start_V",         # regeneration starts to be cut here [V]
+        "squeeze_end_V",           # regeneration fully cut here [V]
+        "max_current_A",           # line-current limit, inf if none [A]
+        "aux_power_W",             # auxiliary load, drawn at all times [W]
+        "davis_a_N",               # running resistance A + B v + C v^2 [N]
+        "davis_b_N_per_mps",       # [N s/m]
+        "davis_c_N_per_mps2",      # [N s^2/m^2]
+        "origin_m",                # route start in line coordinates [m]
+        "direction",               # +1 towards increasing x, -1 otherwise [-]
+        "route_length_m",          # route length along the line [m]
+        "departure_step",          # first active step (int64) [-]
+        "arrival_step",            # first step after the run (int64) [-]
+        "traction_offset",         # (N + 1,) int64 into the traction table
+        "traction_speed_mps",      # knots of F_max at base voltage [m/s]
+        "traction_force_N",        # F_max at those knots [N]
+        "brake_offset",            # (N + 1,) int64 into the brake table
+        "brake_speed_mps",         # knots of B_max at base voltage [m/s]
+        "brake_force_N",           # B_max at those knots [N]
+    ],
+)
+
+# The DC feeding network.
+Feeding = namedtuple(
+    "Feeding",
+    [
+        "substation_position_m",   # (M,) [m]
+        "substation_emf_V",        # (M,) no-load source voltage E_m [V]
+        "substation_resistance_ohm",  # (M,) internal resistance R_m [ohm]
+        "line_resistance_ohm_per_m",  # loop resistance, feeder plus rail [ohm/m]
+        "min_voltage_V",           # traction is cut to keep trains above this [V]
+    ],
+)
+
+# Piecewise-constant profiles in line coordinates: value[i] holds on
+# [breaks[i], breaks[i + 1]); outside the breaks the end values hold.
+Line = namedtuple(
+    "Line",
+    [
+        "grade_breaks_m",          # (G + 1,) [m]
+        "grade_sin",               # (G,) sine of the slope, rising towards +x [-]
+        "speed_limit_breaks_m",    # (S + 1,) [m]
+        "speed_limit_mps",         # (S,) [m/s]
+    ],
+)
+
+Numerics = namedtuple(
+    "Numerics",
+    [
+        "dt_s",                    # time step [s]
+        "newton_tolerance_V",      # stop when no node voltage moves more [V]
+        "newton_max_iterations",   # per circuit solve [-]
+        "newton_max_step_V",       # largest voltage change per iteration [V]
+        "fallback_bisections",     # bisections of the traction cut [-]
+    ],
+)
+
+# The baseline driver's per-train set points (see kernels.integrate).
+Driver = namedtuple(
+    "Driver",
+    [
+        "enabled",                 # (N,) bool: compute u from the rule, else replay u
+        "coast_speed_mps",         # (N,) accelerate to this speed [m/s]
+        "coast_start_m",           # (N,) hold that speed until here, then coast [m]
+        "brake_fraction",          # (N,) brake when the stop needs this share of b_max [-]
+    ],
+)
+
+# What a forward simulation writes; every array is preallocated by the caller.
+Trajectory = namedtuple(
+    "Trajectory",
+    [
+        "u",                       # (N, K) control in [-1, 1] (written by the driver)
+        "distance_m",              # (N, K + 1) s_j along the route [m]
+        "speed_mps",               # (N, K + 1) [m/s]
+        "mean_speed_mps",          # (N, K) distance over the step / dt [m/s]
+        "voltage_V",               # (N, K) pantograph voltage [V]
+        "current_A",               # (N, K) drawn from the line, < 0 regenerating [A]
+        "power_W",                 # (N, K) pantograph power, < 0 regenerating [W]
+        "tractive_force_N",        # (N, K) [N]
+        "brake_force_N",           # (N, K) total blended brake [N]
+        "electric_brake_force_N",  # (N, K) regenerating part [N]
+        "electric_brake_capacity_N",  # (N, K) min(brake, B_max): before squeezing [N]
+        "resistance_force_N",      # (N, K) running resistance [N]
+        "grade_force_N",           # (N, K) gravity along the route, + opposes [N]
+        "substation_voltage_V",    # (M, K) [V]
+        "substation_current_A",    # (M, K) [A]
+        "line_loss_W",             # (K,) [W]
+        "traction_scale",          # (K,) share of traction kept by the fallback [-]
+        "step_flags",              # (K,) int64 bit set, see kernels.integrate
+        "newton_iterations",       # (K,) int64 [-]
+    ],
+)

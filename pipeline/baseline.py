@@ -1,0 +1,93 @@
+"""The baseline driver tuned to the timetable: the optimiser's u^0.
+
+Each train powers to a target speed, coasts, and brakes to stop exactly at
+its destination. The target speed is bisected for the latest on-time arrival;
+if even the speed limit is too slow, the train holds the limit and the point
+where it starts coasting is bisected instead. Trains interact through the
+circuit, so the tuning sweeps over the trains a few times.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from kernels import layout
+from pipeline import simulation
+from pipeline.model import CaseModel
+
+# Terminal tolerances of MODEL.md sec. 4.
+POSITION_TOLERANCE_M = 0.5
+SPEED_TOLERANCE_MPS = 0.05
+
+
+@dataclass(frozen=True)
+class Baseline:
+    trajectory: layout.Trajectory
+    driver: layout.Driver
+    on_time: np.ndarray        # (N,) bool
+    status: str                # 'converged' or 'infeasible'
+    message: str
+
+
+def terminal_errors(case: CaseModel, traj: layout.Trajectory):
+    """|s - L| [m] and |v| [m/s] of every train at its arrival time, (N,) each."""
+    position = np.empty(len(case.trains))
+    speed = np.empty(len(case.trains))
+    for j, train in enumerate(case.trains):
+        k = case.step_of(train.arrival_s)
+        position[j] = abs(traj.distance_m[j, k] - train.route_length_m)
+        speed[j] = abs(traj.speed_mps[j, k])
+    return position, speed
+
+
+def _arrives(case, driver, j):
+    """Train j is at rest at its destination by its arrival time. The driver
+    stops exactly, so the tuning asks for rest, not just the tolerance."""
+    traj = simulation.run(case, driver=driver)
+    position, speed = terminal_errors(case, traj)
+    return position[j] <= POSITION_TOLERANCE_M and speed[j] == 0.0
+
+
+def _bisect(predicate, low, high, count):
+    """Smallest value in [low, high] where a monotone predicate turns true."""
+    for _ in range(count):
+        middle = 0.5 * (low + high)
+        if predicate(middle):
+            high = middle
+        else:
+            low = middle
+    return high
+
+
+def tune(case: CaseModel) -> Baseline:
+    n = len(case.trains)
+    settings = case.driver
+    top_speed = float(case.speed_limit_mps.max())
+    driver = layout.Driver(
+        enabled=np.ones(n, dtype=bool), coast_speed_mps=np.full(n, top_speed),
+        coast_start_m=np.zeros(n), brake_fraction=np.full(n, settings.brake_fraction))
+    for _ in range(settings.tuning_passes):
+        for j, train in enumerate(case.trains):
+            driver.coast_speed_mps[j] = top_speed
+            driver.coast_start_m[j] = 0.0
+            if _arrives(case, driver, j):
+                def on_time_at_speed(speed):
+                    driver.coast_speed_mps[j] = speed
+                    return _arrives(case, driver, j)
+                driver.coast_speed_mps[j] = _bisect(on_time_at_speed, 0.0, top_speed,
+                                                    settings.speed_bisections)
+            else:
+                def on_time_coasting_from(start):
+                    driver.coast_start_m[j] = start
+                    return _arrives(case, driver, j)
+                driver.coast_start_m[j] = _bisect(on_time_coasting_from, 0.0, train.route_length_m,
+                                                  settings.speed_bisections)
+    traj = simulation.run(case, driver=driver)
+    position, speed = terminal_errors(case, traj)
+    on_time = (position <= POSITION_TOLERANCE_M) & (speed <= SPEED_TOLERANCE_MPS)
+    if on_time.all():
+        return Baseline(traj, driver, on_time, "converged", "every train arrives on time")
+    late = ", ".join(case.trains[j].name for j in np.flatnonzero(~on_time))
+    return Baseline(traj, driver, on_time, "infeasible",
+                    f"late even holding the speed limit to the braking point: {late}")

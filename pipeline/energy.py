@@ -1,0 +1,63 @@
+"""Energy accounting of a simulated run (MODEL.md sec. 3), in MJ.
+
+Every power is held over its step, like the forces in the kernels, so each
+term is a plain sum of power times dt, and the mechanical terms balance the
+kinetic energy exactly (see ``kinetic_balance_MJ``).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from kernels import layout
+from pipeline.model import CaseModel
+
+MJ = 1e-6
+
+
+def train_energies(case: CaseModel, traj: layout.Trajectory) -> list[dict]:
+    """Per-train energy terms [MJ]."""
+    dt = case.dt_s
+    rows = []
+    for j, train in enumerate(case.trains):
+        ds = traj.mean_speed_mps[j] * dt  # distance per step [m]
+        electric = traj.electric_brake_force_N[j]
+        rows.append({
+            "train": train.name,
+            "traction_energy_MJ": MJ * np.sum(traj.tractive_force_N[j] * ds) / train.eta_motoring,
+            "aux_energy_MJ": MJ * train.aux_power_W * case.n_steps * dt,
+            "regen_delivered_MJ": MJ * np.sum(electric * ds) * train.eta_braking,
+            "regen_squeezed_MJ": MJ * np.sum((traj.electric_brake_capacity_N[j] - electric) * ds)
+            * train.eta_braking,
+            "mechanical_brake_MJ": MJ * np.sum((traj.brake_force_N[j] - electric) * ds),
+            "traction_work_MJ": MJ * np.sum(traj.tractive_force_N[j] * ds),
+            "brake_work_MJ": MJ * np.sum(traj.brake_force_N[j] * ds),
+            "resistance_work_MJ": MJ * np.sum(traj.resistance_force_N[j] * ds),
+            "grade_work_MJ": MJ * np.sum(traj.grade_force_N[j] * ds),
+            "kinetic_energy_change_MJ": MJ * 0.5 * train.mass_eff_kg
+            * (traj.speed_mps[j, -1] ** 2 - traj.speed_mps[j, 0] ** 2),
+        })
+    return rows
+
+
+def totals(case: CaseModel, traj: layout.Trajectory) -> dict:
+    """Network terms and the sum of the train terms [MJ]."""
+    dt = case.dt_s
+    current = traj.substation_current_A
+    result = {
+        "energy_MJ": MJ * dt * np.sum(case.substation_emf_V[:, None] * current),
+        "substation_loss_MJ": MJ * dt * np.sum(case.substation_resistance_ohm[:, None] * current ** 2),
+        "line_loss_MJ": MJ * dt * np.sum(traj.line_loss_W),
+    }
+    for row in train_energies(case, traj):
+        for key, value in row.items():
+            if key != "train":
+                result[key] = result.get(key, 0.0) + value
+    result["flagged_steps"] = int(np.count_nonzero(traj.step_flags))
+    return result
+
+
+def kinetic_balance_MJ(row: dict) -> float:
+    """Traction minus brake, resistance and grade work, minus the kinetic
+    energy gained: zero to round-off for the held-force step."""
+    return (row["traction_work_MJ"] - row["brake_work_MJ"] - row["resistance_work_MJ"]
+            - row["grade_work_MJ"] - row["kinetic_energy_change_MJ"])

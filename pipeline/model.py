@@ -1,0 +1,252 @@
+"""Frozen SI models of trains, line and feeding network, and their kernel arrays.
+
+Built from a validated :class:`pipeline.config.Scenario`: unit conversions,
+car compositions, resistance formulas and characteristic tables are resolved
+here once, so the kernels see plain SI arrays (:mod:`kernels.layout`).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from kernels import layout
+from pipeline import config
+
+KMH = 1.0 / 3.6          # [m/s] per [km/h]
+KGF = layout.GRAVITY_MPS2  # [N] per [kgf]
+# Geometric knot spacing for tabulating the 1/v and 1/v^2 parts of the
+# parametric envelopes: linear interpolation of 1/v over a ratio q errs by
+# about (q - 1)^2 / 4, here 6e-6 of the force.
+_KNOT_RATIO = 1.005
+# Tables reach this multiple of the fastest speed a run may need (speed limit
+# at the lowest allowed voltage), so extrapolation never happens in practice.
+_TABLE_REACH = 2.0
+
+
+@dataclass(frozen=True)
+class TrainModel:
+    """One train in SI units, with its route and schedule."""
+    name: str
+    mass_kg: float
+    mass_eff_kg: float
+    max_decel_mps2: float
+    base_voltage_V: float
+    eta_motoring: float
+    eta_braking: float
+    squeeze_start_V: float
+    squeeze_end_V: float
+    max_current_A: float
+    aux_power_W: float
+    davis_a_N: float
+    davis_b_N_per_mps: float
+    davis_c_N_per_mps2: float
+    origin_m: float
+    destination_m: float
+    departure_s: float
+    run_time_s: float
+    traction_speed_mps: np.ndarray
+    traction_force_N: np.ndarray
+    brake_speed_mps: np.ndarray
+    brake_force_N: np.ndarray
+
+    @property
+    def route_length_m(self) -> float:
+        return abs(self.destination_m - self.origin_m)
+
+    @property
+    def direction(self) -> float:
+        return 1.0 if self.destination_m > self.origin_m else -1.0
+
+    @property
+    def arrival_s(self) -> float:
+        return self.departure_s + self.run_time_s
+
+
+@dataclass(frozen=True)
+class CaseModel:
+    """A whole scenario in SI: trains, feeding network, line profiles, grid."""
+    trains: tuple[TrainModel, ...]
+    substation_position_m: np.ndarray
+    substation_emf_V: np.ndarray
+    substation_resistance_ohm: np.ndarray
+    line_resistance_ohm_per_m: float
+    min_voltage_V: float
+    grade_breaks_m: np.ndarray
+    grade_sin: np.ndarray
+    speed_limit_breaks_m: np.ndarray
+    speed_limit_mps: np.ndarray
+    numerics: config.Numerics
+    driver: config.BaselineDriver
+
+    @property
+    def dt_s(self) -> float:
+        return self.numerics.time_step_s
+
+    @property
+    def n_steps(self) -> int:
+        return int(round(max(t.arrival_s for t in self.trains) / self.dt_s))
+
+    @property
+    def time_s(self) -> np.ndarray:
+        """Start of every step. (K,) [s]"""
+        return np.arange(self.n_steps) * self.dt_s
+
+    def step_of(self, time_s: float) -> int:
+        return int(round(time_s / self.dt_s))
+
+    def kernel_trains(self) -> layout.Trains:
+        t = self.trains
+
+        def column(name, dtype=float):
+            return np.array([getattr(train, name) for train in t], dtype=dtype)
+
+        def packed(speed, force):
+            offset = np.cumsum([0] + [len(getattr(train, speed)) for train in t]).astype(np.int64)
+            return (offset, np.concatenate([getattr(train, speed) for train in t]),
+                    np.concatenate([getattr(train, force) for train in t]))
+
+        traction = packed("traction_speed_mps", "traction_force_N")
+        brake = packed("brake_speed_mps", "brake_force_N")
+        return layout.Trains(
+            mass_kg=column("mass_kg"), mass_eff_kg=column("mass_eff_kg"),
+            max_decel_mps2=column("max_decel_mps2"), base_voltage_V=column("base_voltage_V"),
+            eta_motoring=column("eta_motoring"), eta_braking=column("eta_braking"),
+            squeeze_start_V=column("squeeze_start_V"), squeeze_end_V=column("squeeze_end_V"),
+            max_current_A=column("max_current_A"), aux_power_W=column("aux_power_W"),
+            davis_a_N=column("davis_a_N"), davis_b_N_per_mps=column("davis_b_N_per_mps"),
+            davis_c_N_per_mps2=column("davis_c_N_per_mps2"), origin_m=column("origin_m"),
+            direction=column("direction"), route_length_m=column("route_length_m"),
+            departure_step=np.array([self.step_of(x.departure_s) for x in t], dtype=np.int64),
+            arrival_step=np.array([self.step_of(x.arrival_s) for x in t], dtype=np.int64),
+            traction_offset=traction[0], traction_speed_mps=traction[1], traction_force_N=traction[2],
+            brake_offset=brake[0], brake_speed_mps=brake[1], brake_force_N=brake[2],
+        )
+
+    def kernel_feeding(self) -> layout.Feeding:
+        return layout.Feeding(self.substation_position_m, self.substation_emf_V,
+                              self.substation_resistance_ohm, float(self.line_resistance_ohm_per_m),
+                              float(self.min_voltage_V))
+
+    def kernel_line(self) -> layout.Line:
+        return layout.Line(self.grade_breaks_m, self.grade_sin,
+                           self.speed_limit_breaks_m, self.speed_limit_mps)
+
+    def kernel_numerics(self) -> layout.Numerics:
+        n = self.numerics
+        return layout.Numerics(float(n.time_step_s), float(n.newton_tolerance_V),
+                               int(n.newton_max_iterations), float(n.newton_max_step_V),
+                               int(n.fallback_bisections))
+
+    def empty_trajectory(self) -> layout.Trajectory:
+        n, m, k = len(self.trains), len(self.substation_emf_V), self.n_steps
+        per_train = {name: np.zeros((n, k)) for name in layout.Trajectory._fields}
+        per_train.update(
+            distance_m=np.zeros((n, k + 1)), speed_mps=np.zeros((n, k + 1)),
+            substation_voltage_V=np.zeros((m, k)), substation_current_A=np.zeros((m, k)),
+            line_loss_W=np.zeros(k), traction_scale=np.ones(k),
+            step_flags=np.zeros(k, dtype=np.int64), newton_iterations=np.zeros(k, dtype=np.int64))
+        return layout.Trajectory(**per_train)
+
+
+def parametric_envelope(force0_N: float, corner_speeds_mps: list[float], top_speed_mps: float):
+    """Knots of: constant force up to the first corner, then force falling as
+    1/v up to the second corner (constant power), then as 1/v^2.
+
+    Returns (speed [m/s], force [N]) arrays up to ``top_speed_mps``.
+    """
+    v1 = corner_speeds_mps[0]
+    v2 = corner_speeds_mps[1] if len(corner_speeds_mps) > 1 else np.inf
+    count = int(np.ceil(np.log(max(top_speed_mps / v1, 1.0 + 1e-12)) / np.log(_KNOT_RATIO))) + 1
+    tail = v1 * _KNOT_RATIO ** np.arange(count)
+    if np.isfinite(v2) and v2 < tail[-1]:
+        tail = np.union1d(tail, [v2])
+    speed = np.concatenate([[0.0], tail])
+    force = np.where(speed <= v1, force0_N, force0_N * v1 / np.maximum(speed, v1))
+    beyond = speed > v2
+    force[beyond] = force0_N * v1 * v2 / speed[beyond] ** 2
+    return speed, force
+
+
+def _characteristic(spec, force0_N: float, corners_kmh: list[float], top_speed_mps: float, where: str):
+    if spec.model == "table":
+        speed = np.asarray(spec.speed_kmh) * KMH
+        if speed[-1] * _TABLE_REACH < top_speed_mps:
+            raise config.StudyError([
+                f"{where}.speed_kmh: the table must reach {top_speed_mps / _TABLE_REACH / KMH:.1f} km/h, "
+                f"the speed limit seen at min_voltage_V (got up to {spec.speed_kmh[-1]})"])
+        return speed, np.asarray(spec.force_N, dtype=float)
+    return parametric_envelope(force0_N, [c * KMH for c in corners_kmh], top_speed_mps)
+
+
+def train_model(spec: config.Train, top_speed_mps: float, where: str) -> TrainModel:
+    load = spec.passenger_load_kg_per_car
+    mass = sum(c.count * (c.empty_mass_kg + load) for c in spec.cars)
+    mass_eff = sum(c.count * (c.empty_mass_kg + load) * (1.0 + c.rotary_allowance) for c in spec.cars)
+    if spec.traction.model == "parametric":
+        traction = _characteristic(
+            spec.traction, mass_eff * spec.traction.max_accel_kmh_per_s * KMH,
+            [spec.traction.constant_force_until_kmh, spec.traction.constant_power_until_kmh],
+            top_speed_mps, f"{where}.traction")
+    else:
+        traction = _characteristic(spec.traction, 0.0, [], top_speed_mps, f"{where}.traction")
+    max_decel = spec.max_decel_kmh_per_s * KMH
+    if spec.electric_brake.model == "parametric":
+        brake = _characteristic(spec.electric_brake, mass_eff * max_decel,
+                                [spec.electric_brake.constant_force_until_kmh],
+                                top_speed_mps, f"{where}.electric_brake")
+    else:
+        brake = _characteristic(spec.electric_brake, 0.0, [], top_speed_mps, f"{where}.electric_brake")
+    resistance = spec.running_resistance
+    if resistance.model == "jnr_emu":
+        motor_t = sum(c.count * (c.empty_mass_kg + load) for c in spec.cars if c.motored) / 1000.0
+        trailer_t = sum(c.count * (c.empty_mass_kg + load) for c in spec.cars if not c.motored) / 1000.0
+        cars = sum(c.count for c in spec.cars)
+        davis = (
+            KGF * (resistance.motor_a_kgf_per_t * motor_t + resistance.trailer_a_kgf_per_t * trailer_t),
+            KGF * 3.6 * (resistance.motor_b_kgf_per_t_kmh * motor_t
+                         + resistance.trailer_b_kgf_per_t_kmh * trailer_t),
+            KGF * 3.6 ** 2 * (resistance.front_c_kgf_per_kmh2 + resistance.car_c_kgf_per_kmh2 * (cars - 1)),
+        )
+    else:
+        davis = (resistance.a_N, resistance.b_N_per_mps, resistance.c_N_per_mps2)
+    return TrainModel(
+        name=spec.name, mass_kg=mass, mass_eff_kg=mass_eff, max_decel_mps2=max_decel,
+        base_voltage_V=spec.base_voltage_V, eta_motoring=spec.eta_motoring,
+        eta_braking=spec.eta_braking, squeeze_start_V=spec.squeeze_start_V,
+        squeeze_end_V=spec.squeeze_end_V,
+        max_current_A=np.inf if spec.max_current_A is None else spec.max_current_A,
+        aux_power_W=spec.aux_power_W, davis_a_N=davis[0], davis_b_N_per_mps=davis[1],
+        davis_c_N_per_mps2=davis[2], origin_m=spec.origin_m, destination_m=spec.destination_m,
+        departure_s=spec.departure_s, run_time_s=spec.run_time_s,
+        traction_speed_mps=traction[0], traction_force_N=traction[1],
+        brake_speed_mps=brake[0], brake_force_N=brake[1],
+    )
+
+
+def _profile(points, scale: float):
+    """Breaks (first and last extended to +-inf) and values of a profile."""
+    starts = [p.start_m for p in points]
+    breaks = np.array([-np.inf] + starts[1:] + [np.inf])
+    return breaks, np.array([p.value * scale for p in points])
+
+
+def case_model(scenario: config.Scenario) -> CaseModel:
+    """The SI model of a validated scenario."""
+    grade_breaks, grade_permille = _profile(scenario.line.grade_permille, 1.0)
+    limit_breaks, limit_mps = _profile(scenario.line.speed_limit_kmh, KMH)
+    feeding = scenario.feeding
+    top_speed = limit_mps.max() * max(t.base_voltage_V for t in scenario.trains) / feeding.min_voltage_V
+    trains = tuple(train_model(t, top_speed * _TABLE_REACH, f"trains[{j}]")
+                   for j, t in enumerate(scenario.trains))
+    return CaseModel(
+        trains=trains,
+        substation_position_m=np.array([s.position_m for s in feeding.substations]),
+        substation_emf_V=np.array([s.emf_V for s in feeding.substations]),
+        substation_resistance_ohm=np.array([s.resistance_ohm for s in feeding.substations]),
+        line_resistance_ohm_per_m=feeding.line_resistance_ohm_per_m,
+        min_voltage_V=feeding.min_voltage_V,
+        grade_breaks_m=grade_breaks, grade_sin=np.sin(np.arctan(grade_permille / 1000.0)),
+        speed_limit_breaks_m=limit_breaks, speed_limit_mps=limit_mps,
+        numerics=scenario.numerics, driver=scenario.baseline_driver,
+    )
