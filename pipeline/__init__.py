@@ -1,0 +1,1 @@
+"""runcurve's study pipeline: schema, model, runs, tables and reports."""

@@ -1,0 +1,80 @@
+"""Kernel inputs built directly (no study files), so kernel tests stand alone."""
+import numpy as np
+import pytest
+
+from kernels import layout
+from kernels.circuit import solve_circuit
+
+KMH = 1 / 3.6
+
+
+def envelope(force0, corners, top=100.0):
+    """Dense parametric envelope: constant force, then 1/v, then 1/v^2."""
+    speed = np.unique(np.concatenate([[0.0], np.geomspace(corners[0], top, 2000), corners]))
+    force = np.where(speed <= corners[0], force0, force0 * corners[0] / np.maximum(speed, corners[0]))
+    if len(corners) > 1:
+        beyond = speed > corners[1]
+        force[beyond] = force0 * corners[0] * corners[1] / speed[beyond] ** 2
+    return speed, force
+
+
+def make_trains(n=1, **overrides):
+    """n identical 400 t EMUs; any field may be overridden with an (n,) list."""
+    mass = 400e3
+    mass_eff = 440e3
+    traction = envelope(mass_eff * 3.0 * KMH, [40 * KMH, 60 * KMH])
+    brake = envelope(mass_eff * 4.0 * KMH, [70 * KMH])
+    fields = dict(
+        mass_kg=mass, mass_eff_kg=mass_eff, max_decel_mps2=4.0 * KMH, base_voltage_V=1500.0,
+        eta_motoring=0.856, eta_braking=0.856, squeeze_start_V=1750.0, squeeze_end_V=1850.0,
+        max_current_A=np.inf, aux_power_W=0.0, davis_a_N=5000.0, davis_b_N_per_mps=200.0,
+        davis_c_N_per_mps2=12.0, origin_m=0.0, direction=1.0, route_length_m=2000.0,
+    )
+    steps = {"departure_step": overrides.pop("departure_step", np.zeros(n)),
+             "arrival_step": overrides.pop("arrival_step", np.full(n, 10**9))}
+    arrays = {k: np.full(n, float(v)) for k, v in fields.items()}
+    for key, value in overrides.items():
+        arrays[key] = np.asarray(value, dtype=float)
+    return layout.Trains(
+        **arrays,
+        **{k: np.asarray(v, dtype=np.int64) for k, v in steps.items()},
+        traction_offset=np.arange(n + 1, dtype=np.int64) * len(traction[0]),
+        traction_speed_mps=np.tile(traction[0], n), traction_force_N=np.tile(traction[1], n),
+        brake_offset=np.arange(n + 1, dtype=np.int64) * len(brake[0]),
+        brake_speed_mps=np.tile(brake[0], n), brake_force_N=np.tile(brake[1], n),
+    )
+
+
+def make_feeding(positions=(0.0,), emf=(1500.0,), resistance=(0.05,), line=4e-5, min_voltage=900.0):
+    return layout.Feeding(np.array(positions, float), np.array(emf, float),
+                          np.array(resistance, float), float(line), float(min_voltage))
+
+
+NUMERICS = layout.Numerics(dt_s=0.1, newton_tolerance_V=1e-9, newton_max_iterations=80,
+                           newton_max_step_V=100.0, fallback_bisections=30)
+
+
+def level_line(limit_kmh=100.0):
+    return layout.Line(np.array([-np.inf, np.inf]), np.zeros(1),
+                       np.array([-np.inf, np.inf]), np.array([limit_kmh * KMH]))
+
+
+def circuit_at(trains, feeding, x, u, v, active, numerics=NUMERICS, guess=None):
+    """Solve one step; returns (status, voltages, substation I, train i, line loss)."""
+    n_trains = len(x)
+    n = n_trains + len(feeding.substation_emf_V)
+    voltage = np.full(n, feeding.substation_emf_V.max() if guess is None else guess)
+    order = np.arange(n)
+    work = [np.empty(n) for _ in range(6)]
+    sub_current = np.empty(len(feeding.substation_emf_V))
+    train_current = np.empty(n_trains)
+    status, iterations, line_loss = solve_circuit(
+        np.asarray(x, float), np.asarray(u, float), np.asarray(v, float), np.zeros(n_trains),
+        np.asarray(active, bool), 1.0, trains, feeding, numerics, voltage, order, *work,
+        sub_current, train_current)
+    return status, voltage, sub_current, train_current, line_loss
+
+
+@pytest.fixture
+def trains1():
+    return make_trains(1)
