@@ -13,7 +13,7 @@ a segment of resistance R maps (G, J) to (G, J) / (1 + G R), which stays exact
 when two nodes coincide (R = 0), as a train at a substation's station does.
 """
 from kernels._jit import kernel
-from kernels.train import step_train
+from kernels.train import STEP_DPOWER_DE, STEP_POWER, step_train
 
 CIRCUIT_OK = 0
 CIRCUIT_NOT_CONVERGED = 1
@@ -39,9 +39,9 @@ def sort_nodes(position, order):
 def train_injection(j, e, u, v, grade_sin, active, traction_scale, trains, dt):
     """Current train j injects into its node at voltage e [A], and d/de [A/V]."""
     if active:
-        result = step_train(u, v, e, grade_sin, traction_scale, j, trains, dt)
-        power = result[8]
-        dpower_de = result[9]
+        result = step_train(u, v, e, grade_sin, traction_scale, 0, j, trains, dt)
+        power = result[STEP_POWER]
+        dpower_de = result[STEP_DPOWER_DE]
     else:
         power = trains.aux_power_W[j]
         dpower_de = 0.0

@@ -10,7 +10,7 @@ import numpy as np
 
 from kernels._jit import kernel
 from kernels.circuit import CIRCUIT_OK, solve_circuit
-from kernels.train import profile_value, running_resistance, step_train, voltage_scaled_force
+from kernels.train import STEP_POWER, profile_value, running_resistance, step_train, voltage_scaled_force
 from kernels.layout import GRAVITY_MPS2
 
 # Bits of Trajectory.step_flags.
@@ -180,8 +180,16 @@ def simulate(trains, feeding, line, numerics, driver, traj):
             traj.current_A[j, k] = train_current[j]
             if train_active[j]:
                 e_prev[j] = e
-                (v_next, ds, tractive, brake, electric, capacity, resistance, grade_force,
-                 power, _) = step_train(train_u[j], train_v[j], e, train_grade[j], scale, j, trains, dt)
+                result = step_train(train_u[j], train_v[j], e, train_grade[j], scale, 0, j, trains, dt)
+                v_next = result[0]
+                ds = result[1]
+                tractive = result[2]
+                brake = result[3]
+                electric = result[4]
+                capacity = result[5]
+                resistance = result[6]
+                grade_force = result[7]
+                power = result[STEP_POWER]
             else:
                 v_next = train_v[j]
                 ds = 0.0

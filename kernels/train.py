@@ -86,8 +86,9 @@ def advance_motion(v, force_net, mass_eff, dt):
 
 
 @kernel
-def step_train(u, v, e, grade_sin_route, traction_scale, j, trains, dt):
-    """Train j over one step at control u, speed v and pantograph voltage e.
+def step_train(u, v, e, grade_sin_route, traction_scale, side, j, trains, dt):
+    """Train j over one step at control u, speed v and pantograph voltage e,
+    with the partials the circuit's Newton and the adjoint sweeps need.
 
     Parameters
     ----------
@@ -101,7 +102,10 @@ def step_train(u, v, e, grade_sin_route, traction_scale, j, trains, dt):
         Sine of the slope along the direction of travel. [-]
     traction_scale : float
         Share of the traction demand kept (1 unless the circuit fallback cuts
-        it to hold the minimum voltage). [-]
+        it to hold the minimum voltage); held fixed by the partials. [-]
+    side : int
+        At u = 0 (coasting, a kink) which one-sided partials in u to return:
+        >= 0 the motoring side, < 0 the braking side. Values do not depend on it.
     j : int
         Train index into ``trains``.
     trains : kernels.layout.Trains
@@ -110,13 +114,14 @@ def step_train(u, v, e, grade_sin_route, traction_scale, j, trains, dt):
 
     Returns
     -------
+    tuple of 18 floats:
     v_next [m/s], ds [m], tractive force [N], total brake force [N],
     electric brake force [N], electric brake capacity before squeezing [N],
     resistance [N], grade force [N], pantograph power P [W] (eqn 8, < 0 when
-    regenerating) and dP/de [W/V].
+    regenerating); then the partials of v_next, ds and P, each by (u, v, e).
     """
     mass_eff = trains.mass_eff_kg[j]
-    resistance, _ = running_resistance(
+    resistance, dresistance_dv = running_resistance(
         v, trains.davis_a_N[j], trains.davis_b_N_per_mps[j], trains.davis_c_N_per_mps2[j])
     grade_force = trains.mass_kg[j] * GRAVITY_MPS2 * grade_sin_route
     opposing = resistance + grade_force
@@ -126,63 +131,108 @@ def step_train(u, v, e, grade_sin_route, traction_scale, j, trains, dt):
     brake = 0.0
     electric = 0.0
     capacity = 0.0
-    if u > 0.0:
-        lo = trains.traction_offset[j]
-        hi = trains.traction_offset[j + 1]
-        f_max, _, df_max_de = voltage_scaled_force(
-            v, e, trains.base_voltage_V[j], trains.traction_speed_mps, trains.traction_force_N, lo, hi)
+    if u > 0.0 or (u == 0.0 and side >= 0):
+        f_max, df_max_dv, df_max_de = voltage_scaled_force(
+            v, e, trains.base_voltage_V[j], trains.traction_speed_mps, trains.traction_force_N,
+            trains.traction_offset[j], trains.traction_offset[j + 1])
         eta = trains.eta_motoring[j]
         tractive = u * traction_scale * f_max
-        dtractive_de = u * traction_scale * df_max_de
-        v_next, ds, _, _, _, dds_df = advance_motion(v, tractive - opposing, mass_eff, dt)
-        power = tractive * ds / dt / eta + aux
-        dpower_de = dtractive_de * (ds + tractive * dds_df) / dt / eta
-        if power > max_current * e:
-            # Current limit: the force whose (held) power draws exactly max_current.
-            allowed = (max_current * e - aux) * eta * dt  # mechanical work over the step [J]
+        df_du = traction_scale * f_max
+        df_dv = u * traction_scale * df_max_dv
+        df_de = u * traction_scale * df_max_de
+        v_next, ds, dvn_dv0, dvn_df, dds_dv0, dds_df = advance_motion(
+            v, tractive - opposing, mass_eff, dt)
+        if tractive * ds / dt / eta + aux > max_current * e:
+            # Current limit: the force whose held power draws exactly
+            # max_current, i.e. tractive * ds(tractive) = allowed work.
+            allowed = (max_current * e - aux) * eta * dt
             if allowed <= 0.0:
                 tractive = 0.0
+                df_du = 0.0
+                df_dv = 0.0
+                df_de = 0.0
             else:
-                # tractive * ds(tractive) = allowed, ds = v dt + (F - opposing) dt^2 / 2M
                 qa = 0.5 * dt * dt / mass_eff
                 qb = v * dt - qa * opposing
                 tractive = 2.0 * allowed / (qb + math.sqrt(qb * qb + 4.0 * qa * allowed))
-            v_next, ds, _, _, _, _ = advance_motion(v, tractive - opposing, mass_eff, dt)
-            power = tractive * ds / dt / eta + aux
-            dpower_de = max_current
-    elif u < 0.0:
-        brake = -u * mass_eff * trains.max_decel_mps2[j]
-        v_next, ds, _, _, _, _ = advance_motion(v, -brake - opposing, mass_eff, dt)
-        lo = trains.brake_offset[j]
-        hi = trains.brake_offset[j + 1]
-        b_max, _, db_max_de = voltage_scaled_force(
-            v, e, trains.base_voltage_V[j], trains.brake_speed_mps, trains.brake_force_N, lo, hi)
+            v_next, ds, dvn_dv0, dvn_df, dds_dv0, dds_df = advance_motion(
+                v, tractive - opposing, mass_eff, dt)
+            if allowed > 0.0:
+                # Implicit differentiation of tractive * ds(tractive, v) = allowed(e).
+                slope = ds + tractive * dds_df
+                df_du = 0.0
+                df_dv = -tractive * (dds_dv0 - dds_df * dresistance_dv) / slope
+                df_de = max_current * eta * dt / slope
+        dnet_du = df_du
+        dnet_dv = df_dv - dresistance_dv
+        dnet_de = df_de
+        dvn_du = dvn_df * dnet_du
+        dvn_dv = dvn_dv0 + dvn_df * dnet_dv
+        dvn_de = dvn_df * dnet_de
+        dds_du = dds_df * dnet_du
+        dds_dv = dds_dv0 + dds_df * dnet_dv
+        dds_de = dds_df * dnet_de
+        power = tractive * ds / dt / eta + aux
+        dp_du = (df_du * ds + tractive * dds_du) / (dt * eta)
+        dp_dv = (df_dv * ds + tractive * dds_dv) / (dt * eta)
+        dp_de = (df_de * ds + tractive * dds_de) / (dt * eta)
+    else:
+        full_brake = mass_eff * trains.max_decel_mps2[j]
+        brake = -u * full_brake
+        v_next, ds, dvn_dv0, dvn_df, dds_dv0, dds_df = advance_motion(
+            v, -brake - opposing, mass_eff, dt)
+        # net = -brake - opposing: d(net)/du = full_brake, d(net)/dv = -R'(v)
+        dvn_du = dvn_df * full_brake
+        dvn_dv = dvn_dv0 - dvn_df * dresistance_dv
+        dvn_de = 0.0
+        dds_du = dds_df * full_brake
+        dds_dv = dds_dv0 - dds_df * dresistance_dv
+        dds_de = 0.0
+        b_max, db_max_dv, db_max_de = voltage_scaled_force(
+            v, e, trains.base_voltage_V[j], trains.brake_speed_mps, trains.brake_force_N,
+            trains.brake_offset[j], trains.brake_offset[j + 1])
         if b_max < brake:
             capacity = b_max
-            dcapacity_de = db_max_de
+            dcap_du = 0.0
+            dcap_dv = db_max_dv
+            dcap_de = db_max_de
         else:
             capacity = brake
-            dcapacity_de = 0.0
-        s, ds_de = squeeze_factor(e, trains.squeeze_start_V[j], trains.squeeze_end_V[j])
+            dcap_du = -full_brake
+            dcap_dv = 0.0
+            dcap_de = 0.0
+        s, dsq_de = squeeze_factor(e, trains.squeeze_start_V[j], trains.squeeze_end_V[j])
         electric = s * capacity
-        delectric_de = ds_de * capacity + s * dcapacity_de
         eta = trains.eta_braking[j]
-        mean_speed = ds / dt
-        if mean_speed > 0.0 and electric * mean_speed * eta - aux > max_current * e:
-            electric = (max_current * e + aux) / (mean_speed * eta)
-            delectric_de = max_current / (mean_speed * eta)
-        if mean_speed <= 0.0:
+        if ds <= 0.0:
             # Braking at standstill regenerates nothing.
             electric = 0.0
-            delectric_de = 0.0
-        power = -electric * mean_speed * eta + aux
-        dpower_de = -delectric_de * mean_speed * eta
-    else:
-        v_next, ds, _, _, _, _ = advance_motion(v, -opposing, mass_eff, dt)
-        power = aux
-        dpower_de = 0.0
-    return (v_next, ds, tractive, brake, electric, capacity, resistance, grade_force,
-            power, dpower_de)
+            power = aux
+            dp_du = 0.0
+            dp_dv = 0.0
+            dp_de = 0.0
+        elif electric * ds / dt * eta - aux > max_current * e:
+            # Regenerated current at the limit: P = aux - (max_current e + aux).
+            electric = (max_current * e + aux) * dt / (ds * eta)
+            power = -max_current * e
+            dp_du = 0.0
+            dp_dv = 0.0
+            dp_de = -max_current
+        else:
+            del_du = s * dcap_du
+            del_dv = s * dcap_dv
+            del_de = dsq_de * capacity + s * dcap_de
+            power = -electric * ds / dt * eta + aux
+            dp_du = -(del_du * ds + electric * dds_du) * eta / dt
+            dp_dv = -(del_dv * ds + electric * dds_dv) * eta / dt
+            dp_de = -(del_de * ds + electric * dds_de) * eta / dt
+    return (v_next, ds, tractive, brake, electric, capacity, resistance, grade_force, power,
+            dvn_du, dvn_dv, dvn_de, dds_du, dds_dv, dds_de, dp_du, dp_dv, dp_de)
+
+
+# Indices into step_train's result, for the callers that pick single values.
+STEP_POWER = 8
+STEP_DPOWER_DE = 17
 
 
 @kernel

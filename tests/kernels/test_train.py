@@ -82,27 +82,49 @@ POWER_CASES = [
 
 
 @pytest.mark.parametrize("case", POWER_CASES)
-def test_pantograph_power_slope_matches_finite_differences(case):
+def test_step_partials_match_finite_differences(case):
     case = dict(case)
     u, v, e = case.pop("u"), case.pop("v"), case.pop("e")
     trains = make_trains(1, **{k: [val] for k, val in case.items()}, aux_power_W=[3e4])
     dt = 0.1
-    result = step_train(u, v, e, 0.0, 1.0, 0, trains, dt)
-    h = 1e-3
-    slope = (step_train(u, v, e + h, 0.0, 1.0, 0, trains, dt)[8]
-             - step_train(u, v, e - h, 0.0, 1.0, 0, trains, dt)[8]) / (2 * h)
-    # Central differences on smooth pieces: error ~h^2 |P'''|, far below 1e-6.
-    assert result[9] == pytest.approx(slope, rel=1e-6, abs=1e-3)
+    result = step_train(u, v, e, 0.0, 1.0, 0, 0, trains, dt)
+    partials = np.array(result[9:]).reshape(3, 3)  # rows v_next, ds, P; columns u, v, e
+    outputs = (0, 1, 8)
+    for column, (name, h) in enumerate((("u", 1e-6), ("v", 1e-6), ("e", 1e-3))):
+        args = {"u": u, "v": v, "e": e}
+        args[name] += h
+        plus = step_train(args["u"], args["v"], args["e"], 0.0, 1.0, 0, 0, trains, dt)
+        args[name] -= 2 * h
+        minus = step_train(args["u"], args["v"], args["e"], 0.0, 1.0, 0, 0, trains, dt)
+        for row, index in enumerate(outputs):
+            numeric = (plus[index] - minus[index]) / (2 * h)
+            # Central differences on smooth pieces: truncation ~h^2 f''' is far
+            # below 1e-6 relative; round-off is ~eps |f| / h, allowed 10x.
+            round_off = 10 * np.finfo(float).eps * abs(result[index]) / h
+            assert abs(partials[row, column] - numeric) <= 1e-6 * abs(numeric) + round_off, (name, index)
     if "max_current_A" in case:
         assert abs(result[8] / e) == pytest.approx(case["max_current_A"], rel=1e-12)
+
+
+@pytest.mark.parametrize("side", [1, -1])
+def test_coasting_gives_one_sided_partials_in_u(side):
+    trains = make_trains(1)
+    dt, v, e = 0.1, 15.0, 1600.0
+    at_zero = step_train(0.0, v, e, 0.0, 1.0, side, 0, trains, dt)
+    h = 1e-7 * side
+    nudged = step_train(h, v, e, 0.0, 1.0, 0, 0, trains, dt)
+    for index, partial in ((0, 9), (1, 12), (8, 15)):
+        assert at_zero[partial] == pytest.approx((nudged[index] - at_zero[index]) / h, rel=1e-5)
+    # Both sides give the same values, only the slopes differ.
+    assert step_train(0.0, v, e, 0.0, 1.0, -side, 0, trains, dt)[:9] == at_zero[:9]
 
 
 def test_current_limit_caps_the_line_current():
     trains = make_trains(1, max_current_A=[1000.0], aux_power_W=[5e4])
     e = 1500.0
-    power = step_train(1.0, 12.0, e, 0.0, 1.0, 0, trains, 0.1)[8]
+    power = step_train(1.0, 12.0, e, 0.0, 1.0, 0, 0, trains, 0.1)[8]
     assert power / e == pytest.approx(1000.0, rel=1e-12)
-    unlimited = step_train(1.0, 12.0, e, 0.0, 1.0, 0, make_trains(1, aux_power_W=[5e4]), 0.1)[8]
+    unlimited = step_train(1.0, 12.0, e, 0.0, 1.0, 0, 0, make_trains(1, aux_power_W=[5e4]), 0.1)[8]
     assert unlimited / e > 1000.0
 
 
@@ -111,9 +133,9 @@ def test_braking_splits_into_electric_and_mechanical_within_b_max():
     # Above the electric corner (70 km/h) B_max falls as 1/v: at 100 km/h
     # full braking exceeds it and the mechanical brake takes the rest.
     v = 100 * KMH
-    _, _, _, brake, electric, capacity, *_ = step_train(-1.0, v, 1500.0, 0.0, 1.0, 0, trains, 0.1)
+    _, _, _, brake, electric, capacity, *_ = step_train(-1.0, v, 1500.0, 0.0, 1.0, 0, 0, trains, 0.1)
     assert brake == pytest.approx(trains.mass_eff_kg[0] * trains.max_decel_mps2[0])
     assert capacity == pytest.approx(brake * 70 / 100, rel=1e-5)
     assert electric == capacity  # below the squeezing band nothing is cut
-    _, _, _, _, electric, capacity, *_ = step_train(-1.0, v, 1800.0, 0.0, 1.0, 0, trains, 0.1)
+    _, _, _, _, electric, capacity, *_ = step_train(-1.0, v, 1800.0, 0.0, 1.0, 0, 0, trains, 0.1)
     assert electric == pytest.approx(0.5 * capacity, rel=1e-12)  # half-way through the band
