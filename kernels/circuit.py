@@ -18,6 +18,7 @@ from kernels.train import STEP_DPOWER_DE, STEP_POWER, step_train
 CIRCUIT_OK = 0
 CIRCUIT_NOT_CONVERGED = 1
 CIRCUIT_SINGULAR = 2
+CIRCUIT_WORK_ROWS = 8
 
 
 @kernel
@@ -36,6 +37,36 @@ def sort_nodes(position, order):
 
 
 @kernel
+def solve_path_network(node_g, node_j, seg_r, seg_g, seg_j, out_voltage, out_branch, indefinite):
+    """Solve a path network, nodes in line order.
+
+    Node p has conductance node_g[p] to ground and a current source node_j[p]
+    into it; segment p joins nodes p and p + 1 through seg_r[p] >= 0 (zero
+    allowed). Writes node voltages and the branch currents from p to p + 1;
+    seg_g, seg_j are work space. Returns False if a pivot is not positive
+    (the linearised network is singular or past its voltage-collapse point).
+    """
+    n = node_g.shape[0]
+    g_acc = node_g[0]
+    j_acc = node_j[0]
+    for p in range(n - 1):
+        den = 1.0 + g_acc * seg_r[p]
+        if den == 0.0 or (den < 0.0 and not indefinite):
+            return False
+        seg_g[p] = g_acc / den
+        seg_j[p] = j_acc / den
+        g_acc = seg_g[p] + node_g[p + 1]
+        j_acc = seg_j[p] + node_j[p + 1]
+    if g_acc == 0.0 or (g_acc < 0.0 and not indefinite):
+        return False
+    out_voltage[n - 1] = j_acc / g_acc
+    for p in range(n - 2, -1, -1):
+        out_branch[p] = seg_j[p] - seg_g[p] * out_voltage[p + 1]
+        out_voltage[p] = out_voltage[p + 1] + seg_r[p] * out_branch[p]
+    return True
+
+
+@kernel
 def train_injection(j, e, u, v, grade_sin, active, traction_scale, trains, dt):
     """Current train j injects into its node at voltage e [A], and d/de [A/V]."""
     if active:
@@ -50,8 +81,7 @@ def train_injection(j, e, u, v, grade_sin, active, traction_scale, trains, dt):
 
 @kernel
 def solve_circuit(train_x, train_u, train_v, train_grade_sin, train_active, traction_scale,
-                  trains, feeding, numerics, voltage, order, position,
-                  node_g, node_j, seg_g, seg_j, seg_r,
+                  trains, feeding, numerics, voltage, order, work,
                   out_substation_current, out_train_current):
     """Node voltages of the feeding circuit at one step.
 
@@ -68,7 +98,7 @@ def solve_circuit(train_x, train_u, train_v, train_grade_sin, train_active, trac
         In: initial guess; out: node voltages, substations first. [V]
     order : (M + N,) int64 array
         In/out: node ids sorted by position (kept between calls).
-    position, node_g, node_j, seg_g, seg_j, seg_r : (M + N,) float arrays
+    work : (CIRCUIT_WORK_ROWS, M + N) float array
         Work space.
     out_substation_current : (M,) float array
         Current delivered by each substation. [A]
@@ -87,6 +117,14 @@ def solve_circuit(train_x, train_u, train_v, train_grade_sin, train_active, trac
     n_sub = feeding.substation_emf_V.shape[0]
     n = order.shape[0]
     dt = numerics.dt_s
+    position = work[0]
+    node_g = work[1]
+    node_j = work[2]
+    seg_g = work[3]
+    seg_j = work[4]
+    seg_r = work[5]
+    solved = work[6]
+    branch_work = work[7]
     r_line = feeding.line_resistance_ohm_per_m
     for m in range(n_sub):
         position[m] = feeding.substation_position_m[m]
@@ -99,8 +137,6 @@ def solve_circuit(train_x, train_u, train_v, train_grade_sin, train_active, trac
     status = CIRCUIT_NOT_CONVERGED
     iterations = 0
     singular = False
-    g_acc = 0.0
-    j_acc = 0.0
     for it in range(numerics.newton_max_iterations):
         iterations = it + 1
         # A network with no conductance at all (diodes blocked, no train
@@ -123,34 +159,17 @@ def solve_circuit(train_x, train_u, train_v, train_grade_sin, train_active, trac
                                             train_active[j], traction_scale, trains, dt)
                     node_g[p] = -dh
                     node_j[p] = h - dh * e
-            g_acc = node_g[0]
-            j_acc = node_j[0]
-            singular = False
-            for p in range(n - 1):
-                den = 1.0 + g_acc * seg_r[p]
-                if den <= 0.0:
-                    singular = True
-                    break
-                seg_g[p] = g_acc / den
-                seg_j[p] = j_acc / den
-                g_acc = seg_g[p] + node_g[p + 1]
-                j_acc = seg_j[p] + node_j[p + 1]
-            if not singular and g_acc <= 0.0:
-                singular = True
+            singular = not solve_path_network(node_g, node_j, seg_r, seg_g, seg_j,
+                                              solved, branch_work, False)
             if not singular:
                 break
         if singular:
             status = CIRCUIT_SINGULAR
             break
-        # Back substitution, node voltages written into node_j (free now).
-        node_j[n - 1] = j_acc / g_acc
-        for p in range(n - 2, -1, -1):
-            branch = seg_j[p] - seg_g[p] * node_j[p + 1]
-            node_j[p] = node_j[p + 1] + seg_r[p] * branch
         largest_change = 0.0
         for p in range(n):
             node = order[p]
-            change = node_j[p] - voltage[node]
+            change = solved[p] - voltage[node]
             if change > numerics.newton_max_step_V:
                 change = numerics.newton_max_step_V
             elif change < -numerics.newton_max_step_V:

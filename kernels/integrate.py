@@ -9,7 +9,7 @@ written into ``traj.u`` so the run can be replayed (and optimised) later.
 import numpy as np
 
 from kernels._jit import kernel
-from kernels.circuit import CIRCUIT_OK, solve_circuit
+from kernels.circuit import CIRCUIT_OK, CIRCUIT_WORK_ROWS, solve_circuit
 from kernels.train import STEP_POWER, profile_value, running_resistance, step_train, voltage_scaled_force
 from kernels.layout import GRAVITY_MPS2
 
@@ -96,12 +96,7 @@ def simulate(trains, feeding, line, numerics, driver, traj):
 
     voltage = np.full(n, no_load_voltage)
     order = np.arange(n)
-    position = np.empty(n)
-    node_g = np.empty(n)
-    node_j = np.empty(n)
-    seg_g = np.empty(n)
-    seg_j = np.empty(n)
-    seg_r = np.empty(n)
+    work = np.empty((CIRCUIT_WORK_ROWS, n))
     train_x = np.empty(n_trains)
     train_u = np.zeros(n_trains)
     train_v = np.empty(n_trains)
@@ -131,7 +126,7 @@ def simulate(trains, feeding, line, numerics, driver, traj):
 
         status, iterations, line_loss = solve_circuit(
             train_x, train_u, train_v, train_grade, train_active, 1.0, trains, feeding, numerics,
-            voltage, order, position, node_g, node_j, seg_g, seg_j, seg_r, sub_current, train_current)
+            voltage, order, work, sub_current, train_current)
         scale = 1.0
         flags = 0
         if not circuit_acceptable(status, voltage, n_sub, feeding.min_voltage_V):
@@ -145,8 +140,7 @@ def simulate(trains, feeding, line, numerics, driver, traj):
                 voltage[:] = no_load_voltage
                 status, _, _ = solve_circuit(
                     train_x, train_u, train_v, train_grade, train_active, trial, trains, feeding,
-                    numerics, voltage, order, position, node_g, node_j, seg_g, seg_j, seg_r,
-                    sub_current, train_current)
+                    numerics, voltage, order, work, sub_current, train_current)
                 good = circuit_acceptable(status, voltage, n_sub, feeding.min_voltage_V)
                 if b == 0 and not good:
                     flags |= STEP_NO_SOLUTION
@@ -160,8 +154,7 @@ def simulate(trains, feeding, line, numerics, driver, traj):
             voltage[:] = no_load_voltage
             status, iterations, line_loss = solve_circuit(
                 train_x, train_u, train_v, train_grade, train_active, scale, trains, feeding,
-                numerics, voltage, order, position, node_g, node_j, seg_g, seg_j, seg_r,
-                sub_current, train_current)
+                numerics, voltage, order, work, sub_current, train_current)
         if status != CIRCUIT_OK:
             flags |= STEP_NOT_CONVERGED
         if flags != 0:

@@ -111,3 +111,17 @@ Trajectory = namedtuple(
         "newton_iterations",       # (K,) int64 [-]
     ],
 )
+
+# Terminal conditions (eqn 5) as an augmented-Lagrangian term per train:
+# mu_s g_s + rho_s g_s^2 / 2 + mu_v g_v + rho_v g_v^2 / 2, with
+# g_s = s(t_f) - L and g_v = v(t_f). The paper's penalty (eqn 11) is mu = 0,
+# rho = 2 p. Each field is (N,).
+Terminal = namedtuple(
+    "Terminal",
+    [
+        "position_multiplier_J_per_m",
+        "position_weight_J_per_m2",
+        "speed_multiplier_J_per_mps",
+        "speed_weight_J_per_mps2",
+    ],
+)

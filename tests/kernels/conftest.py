@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from kernels import layout
-from kernels.circuit import solve_circuit
+from kernels.circuit import CIRCUIT_WORK_ROWS, solve_circuit
 
 KMH = 1 / 3.6
 
@@ -65,12 +65,12 @@ def circuit_at(trains, feeding, x, u, v, active, numerics=NUMERICS, guess=None):
     n = n_trains + len(feeding.substation_emf_V)
     voltage = np.full(n, feeding.substation_emf_V.max() if guess is None else guess)
     order = np.arange(n)
-    work = [np.empty(n) for _ in range(6)]
+    work = np.empty((CIRCUIT_WORK_ROWS, n))
     sub_current = np.empty(len(feeding.substation_emf_V))
     train_current = np.empty(n_trains)
     status, iterations, line_loss = solve_circuit(
         np.asarray(x, float), np.asarray(u, float), np.asarray(v, float), np.zeros(n_trains),
-        np.asarray(active, bool), 1.0, trains, feeding, numerics, voltage, order, *work,
+        np.asarray(active, bool), 1.0, trains, feeding, numerics, voltage, order, work,
         sub_current, train_current)
     return status, voltage, sub_current, train_current, line_loss
 
