@@ -8,11 +8,14 @@ as ``file: dotted.path: message (got value)``.
 from __future__ import annotations
 
 import difflib
+import functools
+import math
+import typing
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError, model_validator
 
 Positive = Annotated[float, Field(gt=0)]
 NonNegative = Annotated[float, Field(ge=0)]
@@ -165,31 +168,18 @@ class Numerics(Strict):
 class BaselineDriver(Strict):
     """Full traction, coast (or cruise), brake: tuned per train to arrive on time."""
     brake_fraction: Share = 0.9
-    speed_bisections: Annotated[int, Field(ge=1)] = 40
-    tuning_passes: Annotated[int, Field(ge=1)] = 3
+    speed_bisections: Annotated[int, Field(ge=1)] = 24
+    tuning_passes: Annotated[int, Field(ge=1)] = 2
 
 
 class Scenario(Strict):
-    """Everything one run needs, all values resolved."""
+    """Everything one run needs, all values resolved. Use
+    :func:`validate_scenario`, which also checks the schedule's time grid."""
     feeding: Feeding
     line: Line
     trains: list[Train] = Field(min_length=1)
     numerics: Numerics = Numerics()
     baseline_driver: BaselineDriver = BaselineDriver()
-
-    @model_validator(mode="after")
-    def _schedule_on_grid(self):
-        dt = self.numerics.time_step_s
-        problems = []
-        for j, train in enumerate(self.trains):
-            for key in ("departure_s", "run_time_s"):
-                steps = getattr(train, key) / dt
-                if abs(steps - round(steps)) > 1e-9 * max(1.0, steps):
-                    problems.append(f"trains[{j}].{key}: must be a multiple of numerics.time_step_s="
-                                    f"{dt} (got {getattr(train, key)})")
-        if problems:
-            raise ValueError("; ".join(problems))
-        return self
 
 
 class StudyError(Exception):
@@ -200,87 +190,142 @@ class StudyError(Exception):
         super().__init__("\n".join(problems))
 
 
-def format_location(loc: tuple) -> str:
-    """('trains', 1, 'departure_s') -> 'trains[1].departure_s'."""
-    text = ""
+def locate(loc: tuple) -> tuple[str, type[BaseModel] | None]:
+    """A pydantic error location as the user wrote it, and the schema class
+    owning its last key: ('trains', 0, 'traction', 'table', 'forse_N') ->
+    ('trains[0].traction.forse_N', ForceTable).
+
+    Pydantic puts a tagged union's ``model`` tag in the location: it selects
+    the union's class and is not a key of the file.
+    """
+    text, owner, classes = "", None, [Scenario]
     for part in loc:
         if isinstance(part, int):
             text += f"[{part}]"
-        elif part in ("parametric", "table", "jnr_emu", "davis"):
-            continue  # discriminator tags, not keys the user wrote
-        else:
-            text += f".{part}" if text else str(part)
-    return text
-
-
-def _model_at(loc: tuple) -> type[BaseModel] | None:
-    """The schema class that owns the last key of a location, for did-you-mean."""
-    model: Any = Scenario
-    for part in loc[:-1]:
-        if isinstance(part, int) or model is None:
             continue
-        if part in ("parametric", "table", "jnr_emu", "davis"):
+        tagged = [c for c in classes if _tag(c) == part]
+        if tagged:
+            classes = tagged
             continue
-        field = model.model_fields.get(part)
-        if field is None:
-            return None
-        annotation = field.annotation
-        model = _schema_class(annotation)
-    return model
+        text += f".{part}" if text else str(part)
+        owner = classes[0] if len(classes) == 1 else None
+        field = owner.model_fields.get(part) if owner else None
+        classes = _schema_classes(field.annotation) if field else []
+    return text, owner
 
 
-def _schema_class(annotation) -> type[BaseModel] | None:
+def _tag(model: type[BaseModel]) -> str | None:
+    field = model.model_fields.get("model")
+    return typing.get_args(field.annotation)[0] if field else None
+
+
+def _schema_classes(annotation) -> list[type[BaseModel]]:
+    """The schema classes inside an annotation (through list, union, Optional)."""
     if isinstance(annotation, type) and issubclass(annotation, BaseModel):
-        return annotation
-    for arg in getattr(annotation, "__args__", ()):
-        found = _schema_class(arg)
-        if found is not None:
-            return found
-    return None
+        return [annotation]
+    return [c for arg in typing.get_args(annotation) for c in _schema_classes(arg)]
 
 
-def describe_errors(error: ValidationError, prefix: str = "") -> list[str]:
+def describe_errors(error: ValidationError) -> list[str]:
     """One line per problem: dotted path, what is allowed, the value found."""
     lines = []
     for item in error.errors():
-        loc = item["loc"]
-        path = prefix + format_location(loc)
+        path, owner = locate(item["loc"])
         if item["type"] == "extra_forbidden":
-            owner = _model_at(loc)
+            loc = item["loc"]
             known = list(owner.model_fields) if owner else []
             close = difflib.get_close_matches(str(loc[-1]), known, n=1)
             hint = f"; did you mean '{close[0]}'?" if close else (f"; allowed: {', '.join(known)}" if known else "")
             lines.append(f"{path}: unknown key{hint}")
             continue
         message = item["msg"].removeprefix("Value error, ")
-        if item["type"] == "value_error" or "input" not in item:
+        # A missing key's input is its parent mapping: nothing worth showing.
+        if item["type"] in ("value_error", "missing") or "input" not in item:
             lines.append(f"{path}: {message}" if path else message)
         else:
             lines.append(f"{path}: {message} (got {item['input']!r})")
     return lines
 
 
-def validate_scenario(resolved: dict, source: str, label: str = "") -> Scenario:
-    """Validate one resolved scenario dict; raise StudyError with every problem."""
+@functools.cache
+def _field_adapter(model: type[BaseModel], key: str) -> TypeAdapter:
+    field = model.model_fields[key]
+    return TypeAdapter(Annotated[field.annotation, field])
+
+
+def _field_value(model: type[BaseModel], key: str, data) -> Any:
+    """``data[key]`` as the schema field holds it (its default when absent), or
+    None when missing or invalid: pydantic's own report covers those."""
+    if not isinstance(data, dict):
+        return None
+    if key not in data:
+        field = model.model_fields[key]
+        return None if field.is_required() else field.get_default()
     try:
-        return Scenario.model_validate(resolved)
+        return _field_adapter(model, key).validate_python(data[key])
+    except ValidationError:
+        return None
+
+
+def schedule_problems(resolved: dict) -> list[str]:
+    """Departures and run times off the ``numerics.time_step_s`` grid.
+
+    Checked on the mapping, not in a Scenario validator: pydantic skips those
+    once any field has an error, and this check should be reported with them.
+    """
+    dt = _field_value(Numerics, "time_step_s", resolved.get("numerics", {}))
+    trains = resolved.get("trains")
+    if dt is None or not isinstance(trains, list):
+        return []
+    problems = []
+    for j, train in enumerate(trains):
+        for key in ("departure_s", "run_time_s"):
+            value = _field_value(Train, key, train)
+            if value is None:
+                continue
+            steps = value / dt
+            if not math.isfinite(steps) or abs(steps - round(steps)) > 1e-9 * max(1.0, steps):
+                problems.append(f"trains[{j}].{key}: must be a multiple of numerics.time_step_s="
+                                f"{dt} (got {value})")
+    return problems
+
+
+def validate_scenario(resolved: dict) -> Scenario:
+    """Validate one resolved scenario mapping; raise StudyError with every
+    problem, one line each, without the file name."""
+    try:
+        scenario, problems = Scenario.model_validate(resolved), []
     except ValidationError as error:
-        where = f"{source}: " + (f"scenario {label}: " if label else "")
-        raise StudyError([where + line for line in describe_errors(error)]) from None
+        scenario, problems = None, describe_errors(error)
+    problems += schedule_problems(resolved)
+    if problems:
+        raise StudyError(problems)
+    return scenario
 
 
 def deep_merge(base: dict, override: dict) -> dict:
-    """Mappings merge key by key; anything else in ``override`` replaces."""
+    """Mappings merge key by key; anything else in ``override`` replaces.
+
+    A mapping that names a ``model`` other than the one it overrides replaces
+    it too: its keys belong to another class of a tagged union.
+    """
     merged = dict(base)
     for key, value in override.items():
-        if isinstance(value, dict) and isinstance(merged.get(key), dict):
-            merged[key] = deep_merge(merged[key], value)
+        old = merged.get(key)
+        if isinstance(value, dict) and isinstance(old, dict) and _same_model(old, value):
+            merged[key] = deep_merge(old, value)
         else:
             merged[key] = value
     return merged
 
 
-def _read_with_bases(path: Path) -> dict:
+def _same_model(base: dict, override: dict) -> bool:
+    """False when ``override`` names a ``model`` tag other than ``base``'s."""
+    return override.get("model", base.get("model")) == base.get("model")
+
+
+def _read_with_bases(path: Path, reading: tuple[Path, ...] = ()) -> dict:
+    """``reading``: the files that include this one, to catch cycles."""
     try:
         raw = yaml.safe_load(path.read_text())
     except FileNotFoundError:
@@ -290,17 +335,33 @@ def _read_with_bases(path: Path) -> dict:
     if not isinstance(raw, dict):
         raise StudyError([f"{path}: must be a mapping of keys (got {type(raw).__name__})"])
     bases = raw.pop("base", [])
-    for base in [bases] if isinstance(bases, str) else bases:
-        raw = deep_merge(_read_with_bases(path.parent / base), raw)
+    bases = [bases] if isinstance(bases, str) else bases
+    if not isinstance(bases, list) or not all(isinstance(b, str) for b in bases):
+        raise StudyError([f"{path}: base: must be a file name or a list of file names (got {bases!r})"])
+    reading = (*reading, path.resolve())
+    for base in bases:
+        if (path.parent / base).resolve() in reading:
+            cycle = " -> ".join(p.name for p in reading)
+            raise StudyError([f"{path}: base: {base!r} makes a cycle of base files ({cycle} -> {base})"])
+        raw = deep_merge(_read_with_bases(path.parent / base, reading), raw)
     return raw
 
 
 def read_study(path: str | Path) -> dict:
     """A study file with its ``base`` files merged in (the study's own keys
-    win) and ``train_defaults`` merged under every train. Returns the raw
-    mapping, not yet validated."""
-    raw = _read_with_bases(Path(path))
-    defaults = raw.pop("train_defaults", None)
-    if isinstance(defaults, dict) and isinstance(raw.get("trains"), list):
-        raw["trains"] = [deep_merge(defaults, t) if isinstance(t, dict) else t for t in raw["trains"]]
-    return raw
+    win). Returns the raw mapping, ``train_defaults`` and ``sweep`` still in
+    it, so a sweep can vary train_defaults too (:func:`apply_train_defaults`)."""
+    return _read_with_bases(Path(path))
+
+
+def apply_train_defaults(raw: dict) -> dict:
+    """``raw`` without ``train_defaults``, merged under every train (the
+    train's own keys win). Raises StudyError if they are not a mapping."""
+    resolved = dict(raw)
+    defaults = resolved.pop("train_defaults", {})
+    if not isinstance(defaults, dict):
+        raise StudyError([f"train_defaults: must be a mapping of train keys (got {defaults!r})"])
+    if isinstance(resolved.get("trains"), list):
+        resolved["trains"] = [deep_merge(defaults, t) if isinstance(t, dict) else t
+                              for t in resolved["trains"]]
+    return resolved

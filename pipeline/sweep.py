@@ -4,6 +4,8 @@
 the two combine as a product. An axis is a dotted path into the scenario
 (``trains[1].departure_s``, ``trains[*].squeeze_start_V``) and its values: a
 list, or ``{start, stop, step}`` with ``stop`` included when on the grid.
+Axes apply to the study before ``train_defaults`` are merged under its
+trains, so ``train_defaults.<key>`` is an axis too.
 """
 from __future__ import annotations
 
@@ -11,12 +13,17 @@ import copy
 import hashlib
 import itertools
 import json
+import math
 import re
 from dataclasses import dataclass
 
-from pipeline.config import StudyError
+from pipeline.config import Scenario, StudyError
 
-_TOKEN = re.compile(r"([A-Za-z_][A-Za-z0-9_]*)|\[(\d+|\*)\]|\.")
+_NAME = r"[A-Za-z_][A-Za-z0-9_]*"
+_INDEX = r"\[([0-9]+|\*)\]"
+# A name, then any run of '.name' and '[index]': no stray, doubled or missing dots.
+_PATH = re.compile(rf"{_NAME}(?:\.{_NAME}|{_INDEX})*")
+_TOKEN = re.compile(rf"({_NAME})|{_INDEX}")
 
 
 @dataclass(frozen=True)
@@ -25,25 +32,14 @@ class ScenarioSpec:
     study: str
     scenario_id: str
     parameters: dict      # dotted path -> value, for the summary columns
-    resolved: dict        # the full config, every sweep applied
+    resolved: dict        # the full config, every sweep and train_defaults applied
 
 
 def parse_path(path: str) -> list:
     """'trains[1].departure_s' -> ['trains', 1, 'departure_s'] ('*' kept)."""
-    parts: list = []
-    position = 0
-    for match in _TOKEN.finditer(path):
-        if match.start() != position:
-            break
-        position = match.end()
-        name, index = match.groups()
-        if name:
-            parts.append(name)
-        elif index:
-            parts.append("*" if index == "*" else int(index))
-    if position != len(path) or not parts or not isinstance(parts[0], str):
+    if not isinstance(path, str) or not _PATH.fullmatch(path):
         raise ValueError(f"not a dotted path (got {path!r})")
-    return parts
+    return [name or ("*" if index == "*" else int(index)) for name, index in _TOKEN.findall(path)]
 
 
 def set_path(config: dict, parts: list, value, path: str) -> None:
@@ -84,27 +80,37 @@ def _child(node, part, path, create):
     return node[part]
 
 
-def axis_values(spec, path: str) -> list:
+def _is_number(value) -> bool:
+    # bool is an int to Python, but `step: true` is a typo, not 1
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def axis_values(spec) -> list:
+    """An axis's values: a non-empty list as written, or a {start, stop, step} range."""
     if isinstance(spec, list) and spec:
         return spec
     if isinstance(spec, dict) and set(spec) == {"start", "stop", "step"}:
         start, stop, step = spec["start"], spec["stop"], spec["step"]
-        if not all(isinstance(v, (int, float)) for v in (start, stop, step)) or step <= 0 or stop < start:
-            raise ValueError(f"{path}: range needs numbers with step > 0 and stop >= start (got {spec})")
+        if not all(_is_number(v) for v in (start, stop, step)) or step <= 0 or stop < start:
+            raise ValueError(f"range needs numbers with step > 0 and stop >= start (got {spec})")
         count = int((stop - start) / step + 1e-9) + 1
         values = [start + i * step for i in range(count)]
         return [round(v, 12) if isinstance(v, float) else v for v in values]
-    raise ValueError(f"{path}: values must be a non-empty list or {{start, stop, step}} (got {spec!r})")
+    raise ValueError(f"values must be a non-empty list or {{start, stop, step}} (got {spec!r})")
 
 
-def scenario_id(resolved: dict) -> str:
-    """Stable id: hash of the canonical JSON of the resolved config."""
-    canonical = json.dumps(resolved, sort_keys=True, separators=(",", ":"), default=str)
+def scenario_id(scenario: Scenario) -> str:
+    """Stable id: hash of the validated scenario's canonical JSON, so spellings
+    that validate alike (90 and 90.0, a default written out or left to the
+    schema) give the same id."""
+    canonical = json.dumps(scenario.model_dump(mode="json"), sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(canonical.encode()).hexdigest()[:12]
 
 
-def expand(raw: dict, study: str, source: str) -> list[ScenarioSpec]:
-    """Every scenario of a study (one if it has no sweep)."""
+def expand(raw: dict, source: str) -> list[tuple[dict, dict]]:
+    """Every scenario of a raw study (one if it has no sweep), as pairs of
+    (swept values by dotted path, the study with them applied and without
+    ``sweep``, ``name`` and ``description``)."""
     base = copy.deepcopy(raw)
     sweep = base.pop("sweep", None) or {}
     base.pop("name", None)
@@ -114,12 +120,24 @@ def expand(raw: dict, study: str, source: str) -> list[ScenarioSpec]:
         raise StudyError([f"{source}: sweep: allowed keys are grid and zip (got {sweep!r})"])
     axes: dict[str, list] = {}
     for kind in ("grid", "zip"):
-        for path, spec in (sweep.get(kind) or {}).items():
+        entries = sweep.get(kind)
+        if entries is None:
+            continue
+        if not isinstance(entries, dict):
+            problems.append(f"{source}: sweep.{kind}: must be a mapping of dotted paths to values "
+                            f"(got {entries!r})")
+            continue
+        for path, spec in entries.items():
             try:
                 parse_path(path)
-                axes[(kind, path)] = axis_values(spec, path)
             except ValueError as error:
-                problems.append(f"{source}: sweep.{kind}.{error}")
+                # the key itself is the bad value, shown quoted after "got"
+                problems.append(f"{source}: sweep.{kind}: {error}")
+                continue
+            try:
+                axes[(kind, path)] = axis_values(spec)
+            except ValueError as error:
+                problems.append(f"{source}: sweep.{kind}.{path}: {error}")
     zipped = [(path, values) for (kind, path), values in axes.items() if kind == "zip"]
     if len({len(v) for _, v in zipped}) > 1:
         problems.append(f"{source}: sweep.zip: axes must have equal lengths "
@@ -129,16 +147,16 @@ def expand(raw: dict, study: str, source: str) -> list[ScenarioSpec]:
     grid = [(path, values) for (kind, path), values in axes.items() if kind == "grid"]
     zip_rows = list(zip(*[values for _, values in zipped])) if zipped else [()]
     grid_rows = itertools.product(*[values for _, values in grid])
-    specs = []
+    scenarios = []
     for grid_row, zip_row in itertools.product(list(grid_rows), zip_rows):
         parameters = dict(zip([p for p, _ in grid], grid_row)) | dict(zip([p for p, _ in zipped], zip_row))
-        resolved = copy.deepcopy(base)
+        swept = copy.deepcopy(base)
         for path, value in parameters.items():
             try:
-                set_path(resolved, parse_path(path), value, path)
+                set_path(swept, parse_path(path), value, path)
             except ValueError as error:
                 problems.append(f"{source}: sweep: {error}")
-        specs.append(ScenarioSpec(study, scenario_id(resolved), parameters, resolved))
+        scenarios.append((parameters, swept))
     if problems:
         raise StudyError(sorted(set(problems)))
-    return specs
+    return scenarios

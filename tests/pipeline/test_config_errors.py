@@ -1,0 +1,396 @@
+"""Bad study files: every problem reported as ``file: dotted.path: message (got value)``.
+
+Each study is written to ``tmp_path``, next to a copy of the repository's
+base file, so ``base:`` resolves the same way it does under ``studies/``.
+"""
+from __future__ import annotations
+
+import re
+import shutil
+from pathlib import Path
+
+import pytest
+import yaml
+
+from pipeline import cli, study
+from pipeline.config import StudyError
+
+ROOT = Path(__file__).resolve().parents[2]
+BASE = ROOT / "studies" / "base" / "ko_miyatake_2006.yaml"
+
+TRAIN_1 = "{name: train_1, origin_m: 0.0, destination_m: 2180.0, departure_s: 0.0"
+TRAIN_2 = "{name: train_2, origin_m: 2180.0, destination_m: 0.0, departure_s: 90.0"
+
+
+@pytest.fixture
+def write(tmp_path):
+    """write(body) -> path of a study that takes everything else from the base file."""
+    (tmp_path / "base").mkdir()
+    shutil.copy(BASE, tmp_path / "base" / BASE.name)
+
+    def _write(body: str, name: str = "study.yaml", base: bool = True) -> Path:
+        path = tmp_path / name
+        path.write_text((f"base: base/{BASE.name}\n" if base else "") + body)
+        return path
+
+    return _write
+
+
+def two_trains(extra_1: str = "", extra_2: str = "") -> str:
+    return f"trains:\n  - {TRAIN_1}{extra_1}}}\n  - {TRAIN_2}{extra_2}}}\n"
+
+
+def self_contained(tmp_path: Path, mutate) -> Path:
+    """A study without ``base:``: the base file's content, a train list, then ``mutate``."""
+    raw = yaml.safe_load(BASE.read_text())
+    raw["trains"] = [{"name": "train_1", "origin_m": 0.0, "destination_m": 2180.0, "departure_s": 0.0}]
+    mutate(raw)
+    path = tmp_path / "self_contained.yaml"
+    path.write_text(yaml.safe_dump(raw))
+    return path
+
+
+def problems_of(path: Path, match: str) -> list[str]:
+    with pytest.raises(StudyError, match=match) as info:
+        study.load(path)
+    return info.value.problems
+
+
+# --- schema problems ---------------------------------------------------------
+
+def test_negative_departure_reports_path_and_value(write):
+    path = write(two_trains(extra_2=", departure_s: -5.0"))
+    problems = problems_of(path, re.escape("trains[1].departure_s"))
+    assert len(problems) == 1
+    line = problems[0]
+    assert line.startswith(f"{path}: trains[1].departure_s: ")
+    assert "greater than or equal to 0" in line
+    assert line.endswith("(got -5.0)")
+
+
+@pytest.mark.parametrize(("key", "hint"), [
+    ("squeeze_strat_V", "did you mean 'squeeze_start_V'?"),
+    ("colour", "allowed: name, origin_m, destination_m, departure_s"),
+])
+def test_unknown_train_key_is_named_with_a_hint(write, key, hint):
+    path = write(two_trains(extra_2=f", {key}: 1750.0"))
+    problems = problems_of(path, f"unknown key; {re.escape(hint)}")
+    assert len(problems) == 1
+    assert problems[0].startswith(f"{path}: trains[1].{key}: unknown key; {hint}")
+
+
+@pytest.mark.parametrize(("key", "hint"), [
+    ("numerix", "did you mean 'numerics'?"),
+    ("plots", "allowed: feeding, line, trains, numerics, baseline_driver"),
+])
+def test_unknown_top_level_key(write, key, hint):
+    path = write(two_trains() + f"{key}: {{time_step_s: 0.1}}\n")
+    assert problems_of(path, "unknown key") == [f"{path}: {key}: unknown key; {hint}"]
+
+
+@pytest.mark.parametrize("end_V", [1700.0, 1750.0])
+def test_squeeze_end_must_exceed_squeeze_start(write, end_V):
+    path = write(two_trains(extra_1=f", squeeze_end_V: {end_V}"))
+    assert problems_of(path, "squeeze_end_V must be > squeeze_start_V") == [
+        f"{path}: trains[0]: squeeze_end_V must be > squeeze_start_V (got {end_V} <= 1750.0)"]
+
+
+@pytest.mark.parametrize(("key", "value"), [("departure_s", 90.05), ("run_time_s", 130.03)])
+def test_schedule_off_the_time_grid(write, key, value):
+    path = write(two_trains(extra_2=f", {key}: {value}"))
+    assert problems_of(path, "multiple of numerics.time_step_s") == [
+        f"{path}: trains[1].{key}: must be a multiple of numerics.time_step_s=0.1 (got {value})"]
+
+
+def test_coarser_time_step_moves_the_grid(write):
+    # 0 s and 130 s are on a 6.5 s grid, 90 s is not.
+    path = write(two_trains() + "numerics: {time_step_s: 6.5}\n")
+    assert problems_of(path, "multiple of") == [
+        f"{path}: trains[1].departure_s: must be a multiple of numerics.time_step_s=6.5 (got 90.0)"]
+
+
+def test_missing_required_key(write):
+    path = write("trains:\n  - {name: train_1, origin_m: 0.0, departure_s: 0.0}\n")
+    problems = problems_of(path, re.escape("trains[0].destination_m: Field required"))
+    assert len(problems) == 1
+    assert problems[0].startswith(f"{path}: trains[0].destination_m: Field required")
+
+
+def test_missing_required_key_does_not_echo_the_parent_mapping(write):
+    path = write("trains:\n  - {name: train_1, origin_m: 0.0, departure_s: 0.0}\n")
+    assert problems_of(path, "Field required") == [f"{path}: trains[0].destination_m: Field required"]
+
+
+def test_missing_top_level_section(tmp_path):
+    path = self_contained(tmp_path, lambda raw: raw.pop("feeding"))
+    problems = problems_of(path, "feeding: Field required")
+    assert len(problems) == 1
+    assert problems[0].startswith(f"{path}: feeding: Field required")
+
+
+def test_two_problems_are_both_reported(write):
+    path = write(two_trains(extra_1=", departure_s: -1.0", extra_2=", squeeze_strat_V: 1750.0"))
+    problems = problems_of(path, "unknown key")
+    assert len(problems) == 2
+    assert problems[0].startswith(f"{path}: trains[0].departure_s: ")
+    assert problems[0].endswith("(got -1.0)")
+    assert problems[1] == f"{path}: trains[1].squeeze_strat_V: unknown key; did you mean 'squeeze_start_V'?"
+
+
+def test_field_error_and_off_grid_departure_are_both_reported(write):
+    path = write(two_trains(extra_1=", departure_s: -1.0", extra_2=", departure_s: 90.05"))
+    problems = problems_of(path, "departure_s")
+    assert len(problems) == 2
+    assert problems[1] == (f"{path}: trains[1].departure_s: must be a multiple of "
+                           f"numerics.time_step_s=0.1 (got 90.05)")
+
+
+def test_two_off_grid_departures_are_two_lines(write):
+    path = write(two_trains(extra_1=", departure_s: 0.05", extra_2=", departure_s: 90.05"))
+    assert problems_of(path, "multiple of") == [
+        f"{path}: trains[0].departure_s: must be a multiple of numerics.time_step_s=0.1 (got 0.05)",
+        f"{path}: trains[1].departure_s: must be a multiple of numerics.time_step_s=0.1 (got 90.05)"]
+
+
+def test_off_grid_departure_is_reported_beside_an_error_of_the_same_train(write):
+    # A quoted number validates as a float, so the grid check must see it too.
+    path = write(two_trains(extra_2=", departure_s: '90.05', colour: red"))
+    problems = problems_of(path, "multiple of")
+    assert problems[0].startswith(f"{path}: trains[1].colour: unknown key")
+    assert problems[1:] == [
+        f"{path}: trains[1].departure_s: must be a multiple of numerics.time_step_s=0.1 (got 90.05)"]
+
+
+def test_invalid_departure_is_not_also_checked_against_the_grid(write):
+    path = write(two_trains(extra_2=", departure_s: -1.05"))
+    problems = problems_of(path, "greater than or equal to 0")
+    assert len(problems) == 1 and problems[0].endswith("(got -1.05)")
+
+
+def test_infinite_departure_is_off_the_grid(write):
+    path = write(two_trains(extra_2=", departure_s: .inf"))
+    assert problems_of(path, "multiple of") == [
+        f"{path}: trains[1].departure_s: must be a multiple of numerics.time_step_s=0.1 (got inf)"]
+
+
+def test_train_defaults_not_a_mapping(write):
+    path = write(two_trains() + "train_defaults: 3\n")
+    assert problems_of(path, "train_defaults") == [
+        f"{path}: train_defaults: must be a mapping of train keys (got 3)"]
+
+
+def test_swept_value_is_reported_with_its_scenario(write):
+    path = write(two_trains() + "sweep:\n  grid:\n    trains[1].departure_s: [40.0, -5.0]\n")
+    problems = problems_of(path, re.escape("scenario trains[1].departure_s=-5.0"))
+    assert len(problems) == 1
+    assert problems[0].startswith(f"{path}: scenario trains[1].departure_s=-5.0: trains[1].departure_s: ")
+    assert problems[0].endswith("(got -5.0)")
+
+
+@pytest.mark.parametrize(("section", "typo", "hint"), [
+    ("traction", "forse_N", "did you mean 'force_N'?"),
+    ("electric_brake", "speed_kph", "did you mean 'speed_kmh'?"),
+    ("running_resistance", "c_N_per_mps", "did you mean 'c_N_per_mps2'?"),
+])
+def test_unknown_key_hint_follows_the_model_tag(tmp_path, section, typo, hint):
+    tables = {
+        "traction": {"model": "table", "speed_kmh": [0.0, 400.0], "force_N": [3.0e5, 3.0e5]},
+        "electric_brake": {"model": "table", "speed_kmh": [0.0, 400.0], "force_N": [3.0e5, 3.0e5]},
+        "running_resistance": {"model": "davis", "a_N": 1.0e3, "b_N_per_mps": 0.0, "c_N_per_mps2": 5.0},
+    }
+
+    def mutate(raw):
+        raw["train_defaults"][section] = {**tables[section], typo: 1.0}
+
+    path = self_contained(tmp_path, mutate)
+    assert problems_of(path, "unknown key") == [f"{path}: trains[0].{section}.{typo}: unknown key; {hint}"]
+
+
+def test_short_force_table_names_the_file(tmp_path):
+    def mutate(raw):
+        raw["train_defaults"]["traction"] = {"model": "table", "speed_kmh": [0.0, 100.0],
+                                             "force_N": [3.0e5, 1.0e5]}
+
+    path = self_contained(tmp_path, mutate)
+    problems = problems_of(path, re.escape("trains[0].traction.speed_kmh: the table must reach"))
+    assert len(problems) == 1
+    assert problems[0].startswith(f"{path}: trains[0].traction.speed_kmh: ")
+
+
+# --- sweep problems ----------------------------------------------------------
+
+def test_sweep_bad_path(write):
+    path = write(two_trains() + "sweep:\n  grid:\n    trains[1.departure_s: [40.0]\n")
+    problems = problems_of(path, "not a dotted path")
+    assert len(problems) == 1
+    assert problems[0].startswith(f"{path}: sweep.grid")
+    assert problems[0].endswith("not a dotted path (got 'trains[1.departure_s')")
+
+
+def test_sweep_bad_path_message_is_well_formed(write):
+    path = write(two_trains() + "sweep:\n  grid:\n    trains[1.departure_s: [40.0]\n")
+    problems = problems_of(path, "not a dotted path")
+    assert re.fullmatch(re.escape(f"{path}: sweep.grid") + r"(\.trains\[1\.departure_s)?: "
+                        + re.escape("not a dotted path (got 'trains[1.departure_s')"), problems[0])
+
+
+def test_sweep_path_with_misplaced_dot(write):
+    path = write(two_trains() + "sweep:\n  grid:\n    trains[1]..departure_s: [40.0]\n")
+    assert problems_of(path, "not a dotted path") == [
+        f"{path}: sweep.grid: not a dotted path (got 'trains[1]..departure_s')"]
+
+
+def test_sweep_path_not_a_string(write):
+    path = write(two_trains() + "sweep:\n  grid:\n    1: [40.0]\n")
+    assert problems_of(path, "not a dotted path") == [f"{path}: sweep.grid: not a dotted path (got 1)"]
+
+
+def test_sweep_index_out_of_range(write):
+    path = write(two_trains() + "sweep:\n  grid:\n    trains[3].departure_s: [40.0, 65.0]\n")
+    assert problems_of(path, "out of range") == [
+        f"{path}: sweep: trains[3].departure_s: index 3 out of range (have 2)"]
+
+
+def test_sweep_zip_axes_of_unequal_length(write):
+    path = write(two_trains() + "sweep:\n  zip:\n    trains[1].departure_s: [40.0, 65.0]\n"
+                 "    trains[1].run_time_s: [120.0, 130.0, 140.0]\n")
+    assert problems_of(path, "equal lengths") == [
+        f"{path}: sweep.zip: axes must have equal lengths "
+        f"(got trains[1].departure_s: 2, trains[1].run_time_s: 3)"]
+
+
+@pytest.mark.parametrize("spec", [
+    "{start: 0.0, stop: 10.0, step: 0}",
+    "{start: 0.0, stop: 10.0, step: -1.0}",
+    "{start: 10.0, stop: 0.0, step: 1.0}",
+    "{start: a, stop: 10.0, step: 1.0}",
+])
+def test_sweep_bad_range(write, spec):
+    path = write(two_trains() + f"sweep:\n  grid:\n    trains[1].departure_s: {spec}\n")
+    problems = problems_of(path, re.escape("range needs numbers with step > 0 and stop >= start"))
+    assert len(problems) == 1
+    assert problems[0].startswith(f"{path}: sweep.grid.trains[1].departure_s: range needs")
+    assert problems[0].endswith(f"(got {yaml.safe_load(spec)})")
+
+
+@pytest.mark.parametrize("spec", ["[]", "{start: 0.0, stop: 10.0}", "40.0"])
+def test_sweep_values_neither_list_nor_range(write, spec):
+    path = write(two_trains() + f"sweep:\n  zip:\n    trains[1].departure_s: {spec}\n")
+    assert problems_of(path, "must be a non-empty list") == [
+        f"{path}: sweep.zip.trains[1].departure_s: values must be a non-empty list or "
+        f"{{start, stop, step}} (got {yaml.safe_load(spec)!r})"]
+
+
+def test_sweep_unknown_kind(write):
+    path = write(two_trains() + "sweep:\n  grdi:\n    trains[1].departure_s: [40.0]\n")
+    assert problems_of(path, "allowed keys are grid and zip") == [
+        f"{path}: sweep: allowed keys are grid and zip "
+        f"(got {{'grdi': {{'trains[1].departure_s': [40.0]}}}})"]
+
+
+def test_sweep_all_problems_collected(write):
+    path = write(two_trains() + "sweep:\n  grid:\n    trains[1.departure_s: [40.0]\n"
+                 "    trains[1].run_time_s: {start: 1.0, stop: 2.0, step: 0}\n")
+    problems = problems_of(path, "not a dotted path")
+    assert len(problems) == 2
+    assert "range needs numbers" in problems[1]
+
+
+@pytest.mark.parametrize("body", ["  grid: ['trains[1].departure_s']\n", "  zip: departure_s\n"])
+def test_sweep_axes_not_a_mapping(write, body):
+    path = write(two_trains() + "sweep:\n" + body)
+    problems = problems_of(path, "sweep")
+    assert len(problems) == 1 and problems[0].startswith(f"{path}: sweep")
+
+
+# --- file problems -----------------------------------------------------------
+
+def test_missing_file(tmp_path):
+    path = tmp_path / "nope.yaml"
+    assert problems_of(path, "no such study file") == [f"{path}: no such study file"]
+
+
+def test_missing_base_file(write, tmp_path):
+    path = write(two_trains(), base=False)
+    path.write_text("base: base/nope.yaml\n" + path.read_text())
+    missing = tmp_path / "base" / "nope.yaml"
+    assert problems_of(path, "no such study file") == [f"{missing}: no such study file"]
+
+
+def test_invalid_yaml(write):
+    path = write("trains: [\n  - {name: train_1\n")
+    problems = problems_of(path, "not valid YAML")
+    assert len(problems) == 1
+    assert problems[0].startswith(f"{path}: not valid YAML: ")
+    assert "line 3" in problems[0]
+
+
+@pytest.mark.parametrize(("text", "kind"), [("", "NoneType"), ("- 1\n", "list")])
+def test_not_a_mapping(tmp_path, text, kind):
+    path = tmp_path / "study.yaml"
+    path.write_text(text)
+    assert problems_of(path, "must be a mapping") == [f"{path}: must be a mapping of keys (got {kind})"]
+
+
+@pytest.mark.parametrize("base", ["3", "study.yaml", "[base/ko_miyatake_2006.yaml, 4]"])
+def test_bad_base_entry(write, base):
+    path = write(f"base: {base}\n" + two_trains(), base=False)
+    problems = problems_of(path, "base")
+    assert len(problems) == 1 and problems[0].startswith(f"{path}: ")
+
+
+def test_cycle_of_two_base_files(write, tmp_path):
+    path = write("base: base/middle.yaml\n" + two_trains(), base=False)
+    middle = tmp_path / "base" / "middle.yaml"
+    middle.write_text("base: ../study.yaml\n")
+    assert problems_of(path, "cycle") == [
+        f"{middle}: base: '../study.yaml' makes a cycle of base files "
+        f"(study.yaml -> middle.yaml -> ../study.yaml)"]
+
+
+def test_a_base_file_may_be_reached_twice_without_a_cycle(write):
+    path = write(f"base: [base/{BASE.name}, base/{BASE.name}]\n" + two_trains(), base=False)
+    assert len(study.load(path).scenarios) == 1
+
+
+# --- the command line --------------------------------------------------------
+
+def _snapshot(folder: Path) -> dict:
+    return {p.relative_to(folder): (p.read_bytes() if p.is_file() else None) for p in folder.rglob("*")}
+
+
+def test_cli_validate_reports_problems_and_writes_nothing(write, tmp_path, capsys, monkeypatch):
+    path = write(two_trains(extra_1=", departure_s: -1.0", extra_2=", squeeze_strat_V: 1750.0"))
+    monkeypatch.chdir(tmp_path)  # anything written relative to the working folder lands here
+    before = _snapshot(tmp_path)
+    assert cli.main(["validate", str(path)]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == ""
+    lines = captured.err.splitlines()
+    assert len(lines) == 2
+    assert lines[0].startswith(f"{path}: trains[0].departure_s: ") and lines[0].endswith("(got -1.0)")
+    assert lines[1] == f"{path}: trains[1].squeeze_strat_V: unknown key; did you mean 'squeeze_start_V'?"
+    assert _snapshot(tmp_path) == before
+
+
+def test_cli_validate_good_study(write, tmp_path, capsys, monkeypatch):
+    path = write(two_trains() + "sweep:\n  grid:\n    trains[1].departure_s: [90.0, 65.0]\n")
+    monkeypatch.chdir(tmp_path)
+    before = _snapshot(tmp_path)
+    assert cli.main(["validate", str(path)]) == 0
+    captured = capsys.readouterr()
+    assert captured.out == f"{path}: 2 scenario(s), all valid\n"
+    assert captured.err == ""
+    assert _snapshot(tmp_path) == before
+
+
+def test_cli_simulate_stops_before_compute_on_a_bad_study(write, tmp_path, capsys, monkeypatch):
+    path = write(two_trains(extra_2=", departure_s: -5.0"))
+    monkeypatch.chdir(tmp_path)
+    before = _snapshot(tmp_path)
+    ran = []
+    monkeypatch.setattr(cli, "simulate_scenario", lambda spec: ran.append(spec))
+    assert cli.main(["simulate", str(path)]) == 2
+    assert ran == []
+    assert capsys.readouterr().err.startswith(f"{path}: trains[1].departure_s: ")
+    assert _snapshot(tmp_path) == before
