@@ -1,4 +1,4 @@
-"""Command line: ``python -m pipeline {validate,simulate} studies/<name>.yaml``."""
+"""Command line: ``python -m pipeline {validate,simulate,optimize} studies/<name>.yaml``."""
 from __future__ import annotations
 
 import argparse
@@ -9,7 +9,7 @@ import time
 import pandas as pd
 from tqdm import tqdm
 
-from pipeline import baseline, energy, study
+from pipeline import baseline, energy, optimize, study
 from pipeline.config import StudyError
 
 log = logging.getLogger("runcurve")
@@ -45,6 +45,36 @@ def _simulate(args) -> int:
     return 0 if (table["status"] == "converged").all() else 1
 
 
+def optimize_scenario(spec, method: str | None = None) -> dict:
+    """Baseline, then the optimiser from it; one row with both energies."""
+    case = study.case_of(spec)
+    settings = case.optimizer if method is None else case.optimizer.model_copy(update={"method": method})
+    tuned = baseline.tune(case)
+    result = optimize.optimize(case, settings, u0=tuned.trajectory.u)
+    return {"scenario_id": spec.scenario_id, **spec.parameters, "method": result.method,
+            "status": "converged" if result.converged else "not_converged",
+            "stop_reason": result.stop_reason,
+            "baseline_energy_MJ": energy.totals(case, tuned.trajectory)["energy_MJ"],
+            "energy_MJ": result.energy_MJ, "iterations": result.iterations,
+            "function_evaluations": result.function_evaluations,
+            "gradient_evaluations": result.gradient_evaluations,
+            "terminal_position_error_m": result.terminal_position_error_m,
+            "terminal_speed_error_mps": result.terminal_speed_error_mps,
+            "max_voltage_change_V": result.max_voltage_change_V, "wall_s": result.wall_s}
+
+
+def _optimize(args) -> int:
+    loaded = study.load(args.study)
+    rows = [optimize_scenario(spec, args.method)
+            for spec in tqdm(loaded.scenarios, desc=loaded.name, unit="scenario")]
+    table = pd.DataFrame(rows)
+    with pd.option_context("display.width", 220, "display.max_columns", None,
+                           "display.float_format", "{:.3f}".format):
+        print(f"{loaded.name}: optimal energies beside the baseline driver's, in MJ")
+        print(table.drop(columns=["scenario_id"]).to_string(index=False))
+    return 0 if (table["status"] == "converged").all() else 1
+
+
 def _validate(args) -> int:
     loaded = study.load(args.study)
     print(f"{args.study}: {len(loaded.scenarios)} scenario(s), all valid")
@@ -59,6 +89,11 @@ def main(argv: list[str] | None = None) -> int:
         command = commands.add_parser(name, help=text)
         command.add_argument("study", help="path to studies/<name>.yaml")
         command.set_defaults(handler=handler)
+    command = commands.add_parser("optimize", help="optimise every scenario, print energies")
+    command.add_argument("study", help="path to studies/<name>.yaml")
+    command.add_argument("--method", choices=sorted(optimize.METHODS),
+                         help="override the study's optimizer.method")
+    command.set_defaults(handler=_optimize)
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     try:

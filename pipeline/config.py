@@ -172,6 +172,30 @@ class BaselineDriver(Strict):
     tuning_passes: Annotated[int, Field(ge=1)] = 2
 
 
+class Optimizer(Strict):
+    """How the optimal controls are found (pipeline.optimize, MODEL.md sec. 4)."""
+    method: Literal["algorithm3", "exact_cg", "lbfgsb"] = "algorithm3"
+    max_iterations: Annotated[int, Field(ge=1)] = 2000
+    max_outer_iterations: Annotated[int, Field(ge=1)] = 8
+    # Converged when J' moved less than energy_rtol (relative) over the last
+    # energy_window_iterations iterations (L-BFGS-B: over one restart).
+    energy_rtol: Positive = 1e-6
+    energy_window_iterations: Annotated[int, Field(ge=1)] = 10
+    voltage_tolerance_V: Positive = 0.1
+    # The voltage test looks only where a train exchanges this much current:
+    # with no current anywhere the line's voltage is not determined.
+    voltage_check_min_current_A: Positive = 1.0
+    # Controls are held over intervals of this length from each departure.
+    control_interval_s: Positive = 1.0
+    position_tolerance_m: Positive = 0.5
+    speed_tolerance_mps: Positive = 0.05
+    # Eqn (11): p_j1 (s(t_f) - L)^2 + p_j2 v(t_f)^2, the same for every train.
+    position_penalty_J_per_m2: Positive = 1e6
+    speed_penalty_J_per_mps2: Positive = 1e7
+    # Speed limit (7) as dt * weight * max(0, v - v_max)^2 per step.
+    overspeed_penalty_J_per_mps2_s: Positive = 1e7
+
+
 class Scenario(Strict):
     """Everything one run needs, all values resolved. Use
     :func:`validate_scenario`, which also checks the schedule's time grid."""
@@ -180,6 +204,7 @@ class Scenario(Strict):
     trains: list[Train] = Field(min_length=1)
     numerics: Numerics = Numerics()
     baseline_driver: BaselineDriver = BaselineDriver()
+    optimizer: Optimizer = Optimizer()
 
 
 class StudyError(Exception):

@@ -78,6 +78,7 @@ class CaseModel:
     speed_limit_mps: np.ndarray
     numerics: config.Numerics
     driver: config.BaselineDriver
+    optimizer: config.Optimizer
 
     @property
     def dt_s(self) -> float:
@@ -248,5 +249,5 @@ def case_model(scenario: config.Scenario) -> CaseModel:
         min_voltage_V=feeding.min_voltage_V,
         grade_breaks_m=grade_breaks, grade_sin=np.sin(np.arctan(grade_permille / 1000.0)),
         speed_limit_breaks_m=limit_breaks, speed_limit_mps=limit_mps,
-        numerics=scenario.numerics, driver=scenario.baseline_driver,
+        numerics=scenario.numerics, driver=scenario.baseline_driver, optimizer=scenario.optimizer,
     )

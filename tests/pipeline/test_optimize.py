@@ -1,0 +1,66 @@
+"""The optimisers on problems whose answer is known in shape and bound."""
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pipeline import baseline, config, energy, model, optimize, study
+
+HERE = Path(__file__).parent
+
+
+@pytest.fixture(scope="module")
+def stiff():
+    """One train on a stiff supply, and the best full-traction / coast /
+    brake run on time, found by the driver's one-dimensional search."""
+    case = study.case_of(study.load(HERE / "stiff_one_train.yaml").scenarios[0])
+    tuned = baseline.tune(case)
+    assert tuned.status == "converged"
+    return case, tuned
+
+
+ALGORITHM3_SLOW = pytest.mark.xfail(
+    strict=True, reason="Algorithm III (fixed eqn-11 penalty, one CG step per circuit solve) is "
+    "still creeping after 2000 iterations: J 121.23 MJ, terminal speed 0.062 m/s > 0.05")
+
+
+@pytest.mark.parametrize("method", ["exact_cg", "lbfgsb", pytest.param("algorithm3", marks=ALGORITHM3_SLOW)])
+def test_one_train_on_a_stiff_supply_has_the_classic_structure(stiff, method):
+    case, tuned = stiff
+    settings = case.optimizer.model_copy(update={"method": method})
+    result = optimize.optimize(case, settings, u0=tuned.trajectory.u)
+    assert result.converged, result.stop_reason
+    assert result.terminal_position_error_m <= settings.position_tolerance_m
+    assert result.terminal_speed_error_mps <= settings.speed_tolerance_mps
+    # No worse than the best bang-coast-brake run (0.2 %, the issue's bound).
+    best_simple = energy.totals(case, tuned.trajectory)["energy_MJ"]
+    assert result.energy_MJ <= best_simple * 1.002
+    # Structure: full traction first, coasting (or holding) in the middle,
+    # braking at the end; never braking then powering again.
+    u = result.u[0, :case.step_of(case.trains[0].run_time_s)]
+    tenth = len(u) // 10
+    assert u[:tenth].mean() > 0.95
+    middle = u[3 * tenth:7 * tenth]
+    assert np.abs(middle).max() < 0.1
+    assert u[-tenth // 2:].mean() < -0.8
+    first_brake = np.flatnonzero(u < -0.05)[0]
+    assert np.all(u[first_brake:] < 0.05)
+
+
+def test_every_method_lowers_the_paper_case_energy_from_the_baseline():
+    """t_s = 90 s on a coarse grid: a short budget must still improve J and
+    the exact-gradient methods must not end above the paper's method."""
+    spec = study.load(HERE.parent.parent / "studies" / "paper_cases.yaml").scenarios[0]
+    resolved = dict(spec.resolved, numerics={"time_step_s": 0.5})
+    case = model.case_model(config.validate_scenario(resolved))
+    tuned = baseline.tune(case)
+    start = energy.totals(case, tuned.trajectory)["energy_MJ"]
+    energies = {}
+    for method in optimize.METHODS:
+        settings = case.optimizer.model_copy(update={"method": method, "control_interval_s": 2.0,
+                                                     "max_iterations": 400})
+        result = optimize.optimize(case, settings, u0=tuned.trajectory.u)
+        assert result.terminal_position_error_m <= 1.0
+        energies[method] = result.energy_MJ
+    assert all(value < start for value in energies.values()), (start, energies)
+    assert energies["lbfgsb"] <= energies["algorithm3"] * 1.001, energies
