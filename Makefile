@@ -24,10 +24,11 @@ test: $(STAMP)  ## run the tests (kernels also with NUMBA_DISABLE_JIT=1)
 	$(PY) -m pytest -q
 	NUMBA_DISABLE_JIT=1 $(PY) -m pytest -q tests/kernels
 
-study: $(STAMP)  ## run one study: make study STUDY=paper_cases
+study: $(STAMP)  ## run a study, then its report: make study STUDY=paper_cases [RUN_ARGS=--smoke]
 	@if [ -z "$(STUDY)" ] || [ ! -f "studies/$(STUDY).yaml" ]; then \
 	  echo "make study: STUDY='$(STUDY)' is not a study; choose one of: $(STUDIES)" >&2; exit 2; fi
-	$(PY) -m pipeline simulate studies/$(STUDY).yaml
+	$(PY) -m pipeline run studies/$(STUDY).yaml $(RUN_ARGS)
+	$(PY) -m pipeline report studies/$(STUDY).yaml $(filter --smoke,$(RUN_ARGS))
 
 bench: $(STAMP)  ## time the kernels (medians of repeated runs)
 	$(PY) -m pipeline.bench

@@ -401,10 +401,11 @@ def _augmented_lagrangian(case, u0, settings, method, inner):
     for outer in range(settings.max_outer_iterations):
         # Share what is left of the iteration budget over the outer rounds
         # left, so the multipliers get their turn.
-        budget = (settings.max_iterations - iterations) // (settings.max_outer_iterations - outer)
-        if budget <= 0:
+        remaining = settings.max_iterations - iterations
+        if remaining <= 0:
             reason = "max_iterations"
             break
+        budget = max(1, remaining // (settings.max_outer_iterations - outer))
         terminal = layout.Terminal(mu_s.copy(), rho_s.copy(), mu_v.copy(), rho_v.copy())
         x, traj, used, reason, dv = inner(problem, x, terminal, settings, budget, history)
         iterations += used

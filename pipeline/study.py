@@ -7,6 +7,17 @@ from pathlib import Path
 from pipeline import config, model, sweep
 
 
+# --smoke: the whole pipeline on a coarse grid with a short optimiser budget
+# and a few scenarios spread over the sweep; for checking that a study runs
+# end to end, not for its numbers.
+SMOKE_OVERRIDES = {
+    "numerics": {"time_step_s": 0.5},
+    "optimizer": {"max_iterations": 15, "control_interval_s": 2.0},
+    "baseline_driver": {"speed_bisections": 12, "tuning_passes": 1},
+}
+SMOKE_SCENARIOS = 3
+
+
 @dataclass(frozen=True)
 class Study:
     name: str
@@ -14,9 +25,10 @@ class Study:
     scenarios: tuple[sweep.ScenarioSpec, ...]
 
 
-def load(path: str | Path) -> Study:
+def load(path: str | Path, smoke: bool = False) -> Study:
     """Read, expand and validate a study; raise config.StudyError listing
-    every problem of every scenario (each reported once).
+    every problem of every scenario (each reported once). ``smoke`` applies
+    SMOKE_OVERRIDES and keeps SMOKE_SCENARIOS scenarios.
 
     Order matters: the sweep applies to the raw study, so it can vary
     ``train_defaults``; then those are merged under the trains; then each
@@ -27,7 +39,14 @@ def load(path: str | Path) -> Study:
     name = raw.get("name", Path(path).stem)
     specs: list[sweep.ScenarioSpec] = []
     problems: list[str] = []
-    for parameters, swept in sweep.expand(raw, source):
+    expanded = sweep.expand(raw, source)
+    if smoke:
+        keep = sorted(set(round(i * (len(expanded) - 1) / max(SMOKE_SCENARIOS - 1, 1))
+                          for i in range(SMOKE_SCENARIOS)))
+        expanded = [(p, config.deep_merge(r, SMOKE_OVERRIDES)) for i, (p, r) in enumerate(expanded)
+                    if i in keep]
+        name += "_smoke"
+    for parameters, swept in expanded:
         label = ", ".join(f"{k}={v}" for k, v in parameters.items())
         where = f"{source}: " + (f"scenario {label}: " if label else "")
         try:

@@ -1,8 +1,9 @@
 name: paper_cases
 description: >
-  The paper's three two-train cases: train 1 leaves x = 0 at t = 0, train 2
-  leaves x = 2180 m at t_s = 90, 65, 40 s; both run 2180 m in 130 s.
-  Paper's optimal energies: 244.1, 280.4, 329.1 MJ.
+  The paper's three two-train cases (Ko & Miyatake 2006, sec. 4): train 1
+  leaves x = 0 at t = 0, train 2 leaves x = 2180 m at t_s = 90, 65, 40 s;
+  both run 2180 m in 130 s. Paper's optimal energies: 244.1, 280.4,
+  329.1 MJ. Each case is optimised by every method.
 base: base/ko_miyatake_2006.yaml
 
 trains:
@@ -12,3 +13,4 @@ trains:
 sweep:
   grid:
     trains[1].departure_s: [90.0, 65.0, 40.0]
+    optimizer.method: [algorithm3, exact_cg, lbfgsb]
