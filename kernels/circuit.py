@@ -12,7 +12,7 @@ folding the left part of the line into one equivalent and passing it through
 a segment of resistance R maps (G, J) to (G, J) / (1 + G R), which stays exact
 when two nodes coincide (R = 0), as a train at a substation's station does.
 """
-from kernels._jit import kernel
+from kernels._jit import inline_kernel, kernel
 from kernels.train import STEP_DPOWER_DE, STEP_POWER, step_train
 
 CIRCUIT_OK = 0
@@ -66,7 +66,7 @@ def solve_path_network(node_g, node_j, seg_r, seg_g, seg_j, out_voltage, out_bra
     return True
 
 
-@kernel
+@inline_kernel
 def train_injection(j, e, u, v, grade_sin, active, traction_scale, trains, dt):
     """Current train j injects into its node at voltage e [A], and d/de [A/V]."""
     if active:
@@ -142,7 +142,8 @@ def solve_circuit(train_x, train_u, train_v, train_grade_sin, train_active, trac
         # A network with no conductance at all (diodes blocked, no train
         # current depends on voltage) floats; it then sits at the substations'
         # no-load voltage, so retry with every diode conducting.
-        for force_conducting in (False, True):
+        for attempt in range(2):
+            force_conducting = attempt == 1
             for p in range(n):
                 node = order[p]
                 e = voltage[node]

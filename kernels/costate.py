@@ -13,7 +13,7 @@ and from below (``out_grad_minus``); they differ only where u = 0.
 """
 import numpy as np
 
-from kernels._jit import kernel
+from kernels._jit import inline_kernel, kernel
 from kernels.circuit import solve_path_network, sort_nodes
 from kernels.train import STEP_DPOWER_DE, STEP_POWER, profile_value, step_train
 
@@ -23,7 +23,7 @@ _DDS_DU, _DDS_DV, _DDS_DE = 12, 13, 14
 _DP_DU, _DP_DV = 15, 16
 
 
-@kernel
+@inline_kernel
 def terminal_gradient(j, distance, speed, trains, terminal):
     """d(terminal terms)/d(s, v) of train j at its arrival state."""
     gap = distance - trains.route_length_m[j]
@@ -31,7 +31,7 @@ def terminal_gradient(j, distance, speed, trains, terminal):
             terminal.speed_multiplier_J_per_mps[j] + terminal.speed_weight_J_per_mps2[j] * speed)
 
 
-@kernel
+@inline_kernel
 def overspeed(j, distance, speed, trains, line):
     """v - v_max(x) where positive, else 0. [m/s]"""
     x = trains.origin_m[j] + trains.direction[j] * distance
@@ -39,7 +39,7 @@ def overspeed(j, distance, speed, trains, line):
     return excess if excess > 0.0 else 0.0
 
 
-@kernel
+@inline_kernel
 def grade_along_route(j, distance, trains, line):
     x = trains.origin_m[j] + trains.direction[j] * distance
     return trains.direction[j] * profile_value(x, line.grade_breaks_m, line.grade_sin)
@@ -115,7 +115,8 @@ def sweep_adjoint(trains, feeding, line, numerics, traj, terminal, speed_penalty
         # KCL Jacobian at the solution, and dJ/de on the right-hand side. A
         # blocked diode whose side of the kink leaves the network singular
         # (the solution sits at E) is taken from its conducting side.
-        for force_conducting in (False, True):
+        for attempt in range(2):
+            force_conducting = attempt == 1
             for p in range(n):
                 node = order[p]
                 if node < n_sub:

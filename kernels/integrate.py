@@ -8,7 +8,7 @@ written into ``traj.u`` so the run can be replayed (and optimised) later.
 """
 import numpy as np
 
-from kernels._jit import kernel
+from kernels._jit import inline_kernel, kernel
 from kernels.circuit import CIRCUIT_OK, CIRCUIT_WORK_ROWS, solve_circuit
 from kernels.train import STEP_POWER, profile_value, running_resistance, step_train, voltage_scaled_force
 from kernels.layout import GRAVITY_MPS2
@@ -32,7 +32,7 @@ def force_to_control(force, traction_max, brake_max):
     return max(-1.0, force / brake_max)
 
 
-@kernel
+@inline_kernel
 def driver_control(j, phase, reached, distance, v, x, e_prev, grade_sin_route,
                    trains, line, driver, dt):
     """Baseline driver: power to a target speed (hold it up to coast_start_m),

@@ -6,7 +6,7 @@ round-off within the step. Equation numbers are the paper's (MODEL.md sec. 1).
 """
 import math
 
-from kernels._jit import kernel
+from kernels._jit import inline_kernel, kernel
 from kernels.layout import GRAVITY_MPS2
 
 
@@ -85,7 +85,7 @@ def advance_motion(v, force_net, mass_eff, dt):
     return 0.0, ds, 0.0, 0.0, v * mass_eff / (-force_net), ds / (-force_net)
 
 
-@kernel
+@inline_kernel
 def step_train(u, v, e, grade_sin_route, traction_scale, side, j, trains, dt):
     """Train j over one step at control u, speed v and pantograph voltage e,
     with the partials the circuit's Newton and the adjoint sweeps need.

@@ -1,18 +1,27 @@
-"""Command line: ``python -m pipeline {validate,simulate,optimize} studies/<name>.yaml``."""
+"""Command line: ``python -m pipeline COMMAND studies/<name>.yaml``.
+
+validate   check a study, run nothing
+run        run every scenario (baseline driver, then the optimiser) into
+           results/<study>/ as Parquet tables; resumes where it stopped
+report     figures and report.md from a study's tables
+simulate   the baseline driver only, energies printed
+"""
 from __future__ import annotations
 
 import argparse
 import logging
 import sys
 import time
+from pathlib import Path
 
 import pandas as pd
 from tqdm import tqdm
 
-from pipeline import baseline, energy, optimize, study
+from pipeline import baseline, energy, report, runner, study
 from pipeline.config import StudyError
 
 log = logging.getLogger("runcurve")
+RESULTS = Path("results")
 
 
 def simulate_scenario(spec) -> dict:
@@ -30,70 +39,73 @@ def simulate_scenario(spec) -> dict:
     return row
 
 
+def _print(title: str, table: pd.DataFrame, columns: list[str]) -> None:
+    with pd.option_context("display.width", 240, "display.max_columns", None,
+                           "display.max_rows", 500, "display.float_format", "{:.3f}".format):
+        print(title)
+        print(table[[c for c in columns if c in table]].to_string(index=False))
+
+
 def _simulate(args) -> int:
-    loaded = study.load(args.study)
+    loaded = study.load(args.study, smoke=args.smoke)
     rows = [simulate_scenario(spec) for spec in tqdm(loaded.scenarios, desc=loaded.name, unit="scenario")]
     table = pd.DataFrame(rows)
-    shown = ["scenario_id", *loaded.scenarios[0].parameters, "status", "energy_MJ",
-             "traction_energy_MJ", "regen_delivered_MJ", "regen_squeezed_MJ",
-             "mechanical_brake_MJ", "line_loss_MJ", "substation_loss_MJ", "resistance_work_MJ",
-             "flagged_steps", "wall_s"]
-    with pd.option_context("display.width", 200, "display.max_columns", None,
-                           "display.float_format", "{:.2f}".format):
-        print(f"{loaded.name}: baseline driver (full traction, coast, brake), energies in MJ")
-        print(table[shown].to_string(index=False))
+    _print(f"{loaded.name}: baseline driver (full traction, coast, brake), energies in MJ", table,
+           ["scenario_id", *loaded.scenarios[0].parameters, "status", "energy_MJ",
+            "traction_energy_MJ", "regen_delivered_MJ", "regen_squeezed_MJ", "mechanical_brake_MJ",
+            "line_loss_MJ", "substation_loss_MJ", "resistance_work_MJ", "flagged_steps", "wall_s"])
     return 0 if (table["status"] == "converged").all() else 1
 
 
-def optimize_scenario(spec, method: str | None = None) -> dict:
-    """Baseline, then the optimiser from it; one row with both energies."""
-    case = study.case_of(spec)
-    settings = case.optimizer if method is None else case.optimizer.model_copy(update={"method": method})
-    tuned = baseline.tune(case)
-    result = optimize.optimize(case, settings, u0=tuned.trajectory.u)
-    return {"scenario_id": spec.scenario_id, **spec.parameters, "method": result.method,
-            "status": "converged" if result.converged else "not_converged",
-            "stop_reason": result.stop_reason,
-            "baseline_energy_MJ": energy.totals(case, tuned.trajectory)["energy_MJ"],
-            "energy_MJ": result.energy_MJ, "iterations": result.iterations,
-            "function_evaluations": result.function_evaluations,
-            "gradient_evaluations": result.gradient_evaluations,
-            "terminal_position_error_m": result.terminal_position_error_m,
-            "terminal_speed_error_mps": result.terminal_speed_error_mps,
-            "max_voltage_change_V": result.max_voltage_change_V, "wall_s": result.wall_s}
+def study_dir(args, loaded) -> Path:
+    return Path(args.results_dir) / loaded.name
 
 
-def _optimize(args) -> int:
-    loaded = study.load(args.study)
-    rows = [optimize_scenario(spec, args.method)
-            for spec in tqdm(loaded.scenarios, desc=loaded.name, unit="scenario")]
-    table = pd.DataFrame(rows)
-    with pd.option_context("display.width", 220, "display.max_columns", None,
-                           "display.float_format", "{:.3f}".format):
-        print(f"{loaded.name}: optimal energies beside the baseline driver's, in MJ")
-        print(table.drop(columns=["scenario_id"]).to_string(index=False))
-    return 0 if (table["status"] == "converged").all() else 1
+def _run(args) -> int:
+    loaded = study.load(args.study, smoke=args.smoke)
+    started = time.perf_counter()
+    with runner.make_executor(args.executor, args.workers, args.scheduler) as executor:
+        summary = runner.run_study(loaded, study_dir(args, loaded), executor, force=args.force)
+    _print(f"{loaded.name}: {len(summary)} scenario(s) in {time.perf_counter() - started:.1f} s, "
+           f"energies in MJ -> {study_dir(args, loaded)}", summary,
+           [*loaded.scenarios[0].parameters, "status", "method", "energy_MJ", "baseline_energy_MJ",
+            "iterations", "terminal_position_error_m", "terminal_speed_error_mps", "wall_s"])
+    errors = summary[summary["status"] == "error"]
+    for _, row in errors.iterrows():
+        print(f"error in scenario {row['scenario_id']}: {row['message']}", file=sys.stderr)
+    return 1 if len(errors) else 0
+
+
+def _report(args) -> int:
+    loaded = study.load(args.study, smoke=args.smoke)
+    path = report.write_report(study_dir(args, loaded))
+    print(f"{loaded.name}: report at {path}")
+    return 0
 
 
 def _validate(args) -> int:
-    loaded = study.load(args.study)
+    loaded = study.load(args.study, smoke=args.smoke)
     print(f"{args.study}: {len(loaded.scenarios)} scenario(s), all valid")
     return 0
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m pipeline", description=__doc__)
+    parser = argparse.ArgumentParser(prog="python -m pipeline", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     commands = parser.add_subparsers(dest="command", required=True)
-    for name, handler, text in (("validate", _validate, "check a study file, run nothing"),
-                                ("simulate", _simulate, "run the baseline driver, print energies")):
-        command = commands.add_parser(name, help=text)
+    for name, handler in (("validate", _validate), ("run", _run), ("report", _report),
+                          ("simulate", _simulate)):
+        command = commands.add_parser(name)
         command.add_argument("study", help="path to studies/<name>.yaml")
+        command.add_argument("--smoke", action="store_true",
+                             help="coarse grid, short budget, a few scenarios")
+        command.add_argument("--results-dir", default=str(RESULTS), help="default: results/")
         command.set_defaults(handler=handler)
-    command = commands.add_parser("optimize", help="optimise every scenario, print energies")
-    command.add_argument("study", help="path to studies/<name>.yaml")
-    command.add_argument("--method", choices=sorted(optimize.METHODS),
-                         help="override the study's optimizer.method")
-    command.set_defaults(handler=_optimize)
+        if name == "run":
+            command.add_argument("--executor", choices=["serial", "processes", "dask"], default="processes")
+            command.add_argument("--workers", type=int, default=2)
+            command.add_argument("--scheduler", help="address of a running Dask scheduler")
+            command.add_argument("--force", action="store_true", help="recompute every scenario")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     try:

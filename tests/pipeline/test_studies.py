@@ -30,9 +30,11 @@ def test_study_loads_and_validates(path):
 def test_paper_cases_merge_base_and_train_defaults():
     loaded = study.load(ROOT / "studies" / "paper_cases.yaml")
     assert loaded.name == "paper_cases"
+    methods = ("algorithm3", "exact_cg", "lbfgsb")
+    departures = [t for t in (90.0, 65.0, 40.0) for _ in methods]
     assert [spec.parameters for spec in loaded.scenarios] == [
-        {"trains[1].departure_s": t} for t in (90.0, 65.0, 40.0)]
-    for spec, departure_s in zip(loaded.scenarios, (90.0, 65.0, 40.0)):
+        {"trains[1].departure_s": t, "optimizer.method": m} for t in (90.0, 65.0, 40.0) for m in methods]
+    for spec, departure_s in zip(loaded.scenarios, departures):
         first, second = spec.resolved["trains"]
         assert (first["departure_s"], second["departure_s"]) == (0.0, departure_s)
         # train_defaults from the base file sit under every train; the study's own keys win

@@ -1,0 +1,548 @@
+"""Figures and report.md from a study's result folder.
+
+A study folder ``results/<study>/`` holds ``summary.parquet`` (one row per
+scenario), ``trains.parquet`` (one row per scenario, train and time step) and
+``substations.parquet``. Every ``plot_*`` function takes one of those tables,
+returns its ``Figure`` and, given ``path``, also saves it as a PNG.
+
+Figures are built from ``matplotlib.figure.Figure`` rather than pyplot, so no
+figure is registered globally: nothing leaks between calls and nothing has to
+be closed.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+import tempfile
+from collections.abc import Sequence
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+import pyarrow.parquet as pq  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
+from matplotlib.lines import Line2D  # noqa: E402
+
+METADATA_KEY = b"runcurve"
+DPI = 110
+MPS_TO_KMH = 3.6
+# Half a part per billion of tau: steps that land on 0 or 1 up to rounding count as running.
+TAU_TOLERANCE = 1e-9
+# More tick labels than this on the breakdown's axis overlap; show every k-th.
+MAX_TICK_LABELS = 50
+
+# (column or None for the motor-loss difference, legend label), bottom to top.
+BREAKDOWN_TERMS = (
+    ("traction_work_MJ", "useful traction work"),
+    (None, "motor losses"),
+    ("line_loss_MJ", "line loss"),
+    ("substation_loss_MJ", "substation loss"),
+    ("regen_squeezed_MJ", "squeezed regeneration"),
+    ("mechanical_brake_MJ", "mechanical brake"),
+)
+
+SUMMARY_COLUMNS = (
+    "status", "method", "energy_MJ", "baseline_energy_MJ", "iterations",
+    "terminal_position_error_m", "terminal_speed_error_mps", "wall_s",
+)
+# Format specs for the report's table; other floats use FLOAT_FORMAT.
+COLUMN_FORMATS = {
+    "energy_MJ": ".3f",
+    "baseline_energy_MJ": ".3f",
+    "terminal_position_error_m": ".2g",
+    "terminal_speed_error_mps": ".2g",
+    "wall_s": ".1f",
+    "min_substation_voltage_V": ".0f",
+}
+FLOAT_FORMAT = ".6g"
+
+
+# ---------------------------------------------------------------- tables
+
+
+def read_study_metadata(summary_path: str | Path) -> dict:
+    """The ``runcurve`` JSON of a summary table's Parquet metadata.
+
+    Parameters
+    ----------
+    summary_path : str or Path
+        Path of ``summary.parquet``.
+
+    Returns
+    -------
+    dict
+        At least ``study`` and ``parameters`` when the writer stored them;
+        empty when the key is absent or not valid JSON.
+    """
+    metadata = pq.read_schema(summary_path).metadata or {}
+    if METADATA_KEY not in metadata:
+        return {}
+    try:
+        value = json.loads(metadata[METADATA_KEY])
+    except (json.JSONDecodeError, UnicodeDecodeError):
+        return {}
+    return value if isinstance(value, dict) else {}
+
+
+def parameter_columns(summary: pd.DataFrame, declared: Sequence[str] | None = None) -> list[str]:
+    """The swept-parameter columns of a summary table, in table order.
+
+    Parameters
+    ----------
+    summary : DataFrame
+        The study's summary table.
+    declared : sequence of str, optional
+        Parameter names from the table's metadata. Without them, a column is a
+        parameter when its name is a dotted path (contains '.' or '[').
+
+    Returns
+    -------
+    list of str
+    """
+    if declared is not None:
+        wanted = set(declared)
+        return [c for c in summary.columns if c in wanted]
+    return [c for c in summary.columns if "." in c or "[" in c]
+
+
+def is_numeric_parameter(column: pd.Series) -> bool:
+    """True for a numeric, non-boolean column: one an energy curve can run along."""
+    return pd.api.types.is_numeric_dtype(column) and not pd.api.types.is_bool_dtype(column)
+
+
+def format_value(value) -> str:
+    """A parameter value as text: floats without trailing zeros."""
+    if isinstance(value, float | np.floating):
+        return f"{value:g}"
+    return str(value)
+
+
+def scenario_labels(summary: pd.DataFrame, parameters: Sequence[str]) -> list[str]:
+    """One short label per row: its parameter values, or its scenario id."""
+    if not parameters:
+        return [str(s) for s in summary["scenario_id"]]
+    return [", ".join(format_value(v) for v in row)
+            for row in summary[list(parameters)].itertuples(index=False)]
+
+
+def describe_parameters(row: pd.Series, parameters: Sequence[str]) -> str:
+    """'name=value, ...' for one summary row, or '' without parameters."""
+    return ", ".join(f"{p}={format_value(row[p])}" for p in parameters)
+
+
+def safe_name(text: str) -> str:
+    """A file-name-safe version of a column name or id: 'trains[1].departure_s' ->
+    'trains_1_departure_s'."""
+    return re.sub(r"[^A-Za-z0-9_-]+", "_", text).strip("_") or "unnamed"
+
+
+def save_figure(figure: Figure, path: str | Path | None) -> None:
+    """Save ``figure`` as a PNG at ``path`` (parent folders created); no-op for None."""
+    if path is None:
+        return
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(path, dpi=DPI)
+
+
+# ---------------------------------------------------------------- figures
+
+
+def normalised_time(trains: pd.DataFrame) -> pd.Series:
+    """tau = (t - departure) / run time, 0 at departure and 1 at the scheduled arrival.
+
+    Parameters
+    ----------
+    trains : DataFrame
+        Rows with ``t_s``, ``departure_s`` and ``run_time_s`` [s].
+
+    Returns
+    -------
+    Series
+        Normalised time [-].
+    """
+    return (trains["t_s"] - trains["departure_s"]) / trains["run_time_s"]
+
+
+def plot_run_curves(trains: pd.DataFrame, *, title: str = "", path: str | Path | None = None) -> Figure:
+    """Speed, control, pantograph voltage and line current of every train
+    against normalised time, like Ko & Miyatake (2006), Figure 3.
+
+    Parameters
+    ----------
+    trains : DataFrame
+        One scenario's rows of ``trains.parquet``: ``train``, ``t_s`` [s],
+        ``departure_s`` [s], ``run_time_s`` [s], ``v_mps`` [m/s], ``u`` [-],
+        ``voltage_V`` [V], ``current_A`` [A]. Only steps with 0 <= tau <= 1
+        are drawn.
+    title : str
+        Figure title.
+    path : str or Path, optional
+        Where to save the PNG.
+
+    Returns
+    -------
+    Figure
+        Four stacked axes sharing the tau axis.
+    """
+    if "scenario_id" in trains and trains["scenario_id"].nunique() > 1:
+        raise ValueError("plot_run_curves: expected one scenario's rows, got scenarios "
+                         f"{sorted(trains['scenario_id'].unique())}")
+    figure = Figure(figsize=(7.5, 8.5), layout="constrained")
+    axes = figure.subplots(4, 1, sharex=True)
+    panels = (
+        (lambda rows: rows["v_mps"] * MPS_TO_KMH, "speed [km/h]"),
+        (lambda rows: rows["u"], "control u [-]"),
+        (lambda rows: rows["voltage_V"], "pantograph voltage [V]"),
+        (lambda rows: rows["current_A"], "line current [A]"),
+    )
+    tau = normalised_time(trains)
+    running = trains[(tau >= -TAU_TOLERANCE) & (tau <= 1 + TAU_TOLERANCE)].assign(tau=tau)
+    for name in pd.unique(trains["train"]):
+        rows = running[running["train"] == name].sort_values("tau")
+        for ax, (quantity, _) in zip(axes, panels):
+            ax.plot(rows["tau"], quantity(rows), label=str(name), linewidth=1.2)
+    for ax, (_, label) in zip(axes, panels):
+        ax.set_ylabel(label)
+        ax.grid(True, alpha=0.3)
+    axes[1].set_ylim(-1.1, 1.1)
+    axes[3].axhline(0.0, color="0.5", linewidth=0.8)  # below zero: regenerating
+    axes[-1].set_xlim(0.0, 1.0)
+    axes[-1].set_xlabel("normalised time τ = (t − departure) / run time [-]")
+    axes[0].legend(title="train", loc="best", fontsize="small")
+    if title:
+        figure.suptitle(title)
+    save_figure(figure, path)
+    return figure
+
+
+def grouping_columns(summary: pd.DataFrame, parameter: str, parameters: Sequence[str]) -> list[str]:
+    """Other swept columns that vary at a fixed value of ``parameter``.
+
+    A column zipped with ``parameter`` is fixed by it, so it would give one
+    point per line; such columns are left out.
+    """
+    others = [p for p in parameters if p != parameter and p in summary]
+    return [c for c in others
+            if summary.groupby(parameter, dropna=False)[c].nunique(dropna=False).max() > 1]
+
+
+def plot_energy_against(summary: pd.DataFrame, parameter: str, *,
+                        parameters: Sequence[str] | None = None,
+                        path: str | Path | None = None) -> Figure:
+    """Optimised and baseline energy against one swept parameter.
+
+    Parameters
+    ----------
+    summary : DataFrame
+        The study's summary table; rows without a finite ``energy_MJ`` [MJ]
+        (failed scenarios) are left out.
+    parameter : str
+        The swept column for the x axis.
+    parameters : sequence of str, optional
+        All swept columns; by default those named by a dotted path. One line
+        is drawn per combination of the others that vary independently of
+        ``parameter`` (e.g. ``optimizer.method``).
+    path : str or Path, optional
+        Where to save the PNG.
+
+    Returns
+    -------
+    Figure
+        One axes: solid lines for ``energy_MJ``, dashed for
+        ``baseline_energy_MJ``, hollow markers where the optimiser did not
+        converge.
+    """
+    if parameter not in summary:
+        raise ValueError(f"plot_energy_against: no column {parameter!r} "
+                         f"(have {list(summary.columns)})")
+    parameters = parameter_columns(summary) if parameters is None else list(parameters)
+    groups = grouping_columns(summary, parameter, parameters)
+    finite = summary[np.isfinite(summary["energy_MJ"].to_numpy(dtype=float))]
+    figure = Figure(figsize=(7.0, 4.5), layout="constrained")
+    ax = figure.subplots()
+    grouped = finite.groupby(groups, dropna=False, sort=True) if groups else [((), finite)]
+    for index, (key, rows) in enumerate(grouped):
+        rows = rows.sort_values(parameter)
+        color = f"C{index % 10}"
+        label = ", ".join(f"{c}={format_value(v)}" for c, v in zip(groups, key)) or "optimised"
+        x = rows[parameter]
+        ax.plot(x, rows["energy_MJ"], color=color, label=label)
+        ax.plot(x, rows["baseline_energy_MJ"], color=color, linestyle="--", linewidth=1.0)
+        converged = (rows["status"] == "converged").to_numpy()
+        ax.plot(x[converged], rows["energy_MJ"][converged], "o", color=color)
+        ax.plot(x[~converged], rows["energy_MJ"][~converged], "o", color=color,
+                markerfacecolor="none")
+    style_handles = [
+        Line2D([], [], color="0.3", label="optimised energy"),
+        Line2D([], [], color="0.3", linestyle="--", label="baseline energy"),
+        Line2D([], [], color="0.3", marker="o", linestyle="none", markerfacecolor="none",
+               label="not converged"),
+    ]
+    handles, _ = ax.get_legend_handles_labels()
+    ax.legend(handles=(handles if groups else []) + style_handles, fontsize="small", loc="best")
+    ax.set_xlabel(parameter)
+    ax.set_ylabel("energy at the substations [MJ]")
+    ax.grid(True, alpha=0.3)
+    save_figure(figure, path)
+    return figure
+
+
+def breakdown_terms(summary: pd.DataFrame) -> dict[str, np.ndarray]:
+    """Stacked-bar heights [MJ] per breakdown label; NaN (failed rows) as 0."""
+    terms = {}
+    for column, label in BREAKDOWN_TERMS:
+        if column is None:
+            values = summary["traction_energy_MJ"] - summary["traction_work_MJ"]
+        else:
+            values = summary[column]
+        terms[label] = np.nan_to_num(values.to_numpy(dtype=float), nan=0.0)
+    return terms
+
+
+def plot_energy_breakdown(summary: pd.DataFrame, *,
+                          parameters: Sequence[str] | None = None,
+                          path: str | Path | None = None) -> Figure:
+    """Where each scenario's energy goes: stacked bars, with ``energy_MJ`` marked.
+
+    The bars are gross terms (traction work, motor losses, line and
+    substation loss, squeezed regeneration, mechanical braking), so they do
+    not add up to ``energy_MJ``, which is net of regeneration delivered to
+    other trains and includes auxiliary power.
+
+    Parameters
+    ----------
+    summary : DataFrame
+        The study's summary table, energy columns in [MJ]; failed rows get
+        empty bars and their status in the tick label.
+    parameters : sequence of str, optional
+        Swept columns used for the tick labels; by default those named by a
+        dotted path; without any, the scenario ids.
+    path : str or Path, optional
+        Where to save the PNG.
+
+    Returns
+    -------
+    Figure
+        One axes with one bar per scenario.
+    """
+    parameters = parameter_columns(summary) if parameters is None else list(parameters)
+    count = len(summary)
+    positions = np.arange(count)
+    # Wide enough for a bar per scenario, capped so 150 scenarios stay on one page.
+    figure = Figure(figsize=(min(max(7.0, 3.0 + 0.13 * count), 24.0), 6.0), layout="constrained")
+    ax = figure.subplots()
+    bottom = np.zeros(count)
+    for index, (label, heights) in enumerate(breakdown_terms(summary).items()):
+        ax.bar(positions, heights, bottom=bottom, width=0.8, color=f"C{index}", label=label)
+        bottom += heights
+    ax.plot(positions, summary["energy_MJ"].to_numpy(dtype=float), "D", color="black",
+            markersize=4, linestyle="none", label="energy at substations (energy_MJ)")
+    labels = [label if status == "converged" else f"{label} [{status}]"
+              for label, status in zip(scenario_labels(summary, parameters), summary["status"])]
+    step = max(1, math.ceil(count / MAX_TICK_LABELS))
+    ax.set_xticks(positions[::step], labels[::step], rotation=90, fontsize="small")
+    ax.set_xlim(-0.6, count - 0.4)
+    ax.set_xlabel(", ".join(parameters) if parameters else "scenario")
+    ax.set_ylabel("energy [MJ]")
+    ax.grid(True, axis="y", alpha=0.3)
+    handles, names = ax.get_legend_handles_labels()
+    # Reversed, so the legend reads top to bottom like the stack.
+    figure.legend(handles[::-1], names[::-1], loc="outside right upper", fontsize="small")
+    save_figure(figure, path)
+    return figure
+
+
+# ---------------------------------------------------------------- report
+
+
+def select_run_curve_scenarios(summary: pd.DataFrame, available: set[str],
+                               max_count: int | None) -> list[str]:
+    """Scenario ids to draw run curves for.
+
+    All scenarios with trajectories when ``max_count`` is None or large
+    enough; otherwise the lowest- and highest-energy ones and evenly spaced
+    ones between, in order of energy, then failed ones if room is left.
+    """
+    rows = summary[summary["scenario_id"].isin(available)]
+    if max_count is None or max_count >= len(rows):
+        return list(rows["scenario_id"])
+    if max_count <= 0:
+        return []
+    finite = np.isfinite(rows["energy_MJ"].to_numpy(dtype=float))
+    ranked = list(rows[finite].sort_values("energy_MJ", kind="stable")["scenario_id"])
+    if max_count >= len(ranked):
+        return ranked + list(rows[~finite]["scenario_id"])[: max_count - len(ranked)]
+    # Spacing (n-1)/(k-1) >= 1, so rounded positions are distinct and include both ends.
+    picks = np.rint(np.linspace(0, len(ranked) - 1, max_count)).astype(int)
+    return [ranked[i] for i in picks]
+
+
+def markdown_cell(value, column: str) -> str:
+    """One table cell: NaN as '–', floats by COLUMN_FORMATS, '|' escaped."""
+    if value is None or (isinstance(value, float | np.floating) and math.isnan(value)):
+        return "–"
+    if isinstance(value, float | np.floating):
+        return format(value, COLUMN_FORMATS.get(column, FLOAT_FORMAT))
+    return str(value).replace("|", "\\|").replace("\n", " ")
+
+
+def markdown_table(table: pd.DataFrame) -> str:
+    """A pipe table of ``table``, header from its column names."""
+    header = "| " + " | ".join(markdown_cell(c, "") for c in table.columns) + " |"
+    rule = "| " + " | ".join("---" for _ in table.columns) + " |"
+    body = ["| " + " | ".join(markdown_cell(v, c) for v, c in zip(row, table.columns)) + " |"
+            for row in table.itertuples(index=False)]
+    return "\n".join([header, rule, *body])
+
+
+def summary_table(summary: pd.DataFrame, parameters: Sequence[str],
+                  substations: pd.DataFrame) -> pd.DataFrame:
+    """The report's per-scenario table: id, parameters, outcome and costs."""
+    columns = ["scenario_id", *parameters, *(c for c in SUMMARY_COLUMNS if c in summary)]
+    table = summary[columns].copy()
+    lowest = substations.groupby("scenario_id")["voltage_V"].min()
+    table["min_substation_voltage_V"] = table["scenario_id"].map(lowest).astype(float)
+    return table
+
+
+def best_scenario(summary: pd.DataFrame) -> pd.Series | None:
+    """The converged scenario with the lowest ``energy_MJ``, or None."""
+    converged = summary[(summary["status"] == "converged")
+                        & np.isfinite(summary["energy_MJ"].to_numpy(dtype=float))]
+    if converged.empty:
+        return None
+    return converged.loc[converged["energy_MJ"].idxmin()]
+
+
+def best_scenario_line(summary: pd.DataFrame, parameters: Sequence[str]) -> str:
+    """The report's sentence naming the lowest-energy converged scenario."""
+    best = best_scenario(summary)
+    if best is None:
+        return "No scenario converged, so none is named as the lowest-energy one."
+    described = describe_parameters(best, parameters)
+    line = f"Lowest-energy converged scenario: `{best['scenario_id']}`"
+    line += f" ({described})" if described else ""
+    line += f", {best['energy_MJ']:.3f} MJ"
+    baseline = best.get("baseline_energy_MJ", float("nan"))
+    if np.isfinite(baseline) and baseline > 0:
+        saving = 100.0 * (1.0 - best["energy_MJ"] / baseline)
+        line += f" (baseline {baseline:.3f} MJ, {saving:.1f} % less)"
+    return line + "."
+
+
+def status_counts_line(summary: pd.DataFrame) -> str:
+    """'3 scenarios: 2 converged, 1 error.' (counts by status)"""
+    counts = summary["status"].value_counts(sort=False)
+    parts = ", ".join(f"{n} {status}" for status, n in counts.items())
+    noun = "scenario" if len(summary) == 1 else "scenarios"
+    return f"{len(summary)} {noun}: {parts}."
+
+
+def failure_lines(summary: pd.DataFrame) -> list[str]:
+    """One bullet per scenario that did not converge, with its message."""
+    failed = summary[summary["status"] != "converged"]
+    return [f"- `{row['scenario_id']}` ({row['status']}): "
+            f"{markdown_cell(row.get('message', ''), 'message') or '(no message)'}"
+            for _, row in failed.iterrows()]
+
+
+def write_figures(study_dir: Path, summary: pd.DataFrame, trains: pd.DataFrame,
+                  parameters: Sequence[str], max_run_curve_figures: int | None) -> dict[str, list[Path]]:
+    """Every figure of a study under ``study_dir/figures``, grouped for the report."""
+    figures_dir = study_dir / "figures"
+    written: dict[str, list[Path]] = {"energy": [], "breakdown": [], "run_curves": []}
+    for parameter in parameters:
+        if is_numeric_parameter(summary[parameter]):
+            path = figures_dir / f"energy_vs_{safe_name(parameter)}.png"
+            plot_energy_against(summary, parameter, parameters=parameters, path=path)
+            written["energy"].append(path)
+    path = figures_dir / "energy_breakdown.png"
+    plot_energy_breakdown(summary, parameters=parameters, path=path)
+    written["breakdown"].append(path)
+    by_scenario = dict(tuple(trains.groupby("scenario_id", sort=False)))
+    chosen = select_run_curve_scenarios(summary, set(by_scenario), max_run_curve_figures)
+    rows = summary.set_index("scenario_id")
+    for scenario_id in chosen:
+        described = describe_parameters(rows.loc[scenario_id], parameters)
+        path = figures_dir / f"run_curves_{safe_name(str(scenario_id))}.png"
+        plot_run_curves(by_scenario[scenario_id], path=path,
+                        title=f"{scenario_id}" + (f": {described}" if described else ""))
+        written["run_curves"].append(path)
+    return written
+
+
+def report_text(study: str, summary: pd.DataFrame, parameters: Sequence[str],
+                substations: pd.DataFrame, figures: dict[str, list[Path]], study_dir: Path) -> str:
+    """The whole of report.md."""
+    def embed(path: Path) -> str:
+        return f"![{path.stem}]({path.relative_to(study_dir).as_posix()})"
+
+    lines = [f"# runcurve study report: {study}", "",
+             f"Study: **{study}**", "",
+             status_counts_line(summary), "",
+             best_scenario_line(summary, parameters), "",
+             "## Scenarios", "",
+             markdown_table(summary_table(summary, parameters, substations)), ""]
+    failures = failure_lines(summary)
+    if failures:
+        lines += ["## Scenarios that did not converge", "", *failures, ""]
+    sections = (("energy", "## Energy against the swept parameters"),
+                ("breakdown", "## Energy breakdown"),
+                ("run_curves", "## Run curves"))
+    for key, heading in sections:
+        if figures[key]:
+            lines += [heading, "", *(embed(p) + "\n" for p in figures[key])]
+    return "\n".join(lines).rstrip("\n") + "\n"
+
+
+def write_text_atomic(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temp file in the same folder, so a
+    reader never sees a half-written file."""
+    handle = tempfile.NamedTemporaryFile("w", encoding="utf-8", dir=path.parent,
+                                         prefix=f".{path.name}.", suffix=".tmp", delete=False)
+    try:
+        with handle:
+            handle.write(text)
+        os.replace(handle.name, path)
+    except BaseException:
+        Path(handle.name).unlink(missing_ok=True)
+        raise
+
+
+def write_report(study_dir: str | Path, *, max_run_curve_figures: int | None = None) -> Path:
+    """Figures under ``study_dir/figures`` and ``study_dir/report.md`` for one study.
+
+    Parameters
+    ----------
+    study_dir : str or Path
+        A study's result folder holding ``summary.parquet``,
+        ``trains.parquet`` and ``substations.parquet``.
+    max_run_curve_figures : int, optional
+        Draw run curves for at most this many scenarios: the lowest- and
+        highest-energy ones and evenly spaced ones between. All by default.
+
+    Returns
+    -------
+    Path
+        The path of ``report.md``.
+    """
+    study_dir = Path(study_dir)
+    summary_path = study_dir / "summary.parquet"
+    metadata = read_study_metadata(summary_path)
+    summary = pd.read_parquet(summary_path)
+    trains = pd.read_parquet(study_dir / "trains.parquet")
+    substations = pd.read_parquet(study_dir / "substations.parquet")
+    parameters = parameter_columns(summary, metadata.get("parameters"))
+    study = str(metadata.get("study") or study_dir.name)
+    figures = write_figures(study_dir, summary, trains, parameters, max_run_curve_figures)
+    report_path = study_dir / "report.md"
+    write_text_atomic(report_path, report_text(study, summary, parameters, substations,
+                                               figures, study_dir))
+    return report_path
