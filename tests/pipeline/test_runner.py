@@ -1,0 +1,146 @@
+"""The runner: tables, provenance, executors, failures as rows, resuming."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from pipeline import cli, io, runner, study
+
+ROOT = Path(__file__).resolve().parents[2]
+STUDIES = sorted((ROOT / "studies").glob("*.yaml"))
+
+# A small real study: the paper's line on a coarse grid, six departures, a
+# short optimiser budget (each scenario well under a second).
+SMALL = """\
+name: small
+base: {base}
+trains:
+  - {{name: train_1, origin_m: 0.0, destination_m: 2180.0, departure_s: 0.0}}
+  - {{name: train_2, origin_m: 2180.0, destination_m: 0.0, departure_s: 90.0}}
+numerics: {{time_step_s: 0.5}}
+optimizer: {{method: lbfgsb, control_interval_s: 2.0, max_iterations: 40}}
+baseline_driver: {{speed_bisections: 14, tuning_passes: 1}}
+sweep:
+  grid:
+    trains[1].departure_s: [90.0, 80.0, 70.0, 60.0, 50.0, 40.0]
+"""
+
+
+def small_study(tmp_path: Path) -> Path:
+    path = tmp_path / "small.yaml"
+    path.write_text(SMALL.format(base=ROOT / "studies" / "base" / "ko_miyatake_2006.yaml"))
+    return path
+
+
+def tables(folder: Path) -> dict:
+    """The study's tables without the wall-clock column, which no two runs share."""
+    return {name: pd.read_parquet(folder / name).drop(columns=["wall_s"], errors="ignore")
+            for name in (runner.SUMMARY, runner.TRAINS, runner.SUBSTATIONS)}
+
+
+def assert_same_tables(a: dict, b: dict) -> None:
+    for name in a:
+        pd.testing.assert_frame_equal(a[name], b[name], check_exact=True)
+
+
+@pytest.fixture(scope="module")
+def serial_run(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("serial")
+    loaded = study.load(small_study(tmp))
+    with runner.make_executor("serial", 1) as executor:
+        runner.run_study(loaded, tmp / "out", executor, progress=False)
+    return tmp, loaded, tables(tmp / "out")
+
+
+@pytest.mark.parametrize("path", STUDIES, ids=[p.stem for p in STUDIES])
+def test_every_study_runs_end_to_end_in_smoke_mode(path, tmp_path, capsys):
+    assert cli.main(["run", str(path), "--smoke", "--executor", "serial",
+                     "--results-dir", str(tmp_path)]) == 0
+    assert cli.main(["report", str(path), "--smoke", "--results-dir", str(tmp_path)]) == 0
+    folder = tmp_path / f"{path.stem}_smoke"
+    summary = pd.read_parquet(folder / runner.SUMMARY)
+    assert len(summary) == min(study.SMOKE_SCENARIOS, len(study.load(path).scenarios))
+    assert set(summary["status"]) <= {"converged", "not_converged"}
+    assert (folder / "report.md").stat().st_size > 0
+    assert list((folder / "figures").glob("*.png"))
+
+
+def test_tables_are_typed_and_carry_their_provenance(serial_run):
+    tmp, loaded, result = serial_run
+    summary, trains = result[runner.SUMMARY], result[runner.TRAINS]
+    assert list(summary["scenario_id"]) == [s.scenario_id for s in loaded.scenarios]
+    assert summary["energy_MJ"].dtype == "float64" and summary["iterations"].dtype == "int64"
+    assert summary["trains[1].departure_s"].tolist() == [90.0, 80.0, 70.0, 60.0, 50.0, 40.0]
+    assert trains["v_mps"].dtype == "float64" and pd.api.types.is_string_dtype(trains["train"])
+    for name in (runner.SUMMARY, runner.TRAINS, runner.SUBSTATIONS):
+        record = io.read_record(tmp / "out" / name)
+        assert record["scenario_ids"] == [s.scenario_id for s in loaded.scenarios]
+        assert record["resolved"][loaded.scenarios[2].scenario_id] == json.loads(
+            json.dumps(loaded.scenarios[2].resolved))
+        assert record["git_revision"] and record["package_versions"]["numba"] != "not installed"
+    # The same study read again gives the same ids.
+    assert [s.scenario_id for s in study.load(small_study(tmp)).scenarios] == list(summary["scenario_id"])
+
+
+@pytest.mark.parametrize("kind", ["processes", "dask"])
+def test_processes_and_a_local_dask_cluster_give_the_serial_tables(serial_run, tmp_path, kind):
+    _, loaded, expected = serial_run
+    with runner.make_executor(kind, 2) as executor:
+        runner.run_study(loaded, tmp_path / "out", executor, progress=False)
+    assert_same_tables(expected, tables(tmp_path / "out"))
+
+
+def test_a_rerun_computes_nothing_and_force_recomputes(serial_run):
+    tmp, loaded, expected = serial_run
+    marks = {p: p.stat().st_mtime_ns for p in (tmp / "out" / runner.PARTS).glob("*/summary.parquet")}
+    with runner.make_executor("serial", 1) as executor:
+        runner.run_study(loaded, tmp / "out", executor, progress=False)
+        assert {p: p.stat().st_mtime_ns for p in marks} == marks
+        runner.run_study(loaded, tmp / "out", executor, force=True, progress=False)
+    assert all(p.stat().st_mtime_ns > marks[p] for p in marks)
+    assert_same_tables(expected, tables(tmp / "out"))
+
+
+def test_a_study_killed_half_way_resumes_to_the_same_tables(serial_run, tmp_path):
+    _, loaded, expected = serial_run
+    path = small_study(tmp_path)
+    command = [sys.executable, "-m", "pipeline", "run", str(path), "--executor", "serial",
+               "--results-dir", str(tmp_path / "results")]
+    parts = tmp_path / "results" / "small" / runner.PARTS
+    process = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and len(list(parts.glob("*/summary.parquet"))) < 2:
+        time.sleep(0.01)
+    os.kill(process.pid, signal.SIGKILL)
+    process.wait()
+    done = len(list(parts.glob("*/summary.parquet")))
+    assert 2 <= done < len(loaded.scenarios), "the kill must land mid-study"
+    assert not (tmp_path / "results" / "small" / runner.SUMMARY).exists()
+    assert subprocess.run(command, cwd=ROOT, capture_output=True).returncode == 0
+    assert_same_tables(expected, tables(tmp_path / "results" / "small"))
+
+
+def test_a_failing_scenario_is_a_row_not_a_crash(tmp_path, monkeypatch):
+    loaded = study.load(small_study(tmp_path))
+    original = runner.optimize.optimize
+
+    def broken(case, settings, u0=None):
+        if case.trains[1].departure_s == 70.0:
+            raise RuntimeError("injected failure")
+        return original(case, settings, u0=u0)
+
+    monkeypatch.setattr(runner.optimize, "optimize", broken)
+    with runner.make_executor("serial", 1) as executor:
+        summary = runner.run_study(loaded, tmp_path / "out", executor, progress=False)
+    failed = summary[summary["status"] == "error"]
+    assert failed["trains[1].departure_s"].tolist() == [70.0]
+    assert "injected failure" in failed["message"].iloc[0]
+    assert (summary["status"] != "error").sum() == len(loaded.scenarios) - 1
+    trains = pd.read_parquet(tmp_path / "out" / runner.TRAINS)
+    assert failed["scenario_id"].iloc[0] not in set(trains["scenario_id"])
