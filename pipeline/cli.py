@@ -17,7 +17,7 @@ from pathlib import Path
 import pandas as pd
 from tqdm import tqdm
 
-from pipeline import baseline, energy, report, runner, study
+from pipeline import baseline, calibrate, energy, report, runner, study
 from pipeline.config import StudyError
 
 log = logging.getLogger("runcurve")
@@ -62,6 +62,8 @@ def study_dir(args, loaded) -> Path:
 
 
 def _run(args) -> int:
+    if calibrate.is_calibration(args.study):
+        return _calibrate(args)
     loaded = study.load(args.study, smoke=args.smoke)
     started = time.perf_counter()
     with runner.make_executor(args.executor, args.workers, args.scheduler) as executor:
@@ -76,7 +78,23 @@ def _run(args) -> int:
     return 1 if len(errors) else 0
 
 
+def _calibrate(args) -> int:
+    name = calibrate.read(args.study)[0] + ("_smoke" if args.smoke else "")
+    outcome = calibrate.run(args.study, Path(args.results_dir) / name, smoke=args.smoke)
+    table = pd.DataFrame(outcome.rows)
+    _print(f"{name}: {outcome.parameter} = {outcome.value:.1f} after {outcome.evaluations} optimisations "
+           f"({outcome.wall_s:.0f} s)", table,
+           ["role", *[c for c in table if c.startswith("trains[")], "status", "energy_MJ",
+            "target_energy_MJ", "residual_percent", "iterations", "wall_s"])
+    return 0
+
+
 def _report(args) -> int:
+    if calibrate.is_calibration(args.study):
+        name = calibrate.read(args.study)[0] + ("_smoke" if args.smoke else "")
+        path = calibrate.write_report(Path(args.results_dir) / name)
+        print(f"report at {path}")
+        return 0
     loaded = study.load(args.study, smoke=args.smoke)
     path = report.write_report(study_dir(args, loaded))
     print(f"{loaded.name}: report at {path}")
@@ -84,6 +102,10 @@ def _report(args) -> int:
 
 
 def _validate(args) -> int:
+    if calibrate.is_calibration(args.study):
+        calibrate.read(args.study)
+        print(f"{args.study}: calibration study, valid")
+        return 0
     loaded = study.load(args.study, smoke=args.smoke)
     print(f"{args.study}: {len(loaded.scenarios)} scenario(s), all valid")
     return 0

@@ -10,7 +10,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from pipeline import cli, io, runner, study
+from pipeline import calibrate, cli, io, runner, study
 
 ROOT = Path(__file__).resolve().parents[2]
 STUDIES = sorted((ROOT / "studies").glob("*.yaml"))
@@ -64,6 +64,11 @@ def test_every_study_runs_end_to_end_in_smoke_mode(path, tmp_path, capsys):
                      "--results-dir", str(tmp_path)]) == 0
     assert cli.main(["report", str(path), "--smoke", "--results-dir", str(tmp_path)]) == 0
     folder = tmp_path / f"{path.stem}_smoke"
+    assert (folder / "report.md").stat().st_size > 0
+    if calibrate.is_calibration(path):
+        fitted = pd.read_parquet(folder / "calibration.parquet")
+        assert list(fitted["role"]) == ["fitted", "predicted", "predicted"]
+        return
     summary = pd.read_parquet(folder / runner.SUMMARY)
     assert len(summary) == min(study.SMOKE_SCENARIOS, len(study.load(path).scenarios))
     assert set(summary["status"]) <= {"converged", "not_converged"}
