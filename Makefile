@@ -7,7 +7,7 @@ STAMP := $(VENV)/.installed-from-pyproject
 STUDIES := $(sort $(basename $(notdir $(wildcard studies/*.yaml))))
 
 .DEFAULT_GOAL := help
-.PHONY: help test study bench list-studies
+.PHONY: help test study bench clean-cache
 
 help:  ## list the targets
 	@echo "runcurve targets:"
@@ -32,3 +32,6 @@ study: $(STAMP)  ## run a study, then its report: make study STUDY=paper_cases [
 
 bench: $(STAMP)  ## time the kernels (medians of repeated runs)
 	$(PY) -m pipeline.bench
+
+clean-cache:  ## drop numba's compiled-kernel cache (needed after editing a called kernel)
+	find kernels -name '*.nbi' -delete -o -name '*.nbc' -delete

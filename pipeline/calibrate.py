@@ -16,25 +16,9 @@ from pathlib import Path
 
 import pandas as pd
 import scipy.optimize
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import ValidationError
 
 from pipeline import config, io, runner, study, sweep
-
-
-class Case(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
-    set: dict[str, float | str]          # dotted path -> value for this case
-    target_energy_MJ: float = Field(gt=0)
-
-
-class Calibration(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
-    parameter: str
-    lower: float
-    upper: float
-    fit: Case
-    predict: list[Case] = Field(default_factory=list)
-    tolerance: float = Field(default=10.0, gt=0)  # on the parameter, in its unit
 
 
 @dataclass(frozen=True)
@@ -69,7 +53,7 @@ def read(path: str | Path) -> tuple[str, dict, Calibration]:
     if block is None:
         raise config.StudyError([f"{path}: calibration: missing (this is not a calibration study)"])
     try:
-        settings = Calibration.model_validate(block)
+        settings = config.Calibration.model_validate(block)
     except ValidationError as error:
         raise config.StudyError([f"{path}: calibration: {line}"
                                  for line in config.describe_errors(error)]) from None
@@ -86,7 +70,7 @@ def run(path: str | Path, out_dir: Path, smoke: bool = False) -> Outcome:
         settings = settings.model_copy(update={"tolerance": (settings.upper - settings.lower) / 8})
     evaluations = []
 
-    def energy_at(value: float, case: Case) -> dict:
+    def energy_at(value: float, case: config.CalibrationCase) -> dict:
         spec = _spec(raw, name, {**case.set, settings.parameter: value})
         row, _, _ = runner.run_scenario(spec)
         evaluations.append(row)

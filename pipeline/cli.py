@@ -5,10 +5,12 @@ run        run every scenario (baseline driver, then the optimiser) into
            results/<study>/ as Parquet tables; resumes where it stopped
 report     figures and report.md from a study's tables
 simulate   the baseline driver only, energies printed
+schema     the JSON Schema of study files (kept in studies/schema.json)
 """
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import sys
 import time
@@ -17,7 +19,7 @@ from pathlib import Path
 import pandas as pd
 from tqdm import tqdm
 
-from pipeline import baseline, calibrate, energy, report, runner, study
+from pipeline import baseline, calibrate, config, energy, report, runner, study
 from pipeline.config import StudyError
 
 log = logging.getLogger("runcurve")
@@ -128,6 +130,9 @@ def main(argv: list[str] | None = None) -> int:
             command.add_argument("--workers", type=int, default=2)
             command.add_argument("--scheduler", help="address of a running Dask scheduler")
             command.add_argument("--force", action="store_true", help="recompute every scenario")
+    schema = commands.add_parser("schema", help="print the study files' JSON Schema")
+    schema.set_defaults(handler=lambda args: print(json.dumps(config.study_json_schema(), indent=2,
+                                                              sort_keys=True)) or 0)
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     try:

@@ -207,6 +207,59 @@ class Scenario(Strict):
     optimizer: Optimizer = Optimizer()
 
 
+class CalibrationCase(Strict):
+    set: dict[str, float | str]          # dotted path -> value for this case
+    target_energy_MJ: Positive
+
+
+class Calibration(Strict):
+    """A calibration study's fit (pipeline.calibrate): ``parameter`` (a dotted
+    path) in [lower, upper] such that the ``fit`` case's optimal J is its target."""
+    parameter: str
+    lower: float
+    upper: float
+    fit: CalibrationCase
+    predict: list[CalibrationCase] = Field(default_factory=list)
+    tolerance: Positive = 10.0  # on the parameter, in its unit
+
+
+def _without_required(node):
+    if isinstance(node, dict):
+        return {k: _without_required(v) for k, v in node.items() if k != "required"}
+    if isinstance(node, list):
+        return [_without_required(v) for v in node]
+    return node
+
+
+def study_json_schema() -> dict:
+    """JSON Schema of a study file, for editors (studies/schema.json).
+
+    Nothing is required at any level, since base files and train_defaults
+    may supply any key; unknown keys are still errors, which is what catches
+    typos while typing. The full check is ``python -m pipeline validate``.
+    """
+    schema = _without_required(Scenario.model_json_schema())
+    defs = schema.setdefault("$defs", {})
+    defs.update(_without_required(Calibration.model_json_schema(ref_template="#/$defs/{model}"))
+                .get("$defs", {}))
+    defs["Calibration"] = {k: v for k, v in _without_required(
+        Calibration.model_json_schema(ref_template="#/$defs/{model}")).items() if k != "$defs"}
+    axis = {"anyOf": [{"type": "array", "minItems": 1},
+                      {"type": "object", "additionalProperties": False,
+                       "properties": {k: {"type": "number"} for k in ("start", "stop", "step")}}]}
+    schema["properties"].update({
+        "name": {"type": "string"},
+        "description": {"type": "string"},
+        "base": {"anyOf": [{"type": "string"}, {"type": "array", "items": {"type": "string"}}]},
+        "train_defaults": {"$ref": "#/$defs/Train"},
+        "sweep": {"type": "object", "additionalProperties": False, "properties": {
+            kind: {"type": "object", "additionalProperties": axis} for kind in ("grid", "zip")}},
+        "calibration": {"$ref": "#/$defs/Calibration"},
+    })
+    schema["title"] = "runcurve study"
+    return schema
+
+
 class StudyError(Exception):
     """All problems of a study file, one line each."""
 

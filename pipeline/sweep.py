@@ -110,11 +110,14 @@ def scenario_id(scenario: Scenario) -> str:
 def expand(raw: dict, source: str) -> list[tuple[dict, dict]]:
     """Every scenario of a raw study (one if it has no sweep), as pairs of
     (swept values by dotted path, the study with them applied and without
-    ``sweep``, ``name`` and ``description``)."""
+    ``sweep``, ``name``, ``description`` and ``calibration``)."""
     base = copy.deepcopy(raw)
     sweep = base.pop("sweep", None) or {}
     base.pop("name", None)
     base.pop("description", None)
+    # A calibration study's scenarios are its base config; the fit itself is
+    # pipeline.calibrate's (its block is validated there).
+    base.pop("calibration", None)
     problems = []
     if not isinstance(sweep, dict) or set(sweep) - {"grid", "zip"}:
         raise StudyError([f"{source}: sweep: allowed keys are grid and zip (got {sweep!r})"])

@@ -61,3 +61,15 @@ def test_own_keys_win_over_base_and_train_defaults(tmp_path):
     assert train["eta_motoring"] == 0.856                      # from the base's train_defaults
     assert spec.resolved["numerics"] == {"time_step_s": 0.5}
     assert spec.resolved["line"]["speed_limit_kmh"] == [{"start_m": 0.0, "value": 100.0}]
+
+
+def test_schema_json_is_in_sync_with_the_schema():
+    """studies/schema.json is generated: `python -m pipeline schema > studies/schema.json`."""
+    import json
+
+    from pipeline import config
+    generated = json.dumps(config.study_json_schema(), indent=2, sort_keys=True) + "\n"
+    assert (ROOT / "studies" / "schema.json").read_text() == generated
+    schema = json.loads(generated)
+    assert schema["$defs"]["Train"]["additionalProperties"] is False
+    assert "squeeze_start_V" in schema["$defs"]["Train"]["properties"]
