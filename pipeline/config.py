@@ -223,6 +223,13 @@ class Calibration(Strict):
     tolerance: Positive = 10.0  # on the parameter, in its unit
 
 
+class Reference(Strict):
+    """Published energies to set the results beside (a study-level block)."""
+    source: str
+    parameter: str                        # the dotted path the energies are keyed by
+    energy_MJ: dict[float, Positive]      # parameter value -> published energy J
+
+
 def _without_required(node):
     if isinstance(node, dict):
         return {k: _without_required(v) for k, v in node.items() if k != "required"}
@@ -244,6 +251,7 @@ def study_json_schema() -> dict:
                 .get("$defs", {}))
     defs["Calibration"] = {k: v for k, v in _without_required(
         Calibration.model_json_schema(ref_template="#/$defs/{model}")).items() if k != "$defs"}
+    defs["Reference"] = _without_required(Reference.model_json_schema())
     axis = {"anyOf": [{"type": "array", "minItems": 1},
                       {"type": "object", "additionalProperties": False,
                        "properties": {k: {"type": "number"} for k in ("start", "stop", "step")}}]}
@@ -255,6 +263,7 @@ def study_json_schema() -> dict:
         "sweep": {"type": "object", "additionalProperties": False, "properties": {
             kind: {"type": "object", "additionalProperties": axis} for kind in ("grid", "zip")}},
         "calibration": {"$ref": "#/$defs/Calibration"},
+        "reference": {"$ref": "#/$defs/Reference"},
     })
     schema["title"] = "runcurve study"
     return schema

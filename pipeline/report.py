@@ -28,6 +28,7 @@ import pandas as pd  # noqa: E402
 import pyarrow.parquet as pq  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
+from pipeline import findings, io  # noqa: E402
 
 METADATA_KEY = b"runcurve"
 DPI = 110
@@ -80,11 +81,8 @@ def read_study_metadata(summary_path: str | Path) -> dict:
         At least ``study`` and ``parameters`` when the writer stored them;
         empty when the key is absent or not valid JSON.
     """
-    metadata = pq.read_schema(summary_path).metadata or {}
-    if METADATA_KEY not in metadata:
-        return {}
     try:
-        value = json.loads(metadata[METADATA_KEY])
+        value = io.read_record(Path(summary_path))
     except (json.JSONDecodeError, UnicodeDecodeError):
         return {}
     return value if isinstance(value, dict) else {}
@@ -478,9 +476,22 @@ def write_figures(study_dir: Path, summary: pd.DataFrame, trains: pd.DataFrame,
     return written
 
 
+def reference_lines(metadata: dict, summary: pd.DataFrame, trains: pd.DataFrame) -> list[str]:
+    """Sections setting the results beside a study's published reference."""
+    reference = metadata.get("reference")
+    if not reference:
+        return []
+    table = findings.reference_table(summary, reference)
+    return ["## Against the reference", "", f"Reference: {reference['source']}.", "",
+            markdown_table(table), "",
+            "## The reference's findings, measured", "",
+            *findings.findings_lines(summary, trains, reference, metadata.get("resolved", {})), ""]
+
+
 def report_text(study: str, summary: pd.DataFrame, parameters: Sequence[str],
-                substations: pd.DataFrame, figures: dict[str, list[Path]], study_dir: Path) -> str:
-    """The whole of report.md."""
+                substations: pd.DataFrame, figures: dict[str, list[Path]], study_dir: Path,
+                extra: Sequence[str] = ()) -> str:
+    """The whole of report.md; ``extra`` lines go after the summary table."""
     def embed(path: Path) -> str:
         return f"![{path.stem}]({path.relative_to(study_dir).as_posix()})"
 
@@ -489,7 +500,7 @@ def report_text(study: str, summary: pd.DataFrame, parameters: Sequence[str],
              status_counts_line(summary), "",
              best_scenario_line(summary, parameters), "",
              "## Scenarios", "",
-             markdown_table(summary_table(summary, parameters, substations)), ""]
+             markdown_table(summary_table(summary, parameters, substations)), "", *extra]
     failures = failure_lines(summary)
     if failures:
         lines += ["## Scenarios that did not converge", "", *failures, ""]
@@ -500,20 +511,6 @@ def report_text(study: str, summary: pd.DataFrame, parameters: Sequence[str],
         if figures[key]:
             lines += [heading, "", *(embed(p) + "\n" for p in figures[key])]
     return "\n".join(lines).rstrip("\n") + "\n"
-
-
-def write_text_atomic(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` through a temp file in the same folder, so a
-    reader never sees a half-written file."""
-    handle = tempfile.NamedTemporaryFile("w", encoding="utf-8", dir=path.parent,
-                                         prefix=f".{path.name}.", suffix=".tmp", delete=False)
-    try:
-        with handle:
-            handle.write(text)
-        os.replace(handle.name, path)
-    except BaseException:
-        Path(handle.name).unlink(missing_ok=True)
-        raise
 
 
 def write_report(study_dir: str | Path, *, max_run_curve_figures: int | None = None) -> Path:
@@ -543,6 +540,6 @@ def write_report(study_dir: str | Path, *, max_run_curve_figures: int | None = N
     study = str(metadata.get("study") or study_dir.name)
     figures = write_figures(study_dir, summary, trains, parameters, max_run_curve_figures)
     report_path = study_dir / "report.md"
-    write_text_atomic(report_path, report_text(study, summary, parameters, substations,
-                                               figures, study_dir))
+    io.write_text(report_path, report_text(study, summary, parameters, substations, figures,
+                                               study_dir, reference_lines(metadata, summary, trains)))
     return report_path

@@ -210,8 +210,8 @@ def assemble(loaded: study.Study, study_dir: Path) -> pd.DataFrame:
     parts = [scenario_dir(study_dir, s.scenario_id) for s in loaded.scenarios]
     summary = pd.concat([pd.read_parquet(p / SUMMARY) for p in parts], ignore_index=True)
     record = io.provenance(loaded.name, {s.scenario_id: s.resolved for s in loaded.scenarios},
-                           source=loaded.source,
-                           parameters=list(loaded.scenarios[0].parameters))
+                           source=loaded.source, parameters=list(loaded.scenarios[0].parameters),
+                           reference=loaded.reference.model_dump() if loaded.reference else None)
     for name in (TRAINS, SUBSTATIONS):
         frames = [pd.read_parquet(p / name) for p in parts if (p / name).exists()]
         if frames:

@@ -4,6 +4,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from pydantic import ValidationError
+
 from pipeline import config, model, sweep
 
 
@@ -23,6 +25,7 @@ class Study:
     name: str
     source: str
     scenarios: tuple[sweep.ScenarioSpec, ...]
+    reference: config.Reference | None = None
 
 
 def load(path: str | Path, smoke: bool = False) -> Study:
@@ -57,9 +60,15 @@ def load(path: str | Path, smoke: bool = False) -> Study:
             problems += [where + p for p in error.problems if where + p not in problems]
             continue
         specs.append(sweep.ScenarioSpec(name, sweep.scenario_id(scenario), parameters, resolved))
+    reference = None
+    if "reference" in raw:
+        try:
+            reference = config.Reference.model_validate(raw["reference"])
+        except ValidationError as error:
+            problems += [f"{source}: reference.{line}" for line in config.describe_errors(error)]
     if problems:
         raise config.StudyError(problems)
-    return Study(name, source, tuple(specs))
+    return Study(name, source, tuple(specs), reference)
 
 
 def case_of(spec: sweep.ScenarioSpec) -> model.CaseModel:

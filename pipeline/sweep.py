@@ -110,7 +110,7 @@ def scenario_id(scenario: Scenario) -> str:
 def expand(raw: dict, source: str) -> list[tuple[dict, dict]]:
     """Every scenario of a raw study (one if it has no sweep), as pairs of
     (swept values by dotted path, the study with them applied and without
-    ``sweep``, ``name``, ``description`` and ``calibration``)."""
+    ``sweep``, ``name``, ``description``, ``calibration`` and ``reference``)."""
     base = copy.deepcopy(raw)
     sweep = base.pop("sweep", None) or {}
     base.pop("name", None)
@@ -118,6 +118,7 @@ def expand(raw: dict, source: str) -> list[tuple[dict, dict]]:
     # A calibration study's scenarios are its base config; the fit itself is
     # pipeline.calibrate's (its block is validated there).
     base.pop("calibration", None)
+    base.pop("reference", None)
     problems = []
     if not isinstance(sweep, dict) or set(sweep) - {"grid", "zip"}:
         raise StudyError([f"{source}: sweep: allowed keys are grid and zip (got {sweep!r})"])

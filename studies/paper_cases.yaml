@@ -14,3 +14,8 @@ sweep:
   grid:
     trains[1].departure_s: [90.0, 65.0, 40.0]
     optimizer.method: [algorithm3, exact_cg, lbfgsb]
+
+reference:
+  source: Ko & Miyatake (2006), sec. 4, optimal energies
+  parameter: trains[1].departure_s
+  energy_MJ: {90.0: 244.1, 65.0: 280.4, 40.0: 329.1}
