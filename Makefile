@@ -7,7 +7,7 @@ STAMP := $(VENV)/.installed-from-pyproject
 STUDIES := $(sort $(basename $(notdir $(wildcard studies/*.yaml))))
 
 .DEFAULT_GOAL := help
-.PHONY: help test study bench clean-cache
+.PHONY: help test study bench clean-cache regression-data
 
 help:  ## list the targets
 	@echo "runcurve targets:"
@@ -35,3 +35,6 @@ bench: $(STAMP)  ## time the kernels (medians of repeated runs)
 
 clean-cache:  ## drop numba's compiled-kernel cache (needed after editing a called kernel)
 	find kernels -name '*.nbi' -delete -o -name '*.nbc' -delete
+
+regression-data: $(STAMP)  ## rerun the paper cases and rewrite tests/regression/paper_cases_stored.json
+	$(PY) -m tests.regression.regenerate

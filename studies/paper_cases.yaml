@@ -10,6 +10,9 @@ trains:
   - {name: train_1, origin_m: 0.0, destination_m: 2180.0, departure_s: 0.0}
   - {name: train_2, origin_m: 2180.0, destination_m: 0.0, departure_s: 90.0}
 
+optimizer:
+  max_iterations: 3000   # L-BFGS-B needs up to ~2000 here; Algorithm III always uses all
+
 sweep:
   grid:
     trains[1].departure_s: [90.0, 65.0, 40.0]

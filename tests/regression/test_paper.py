@@ -1,0 +1,121 @@
+"""Regression: the paper's three cases, against the paper and against our own
+stored results, and the paper's qualitative findings as assertions.
+
+One module fixture runs studies/paper_cases.yaml as shipped (3 cases x 3
+methods, dt = 0.1 s) on two worker processes, as `make study` does.
+"""
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from pipeline import baseline, config, findings, io, model, optimize, runner, study
+
+ROOT = Path(__file__).resolve().parents[2]
+PAPER_CASES = ROOT / "studies" / "paper_cases.yaml"
+STORED = Path(__file__).with_name("paper_cases_stored.json")
+PAPER_MJ = {90.0: 244.1, 65.0: 280.4, 40.0: 329.1}
+DEPARTURE = "trains[1].departure_s"
+METHOD = "optimizer.method"
+
+# Tolerances against our own stored results. The optimisers are iterative
+# and end where their stopping tests fire: changing the passenger load by
+# 3e-6 relative moved L-BFGS-B's t_s = 90 s optimum by 0.18 %, and compiled
+# kernels may differ in the last bits on another CPU (FMA). So energies
+# within 0.5 % (the methods differ from each other by 1-2 %), iteration
+# counts within a band.
+ENERGY_RTOL = 5e-3
+ITERATIONS_BAND = (0.5, 1.5)
+
+
+@pytest.fixture(scope="module")
+def paper(tmp_path_factory):
+    loaded = study.load(PAPER_CASES)
+    folder = tmp_path_factory.mktemp("paper_cases")
+    with runner.make_executor("processes", 2) as executor:
+        summary = runner.run_study(loaded, folder, executor, progress=False)
+    trains = pd.read_parquet(folder / runner.TRAINS)
+    return loaded, summary, trains
+
+
+def row(summary, departure, method):
+    rows = summary[(summary[DEPARTURE] == departure) & (summary[METHOD] == method)]
+    assert len(rows) == 1
+    return rows.iloc[0]
+
+
+THREE_PERCENT = pytest.mark.xfail(
+    strict=True, reason="one-parameter calibration (load fitted on t_s = 90 s): t_s = 40 s comes "
+    "out 3.5 % below the paper (317.6 vs 329.1 MJ); no second parameter was fitted")
+
+
+@pytest.mark.parametrize("departure", [90.0, 65.0, pytest.param(40.0, marks=THREE_PERCENT)])
+def test_energy_within_two_percent_of_the_paper(paper, departure):
+    _, summary, _ = paper
+    best = row(summary, departure, "lbfgsb")
+    assert best["status"] == "converged"
+    assert best["energy_MJ"] == pytest.approx(PAPER_MJ[departure], rel=0.02)
+
+
+@pytest.mark.parametrize("method", sorted(optimize.METHODS))
+def test_energies_are_in_the_papers_order(paper, method):
+    _, summary, _ = paper
+    energies = [row(summary, t, method)["energy_MJ"] for t in (90.0, 65.0, 40.0)]
+    assert energies[0] < energies[1] < energies[2]
+
+
+@pytest.mark.parametrize("departure", [90.0, 65.0, 40.0])
+def test_the_exact_gradient_ends_no_higher_than_algorithm3(paper, departure):
+    """The better of the two exact-gradient methods; exact_cg alone can stop
+    above Algorithm III (t_s = 40 s: +0.35 %), its CG stalling on the kinks."""
+    _, summary, _ = paper
+    paper_method = row(summary, departure, "algorithm3")["energy_MJ"]
+    for method in ("exact_cg", "lbfgsb"):
+        assert row(summary, departure, method)["status"] == "converged"
+    best = min(row(summary, departure, m)["energy_MJ"] for m in ("exact_cg", "lbfgsb"))
+    assert best <= paper_method * 1.001
+
+
+def test_against_our_stored_results(paper):
+    """`make regression-data` rewrites the stored file from a fresh run."""
+    _, summary, _ = paper
+    stored = json.loads(STORED.read_text())
+    for entry in stored["cases"]:
+        now = row(summary, entry[DEPARTURE], entry[METHOD])
+        assert now["status"] == entry["status"], entry
+        assert now["energy_MJ"] == pytest.approx(entry["energy_MJ"], rel=ENERGY_RTOL), entry
+        low, high = ITERATIONS_BAND
+        assert low * entry["iterations"] <= now["iterations"] <= high * entry["iterations"], entry
+
+
+def test_train_1_brakes_while_train_2_accelerates_at_90_s(paper):
+    _, summary, trains = paper
+    sid = row(summary, 90.0, "lbfgsb")["scenario_id"]
+    overlap, braking, _ = findings.braking_overlap_s(trains, sid, "train_1", "train_2")
+    assert braking > 0 and overlap >= 0.5 * braking
+
+
+@pytest.mark.parametrize("departure", [90.0, 65.0, 40.0])
+def test_braking_is_moderated_at_high_speed(paper, departure):
+    loaded, summary, trains = paper
+    sid = row(summary, departure, "lbfgsb")["scenario_id"]
+    corner_mps = 70.0 / 3.6  # the electric brake's constant-force corner at 1500 V
+    fast, slow = findings.braking_command(trains, sid, "train_1", corner_mps)
+    assert fast < 0.5 * slow
+
+
+def test_train_1_runs_faster_than_when_optimised_alone(paper):
+    """The paper's 'energy storage device': with train 2 to feed, train 1
+    stores more kinetic energy than it would for itself."""
+    loaded, summary, trains = paper
+    spec = next(s for s in loaded.scenarios
+                if s.parameters == {DEPARTURE: 90.0, METHOD: "lbfgsb"})
+    alone = dict(spec.resolved, trains=spec.resolved["trains"][:1])
+    case = model.case_model(config.validate_scenario(alone))
+    result = optimize.optimize(case, case.optimizer, u0=baseline.tune(case).trajectory.u)
+    assert result.converged
+    peak_alone = float(result.trajectory.speed_mps[0].max() * 3.6)
+    peak_paired = findings.peak_speed_kmh(trains, spec.scenario_id, "train_1")
+    assert peak_paired > peak_alone, (peak_paired, peak_alone)
