@@ -48,8 +48,9 @@ def test_one_train_on_a_stiff_supply_has_the_classic_structure(stiff, method):
 
 
 def test_every_method_lowers_the_paper_case_energy_from_the_baseline():
-    """t_s = 90 s on a coarse grid: a short budget must still improve J and
-    the exact-gradient methods must not end above the paper's method."""
+    """t_s = 90 s on a coarse grid: a short budget must still improve J by
+    several percent with every method, on target. (How the methods compare
+    at full resolution is tests/regression's.)"""
     spec = study.load(HERE.parent.parent / "studies" / "paper_cases.yaml").scenarios[0]
     resolved = dict(spec.resolved, numerics={"time_step_s": 0.5})
     case = model.case_model(config.validate_scenario(resolved))
@@ -62,5 +63,4 @@ def test_every_method_lowers_the_paper_case_energy_from_the_baseline():
         result = optimize.optimize(case, settings, u0=tuned.trajectory.u)
         assert result.terminal_position_error_m <= 1.0
         energies[method] = result.energy_MJ
-    assert all(value < start for value in energies.values()), (start, energies)
-    assert energies["lbfgsb"] <= energies["algorithm3"] * 1.001, energies
+    assert all(value < 0.95 * start for value in energies.values()), (start, energies)
