@@ -36,6 +36,20 @@ def sort_nodes(position, order):
         order[b + 1] = node
 
 
+@inline_kernel
+def place_nodes(feeding, train_x, position, order, seg_r):
+    """Node positions (substations first, then the trains at line positions
+    train_x), ``order`` sorted by them, and the segment resistances."""
+    n_sub = feeding.substation_emf_V.shape[0]
+    for m in range(n_sub):
+        position[m] = feeding.substation_position_m[m]
+    for j in range(train_x.shape[0]):
+        position[n_sub + j] = train_x[j]
+    sort_nodes(position, order)
+    for p in range(order.shape[0] - 1):
+        seg_r[p] = feeding.line_resistance_ohm_per_m * (position[order[p + 1]] - position[order[p]])
+
+
 @kernel
 def solve_path_network(node_g, node_j, seg_r, seg_g, seg_j, out_voltage, out_branch, indefinite):
     """Solve a path network, nodes in line order.
@@ -125,14 +139,7 @@ def solve_circuit(train_x, train_u, train_v, train_grade_sin, train_active, trac
     seg_r = work[5]
     solved = work[6]
     branch_work = work[7]
-    r_line = feeding.line_resistance_ohm_per_m
-    for m in range(n_sub):
-        position[m] = feeding.substation_position_m[m]
-    for j in range(n - n_sub):
-        position[n_sub + j] = train_x[j]
-    sort_nodes(position, order)
-    for p in range(n - 1):
-        seg_r[p] = r_line * (position[order[p + 1]] - position[order[p]])
+    place_nodes(feeding, train_x, position, order, seg_r)
 
     status = CIRCUIT_NOT_CONVERGED
     iterations = 0

@@ -14,7 +14,7 @@ and from below (``out_grad_minus``); they differ only where u = 0.
 import numpy as np
 
 from kernels._jit import inline_kernel, kernel
-from kernels.circuit import solve_path_network, sort_nodes
+from kernels.circuit import CIRCUIT_WORK_ROWS, place_nodes, solve_path_network
 from kernels.train import STEP_DPOWER_DE, STEP_POWER, profile_value, step_train
 
 # step_train result indices of the partials used here.
@@ -29,6 +29,23 @@ def terminal_gradient(j, distance, speed, trains, terminal):
     gap = distance - trains.route_length_m[j]
     return (terminal.position_multiplier_J_per_m[j] + terminal.position_weight_J_per_m2[j] * gap,
             terminal.speed_multiplier_J_per_mps[j] + terminal.speed_weight_J_per_mps2[j] * speed)
+
+
+@inline_kernel
+def line_positions(trains, distance, k, out_x):
+    """Line positions of the trains at step k of distance (N, K + 1). [m]"""
+    for j in range(distance.shape[0]):
+        out_x[j] = trains.origin_m[j] + trains.direction[j] * distance[j, k]
+
+
+@inline_kernel
+def terminal_cost(j, distance, speed, trains, terminal):
+    """The terminal terms of train j at its arrival state. [J]"""
+    gap = distance - trains.route_length_m[j]
+    return (terminal.position_multiplier_J_per_m[j] * gap
+            + 0.5 * terminal.position_weight_J_per_m2[j] * gap * gap
+            + terminal.speed_multiplier_J_per_mps[j] * speed
+            + 0.5 * terminal.speed_weight_J_per_mps2[j] * speed * speed)
 
 
 @inline_kernel
@@ -78,22 +95,15 @@ def sweep_adjoint(trains, feeding, line, numerics, traj, terminal, speed_penalty
     n_steps = traj.u.shape[1]
     dt = numerics.dt_s
     r_line = feeding.line_resistance_ohm_per_m
-
     lam_s = np.zeros(n_trains)
     lam_v = np.zeros(n_trains)
     order = np.arange(n)
     slot = np.empty(n, dtype=np.int64)  # sorted position of each node
-    position = np.empty(n)
-    node_g = np.empty(n)
-    node_j = np.empty(n)
-    seg_r = np.empty(n)
-    seg_g = np.empty(n)
-    seg_j = np.empty(n)
-    pi = np.empty(n)
-    adjoint_branch = np.empty(n)
-    branch = np.empty(n)
-    for m in range(n_sub):
-        position[m] = feeding.substation_position_m[m]
+    train_x = np.empty(n_trains)
+    work = np.empty((CIRCUIT_WORK_ROWS + 1, n))
+    # Rows by index, not by unpacking: unpacked rows lose their contiguous layout.
+    position, node_g, node_j, seg_r = work[0], work[1], work[2], work[3]
+    seg_g, seg_j, pi, adjoint_branch, branch = work[4], work[5], work[6], work[7], work[8]
     out_grad_plus[:, :] = 0.0
     out_grad_minus[:, :] = 0.0
     singular_steps = 0
@@ -105,12 +115,10 @@ def sweep_adjoint(trains, feeding, line, numerics, traj, terminal, speed_penalty
                                            trains, terminal)
                 lam_s[j] += gs
                 lam_v[j] += gv
-            position[n_sub + j] = trains.origin_m[j] + trains.direction[j] * traj.distance_m[j, k]
-        sort_nodes(position, order)
+        line_positions(trains, traj.distance_m, k, train_x)
+        place_nodes(feeding, train_x, position, order, seg_r)
         for p in range(n):
             slot[order[p]] = p
-        for p in range(n - 1):
-            seg_r[p] = r_line * (position[order[p + 1]] - position[order[p]])
 
         # KCL Jacobian at the solution, and dJ/de on the right-hand side. A
         # blocked diode whose side of the kink leaves the network singular
@@ -207,25 +215,16 @@ def price_current(trains, feeding, traj, out_price):
     n = n_trains + n_sub
     n_steps = traj.u.shape[1]
     order = np.arange(n)
-    position = np.empty(n)
-    node_g = np.empty(n)
-    node_j = np.empty(n)
-    seg_r = np.empty(n)
-    seg_g = np.empty(n)
-    seg_j = np.empty(n)
-    voltage = np.empty(n)
-    branch = np.empty(n)
-    for m in range(n_sub):
-        position[m] = feeding.substation_position_m[m]
+    train_x = np.empty(n_trains)
+    work = np.empty((CIRCUIT_WORK_ROWS, n))
+    position, node_g, node_j, seg_r = work[0], work[1], work[2], work[3]
+    seg_g, seg_j, voltage, branch = work[4], work[5], work[6], work[7]
     for k in range(n_steps):
-        for j in range(n_trains):
-            position[n_sub + j] = trains.origin_m[j] + trains.direction[j] * traj.distance_m[j, k]
-        sort_nodes(position, order)
+        line_positions(trains, traj.distance_m, k, train_x)
+        place_nodes(feeding, train_x, position, order, seg_r)
         conducting = 0
         for p in range(n):
             node = order[p]
-            if p < n - 1:
-                seg_r[p] = feeding.line_resistance_ohm_per_m * (position[order[p + 1]] - position[node])
             node_g[p] = 0.0
             node_j[p] = 0.0
             if node < n_sub and traj.substation_voltage_V[node, k] <= feeding.substation_emf_V[node]:
@@ -264,13 +263,7 @@ def integrate_train_frozen(j, u, voltage, price, traction_scale, trains, line, n
         cost += dt * price[k] * res[STEP_POWER] / voltage[k] + speed_penalty * dt * excess * excess
         out_distance[k + 1] = s + res[1]
         out_speed[k + 1] = res[0]
-    gap = out_distance[last] - trains.route_length_m[j]
-    speed = out_speed[last]
-    cost += (terminal.position_multiplier_J_per_m[j] * gap
-             + 0.5 * terminal.position_weight_J_per_m2[j] * gap * gap
-             + terminal.speed_multiplier_J_per_mps[j] * speed
-             + 0.5 * terminal.speed_weight_J_per_mps2[j] * speed * speed)
-    return cost
+    return cost + terminal_cost(j, out_distance[last], out_speed[last], trains, terminal)
 
 
 @kernel
@@ -314,10 +307,5 @@ def objective_value(trains, feeding, line, numerics, traj, terminal, speed_penal
             excess = overspeed(j, traj.distance_m[j, k], traj.speed_mps[j, k], trains, line)
             total += speed_penalty * dt * excess * excess
         last = trains.arrival_step[j]
-        gap = traj.distance_m[j, last] - trains.route_length_m[j]
-        speed = traj.speed_mps[j, last]
-        total += (terminal.position_multiplier_J_per_m[j] * gap
-                  + 0.5 * terminal.position_weight_J_per_m2[j] * gap * gap
-                  + terminal.speed_multiplier_J_per_mps[j] * speed
-                  + 0.5 * terminal.speed_weight_J_per_mps2[j] * speed * speed)
+        total += terminal_cost(j, traj.distance_m[j, last], traj.speed_mps[j, last], trains, terminal)
     return total
