@@ -48,7 +48,7 @@ def row(summary, departure, method):
 
 THREE_PERCENT = pytest.mark.xfail(
     strict=True, reason="one-parameter calibration (load fitted on t_s = 90 s): t_s = 40 s comes "
-    "out 3.5 % below the paper (317.6 vs 329.1 MJ); no second parameter was fitted")
+    "out 3.5 % below the paper (317.4 vs 329.1 MJ); no second parameter was fitted")
 
 
 @pytest.mark.parametrize("departure", [90.0, 65.0, pytest.param(40.0, marks=THREE_PERCENT)])
