@@ -30,15 +30,21 @@ class Baseline:
     message: str
 
 
-def terminal_errors(case: CaseModel, traj: layout.Trajectory):
-    """|s - L| [m] and |v| [m/s] of every train at its arrival time, (N,) each."""
-    position = np.empty(len(case.trains))
+def terminal_gaps(case: CaseModel, traj: layout.Trajectory):
+    """s - L [m] and v [m/s] of every train at its arrival time, (N,) each."""
+    gap = np.empty(len(case.trains))
     speed = np.empty(len(case.trains))
     for j, train in enumerate(case.trains):
         k = case.step_of(train.arrival_s)
-        position[j] = abs(traj.distance_m[j, k] - train.route_length_m)
-        speed[j] = abs(traj.speed_mps[j, k])
-    return position, speed
+        gap[j] = traj.distance_m[j, k] - train.route_length_m
+        speed[j] = traj.speed_mps[j, k]
+    return gap, speed
+
+
+def terminal_errors(case: CaseModel, traj: layout.Trajectory):
+    """|s - L| [m] and |v| [m/s] of every train at its arrival time, (N,) each."""
+    gap, speed = terminal_gaps(case, traj)
+    return np.abs(gap), np.abs(speed)
 
 
 def _arrives(case, driver, j):

@@ -45,7 +45,7 @@ def _with(raw: dict, path: str, value) -> dict:
     return copied
 
 
-def read(path: str | Path) -> tuple[str, dict, Calibration]:
+def read(path: str | Path) -> tuple[str, dict, config.Calibration]:
     raw = config.read_study(path)
     name = raw.pop("name", Path(path).stem)
     raw.pop("description", None)

@@ -124,10 +124,7 @@ class Problem:
 
     def terminal_gaps(self, traj):
         """s - L [m] and v [m/s] of every train at its arrival, (N,) each."""
-        position, speed = baseline.terminal_errors(self.case, traj)
-        gap = np.array([traj.distance_m[j, self.case.step_of(t.arrival_s)] - t.route_length_m
-                        for j, t in enumerate(self.case.trains)])
-        return gap, speed
+        return baseline.terminal_gaps(self.case, traj)
 
     def terminal_met(self, traj) -> bool:
         gap, speed = self.terminal_gaps(traj)

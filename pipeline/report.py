@@ -13,9 +13,7 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import re
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -25,12 +23,10 @@ matplotlib.use("Agg")
 
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
-import pyarrow.parquet as pq  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 from pipeline import findings, io  # noqa: E402
 
-METADATA_KEY = b"runcurve"
 DPI = 110
 MPS_TO_KMH = 3.6
 # Half a part per billion of tau: steps that land on 0 or 1 up to rounding count as running.

@@ -7,11 +7,10 @@ methods, dt = 0.1 s) on two worker processes, as `make study` does.
 import json
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 import pytest
 
-from pipeline import baseline, config, findings, io, model, optimize, runner, study
+from pipeline import baseline, config, findings, model, optimize, runner, study
 
 ROOT = Path(__file__).resolve().parents[2]
 PAPER_CASES = ROOT / "studies" / "paper_cases.yaml"
