@@ -395,16 +395,17 @@ def _augmented_lagrangian(case, u0, settings, method, inner):
     previous_violation = np.inf
     reason = "max_iterations"
     traj, dv, terminal = None, np.inf, problem.penalty
-    for outer in range(settings.max_outer_iterations):
-        # Share what is left of the iteration budget over the outer rounds
-        # left, so the multipliers get their turn.
+    for _ in range(settings.max_outer_iterations):
+        # Each subproblem gets half of what is left: long enough for
+        # L-BFGS-B's memory to pay (budget/8 chunks cost up to 11 % of J at
+        # 400 iterations), and the multipliers still get their turn (with the
+        # whole budget at once the terminal speed ended 0.2-0.6 m/s off).
         remaining = settings.max_iterations - iterations
         if remaining <= 0:
             reason = "max_iterations"
             break
-        budget = max(1, remaining // (settings.max_outer_iterations - outer))
         terminal = layout.Terminal(mu_s.copy(), rho_s.copy(), mu_v.copy(), rho_v.copy())
-        x, traj, used, reason, dv = inner(problem, x, terminal, settings, budget, history)
+        x, traj, used, reason, dv = inner(problem, x, terminal, settings, max(1, remaining // 2), history)
         iterations += used
         if problem.terminal_met(traj):
             if reason == "converged":

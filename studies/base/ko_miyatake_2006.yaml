@@ -18,9 +18,9 @@ train_defaults:
     - {count: 4, empty_mass_kg: 26300.0, rotary_allowance: 0.05, motored: false}
   # Calibrated: `make study STUDY=calibration` fits it so that the t_s = 90 s
   # case's optimal energy is the paper's 244.1 MJ (lbfgsb, dt = 0.1 s); it
-  # gave 16276.5 kg, about 185 % of a car's 160 people at 55 kg (physical
+  # gave 16399.2 kg, about 186 % of a car's 160 people at 55 kg (physical
   # range 0 to 22000 kg). The other two cases are predictions.
-  passenger_load_kg_per_car: 16276.5
+  passenger_load_kg_per_car: 16399.2
   max_decel_kmh_per_s: 4.0
   traction: {model: parametric, max_accel_kmh_per_s: 3.0,
              constant_force_until_kmh: 40.0, constant_power_until_kmh: 60.0}

@@ -47,7 +47,7 @@ def row(summary, departure, method):
 
 THREE_PERCENT = pytest.mark.xfail(
     strict=True, reason="one-parameter calibration (load fitted on t_s = 90 s): t_s = 40 s comes "
-    "out 3.5 % below the paper (317.4 vs 329.1 MJ); no second parameter was fitted")
+    "out 3.3 % below the paper (318.3 vs 329.1 MJ); no second parameter was fitted")
 
 
 @pytest.mark.parametrize("departure", [90.0, 65.0, pytest.param(40.0, marks=THREE_PERCENT)])
@@ -68,7 +68,7 @@ def test_energies_are_in_the_papers_order(paper, method):
 @pytest.mark.parametrize("departure", [90.0, 65.0, 40.0])
 def test_the_exact_gradient_ends_no_higher_than_algorithm3(paper, departure):
     """The better of the two exact-gradient methods; exact_cg alone can stop
-    above Algorithm III (t_s = 40 s: +0.35 %), its CG stalling on the kinks."""
+    above Algorithm III (t_s = 90 s: +0.2 %), its CG stalling on the kinks."""
     _, summary, _ = paper
     paper_method = row(summary, departure, "algorithm3")["energy_MJ"]
     for method in ("exact_cg", "lbfgsb"):
