@@ -21,7 +21,7 @@ def stiff():
 
 ALGORITHM3_SLOW = pytest.mark.xfail(
     strict=True, reason="Algorithm III (fixed eqn-11 penalty, one CG step per circuit solve) is "
-    "still creeping after 2000 iterations: J 121.23 MJ, terminal speed 0.062 m/s > 0.05")
+    "still creeping after 2000 iterations: J 143.12 MJ, terminal speed 0.082 m/s > 0.05")
 
 
 @pytest.mark.parametrize("method", ["exact_cg", "lbfgsb", pytest.param("algorithm3", marks=ALGORITHM3_SLOW)])
