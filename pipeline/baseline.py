@@ -16,9 +16,6 @@ from kernels import layout
 from pipeline import simulation
 from pipeline.model import CaseModel
 
-# Terminal tolerances of MODEL.md sec. 4.
-POSITION_TOLERANCE_M = 0.5
-SPEED_TOLERANCE_MPS = 0.05
 
 
 @dataclass(frozen=True)
@@ -52,7 +49,7 @@ def _arrives(case, driver, j):
     stops exactly, so the tuning asks for rest, not just the tolerance."""
     traj = simulation.run(case, driver=driver)
     position, speed = terminal_errors(case, traj)
-    return position[j] <= POSITION_TOLERANCE_M and speed[j] == 0.0
+    return position[j] <= case.optimizer.position_tolerance_m and speed[j] == 0.0
 
 
 def _bisect(predicate, low, high, count):
@@ -91,7 +88,8 @@ def tune(case: CaseModel) -> Baseline:
                                                   settings.speed_bisections)
     traj = simulation.run(case, driver=driver)
     position, speed = terminal_errors(case, traj)
-    on_time = (position <= POSITION_TOLERANCE_M) & (speed <= SPEED_TOLERANCE_MPS)
+    # The same terminal tolerances the optimiser's results are held to.
+    on_time = (position <= case.optimizer.position_tolerance_m) & (speed <= case.optimizer.speed_tolerance_mps)
     if on_time.all():
         return Baseline(traj, driver, on_time, "converged", "every train arrives on time")
     late = ", ".join(case.trains[j].name for j in np.flatnonzero(~on_time))

@@ -31,18 +31,13 @@ class Outcome:
 
 
 def _spec(raw: dict, name: str, values: dict) -> sweep.ScenarioSpec:
-    swept = raw
+    """The scenario of ``raw`` with ``values`` set at their dotted paths."""
+    swept = copy.deepcopy(raw)
     for path, value in values.items():
-        swept = _with(swept, path, value)
+        sweep.set_path(swept, sweep.parse_path(path), value, path)
     resolved = config.apply_train_defaults(swept)
     scenario = config.validate_scenario(resolved)
     return sweep.ScenarioSpec(name, sweep.scenario_id(scenario), dict(values), resolved)
-
-
-def _with(raw: dict, path: str, value) -> dict:
-    copied = copy.deepcopy(raw)
-    sweep.set_path(copied, sweep.parse_path(path), value, path)
-    return copied
 
 
 def read(path: str | Path) -> tuple[str, dict, config.Calibration]:

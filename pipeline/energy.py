@@ -14,6 +14,11 @@ from pipeline.model import CaseModel
 MJ = 1e-6
 
 
+def substation_energy_MJ(case: CaseModel, traj: layout.Trajectory) -> float:
+    """J of eqn (1): energy drawn at the substation sources [MJ]."""
+    return MJ * case.dt_s * float(np.sum(case.substation_emf_V[:, None] * traj.substation_current_A))
+
+
 def train_energies(case: CaseModel, traj: layout.Trajectory) -> list[dict]:
     """Per-train energy terms [MJ]."""
     dt = case.dt_s
@@ -44,7 +49,7 @@ def totals(case: CaseModel, traj: layout.Trajectory) -> dict:
     dt = case.dt_s
     current = traj.substation_current_A
     result = {
-        "energy_MJ": MJ * dt * np.sum(case.substation_emf_V[:, None] * current),
+        "energy_MJ": substation_energy_MJ(case, traj),
         "substation_loss_MJ": MJ * dt * np.sum(case.substation_resistance_ohm[:, None] * current ** 2),
         "line_loss_MJ": MJ * dt * np.sum(traj.line_loss_W),
     }

@@ -27,7 +27,7 @@ import scipy.optimize
 from kernels import layout
 from kernels.costate import (integrate_train_frozen, objective_value, price_current,
                              sweep_adjoint, sweep_costate_frozen)
-from pipeline import baseline, simulation
+from pipeline import baseline, energy, simulation
 from pipeline.config import Optimizer
 from pipeline.model import CaseModel
 
@@ -215,8 +215,7 @@ def settled(history, settings: Optimizer) -> bool:
 
 
 def energy_MJ(problem: Problem, traj) -> float:
-    return MJ * problem.case.dt_s * float(np.sum(problem.case.substation_emf_V[:, None]
-                                                 * traj.substation_current_A))
+    return energy.substation_energy_MJ(problem.case, traj)
 
 
 def _result(problem, method, x, traj, terminal, converged, reason, iterations, dv, started, history):
@@ -240,8 +239,7 @@ def algorithm3(case: CaseModel, u0: np.ndarray, settings: Optimizer) -> Optimiza
     n, steps = u0.shape
     x = problem.sample(u0)
     traj = problem.run(problem.expand(x))
-    energy = energy_MJ(problem, traj)
-    history = [energy]
+    history = [energy_MJ(problem, traj)]
     g_previous = [None] * n
     d_previous = [None] * n
     step_previous = np.zeros(n)
@@ -284,9 +282,8 @@ def algorithm3(case: CaseModel, u0: np.ndarray, settings: Optimizer) -> Optimiza
         # (f): the circuit for the new controls.
         traj_next = problem.run(problem.expand(x_next))
         dv = max_voltage_change(traj, traj_next, settings.voltage_check_min_current_A)
-        energy_next = energy_MJ(problem, traj_next)
-        history.append(energy_next)
-        x, traj, energy = x_next, traj_next, energy_next
+        history.append(energy_MJ(problem, traj_next))
+        x, traj = x_next, traj_next
         # (g): voltages settled, terminal conditions met, J no longer moving.
         if dv <= settings.voltage_tolerance_V and problem.terminal_met(traj) and settled(history, settings):
             converged, reason = True, "converged"
