@@ -13,12 +13,12 @@ a segment of resistance R maps (G, J) to (G, J) / (1 + G R), which stays exact
 when two nodes coincide (R = 0), as a train at a substation's station does.
 """
 from kernels._jit import inline_kernel, kernel
-from kernels.train import STEP_DPOWER_DE, STEP_POWER, step_train
+from kernels.train import step_train
 
 CIRCUIT_OK = 0
 CIRCUIT_NOT_CONVERGED = 1
 CIRCUIT_SINGULAR = 2
-CIRCUIT_WORK_ROWS = 8
+CIRCUIT_WORK_ROWS = 9
 
 
 @kernel
@@ -48,6 +48,23 @@ def place_nodes(feeding, train_x, position, order, seg_r):
     sort_nodes(position, order)
     for p in range(order.shape[0] - 1):
         seg_r[p] = feeding.line_resistance_ohm_per_m * (position[order[p + 1]] - position[order[p]])
+
+
+@inline_kernel
+def substation_current(e, emf, resistance, smoothing):
+    """Current a substation delivers at its node voltage e [A], and dI/de [A/V].
+
+    A diode rectifier never absorbs current. It turns on over 2 smoothing
+    below E, (E - e)^2 / (4 smoothing R), and beyond that is a source E less
+    a forward drop of ``smoothing`` behind R: C^1, so that J' has no kink
+    where a diode switches (the paper's mollifier, sec. 2.4).
+    """
+    over = emf - e
+    if over <= 0.0:
+        return 0.0, 0.0
+    if over >= 2.0 * smoothing:
+        return (over - smoothing) / resistance, -1.0 / resistance
+    return over * over / (4.0 * smoothing * resistance), -over / (2.0 * smoothing * resistance)
 
 
 @kernel
@@ -81,12 +98,12 @@ def solve_path_network(node_g, node_j, seg_r, seg_g, seg_j, out_voltage, out_bra
 
 
 @inline_kernel
-def train_injection(j, e, u, v, grade_sin, active, traction_scale, trains, dt):
+def train_injection(j, e, a, b, v, x, active, traction_scale, trains, line, dt):
     """Current train j injects into its node at voltage e [A], and d/de [A/V]."""
     if active:
-        result = step_train(u, v, e, grade_sin, traction_scale, 0, j, trains, dt)
-        power = result[STEP_POWER]
-        dpower_de = result[STEP_DPOWER_DE]
+        result = step_train(a, b, v, e, x, traction_scale, j, trains, line, dt)
+        power = result.power
+        dpower_de = result.dp_de
     else:
         power = trains.aux_power_W[j]
         dpower_de = 0.0
@@ -94,20 +111,20 @@ def train_injection(j, e, u, v, grade_sin, active, traction_scale, trains, dt):
 
 
 @kernel
-def solve_circuit(train_x, train_u, train_v, train_grade_sin, train_active, traction_scale,
-                  trains, feeding, numerics, voltage, order, work,
+def solve_circuit(train_x, train_traction, train_brake, train_v, train_active, traction_scale,
+                  trains, feeding, line, numerics, voltage, order, work,
                   out_substation_current, out_train_current):
     """Node voltages of the feeding circuit at one step.
 
     Parameters
     ----------
-    train_x, train_u, train_v, train_grade_sin : (N,) float arrays
-        Line position [m], control [-], speed [m/s], slope sine along the route [-].
+    train_x, train_traction, train_brake, train_v : (N,) float arrays
+        Line position [m], traction and brake commands [-], speed [m/s].
     train_active : (N,) bool array
         Running trains; the others sit at their station drawing aux power.
     traction_scale : float
         Share of traction demand kept. [-]
-    trains, feeding, numerics : kernels.layout named tuples
+    trains, feeding, line, numerics : kernels.layout named tuples
     voltage : (M + N,) float array
         In: initial guess; out: node voltages, substations first. [V]
     order : (M + N,) int64 array
@@ -139,11 +156,17 @@ def solve_circuit(train_x, train_u, train_v, train_grade_sin, train_active, trac
     seg_r = work[5]
     solved = work[6]
     branch_work = work[7]
+    previous = work[8]
     place_nodes(feeding, train_x, position, order, seg_r)
 
     status = CIRCUIT_NOT_CONVERGED
     iterations = 0
     singular = False
+    # Newton's step is scaled to a trust radius, halved whenever a step turns
+    # back on the last one: across a kink (a diode switching, squeezing
+    # starting) plain Newton can cycle between the two sides for ever.
+    trust = numerics.newton_max_step_V
+    previous_size = 0.0
     for it in range(numerics.newton_max_iterations):
         iterations = it + 1
         # A network with no conductance at all (diodes blocked, no train
@@ -155,16 +178,21 @@ def solve_circuit(train_x, train_u, train_v, train_grade_sin, train_active, trac
                 node = order[p]
                 e = voltage[node]
                 if node < n_sub:
-                    if force_conducting or e <= feeding.substation_emf_V[node]:
-                        node_g[p] = 1.0 / feeding.substation_resistance_ohm[node]
-                        node_j[p] = feeding.substation_emf_V[node] * node_g[p]
+                    resistance = feeding.substation_resistance_ohm[node]
+                    emf = feeding.substation_emf_V[node]
+                    if force_conducting:
+                        node_g[p] = 1.0 / resistance
+                        node_j[p] = (emf - feeding.diode_smoothing_V) / resistance
                     else:
-                        node_g[p] = 0.0
-                        node_j[p] = 0.0
+                        current, slope = substation_current(e, emf, resistance,
+                                                            feeding.diode_smoothing_V)
+                        node_g[p] = -slope
+                        node_j[p] = current - slope * e
                 else:
                     j = node - n_sub
-                    h, dh = train_injection(j, e, train_u[j], train_v[j], train_grade_sin[j],
-                                            train_active[j], traction_scale, trains, dt)
+                    h, dh = train_injection(j, e, train_traction[j], train_brake[j], train_v[j],
+                                            train_x[j], train_active[j], traction_scale, trains,
+                                            line, dt)
                     node_g[p] = -dh
                     node_j[p] = h - dh * e
             singular = not solve_path_network(node_g, node_j, seg_r, seg_g, seg_j,
@@ -174,20 +202,27 @@ def solve_circuit(train_x, train_u, train_v, train_grade_sin, train_active, trac
         if singular:
             status = CIRCUIT_SINGULAR
             break
-        largest_change = 0.0
+        largest = 0.0
+        turn = 0.0
         for p in range(n):
-            node = order[p]
-            change = solved[p] - voltage[node]
-            if change > numerics.newton_max_step_V:
-                change = numerics.newton_max_step_V
-            elif change < -numerics.newton_max_step_V:
-                change = -numerics.newton_max_step_V
-            voltage[node] += change
-            if abs(change) > largest_change:
-                largest_change = abs(change)
-        if largest_change <= numerics.newton_tolerance_V:
+            change = solved[p] - voltage[order[p]]
+            largest = max(largest, abs(change))
+            turn += change * previous[p]
+        if largest <= numerics.newton_tolerance_V:
+            for p in range(n):
+                voltage[order[p]] = solved[p]
             status = CIRCUIT_OK
             break
+        if it > 0 and turn < 0.0:
+            trust = 0.5 * previous_size
+        else:
+            trust = min(numerics.newton_max_step_V, 2.0 * trust)
+        scale = min(1.0, trust / largest)
+        for p in range(n):
+            node = order[p]
+            previous[p] = scale * (solved[p] - voltage[node])
+            voltage[node] += previous[p]
+        previous_size = scale * largest
 
     # Currents at the final voltages; branch currents from KCL, left to right.
     line_loss = 0.0
@@ -196,15 +231,15 @@ def solve_circuit(train_x, train_u, train_v, train_grade_sin, train_active, trac
         node = order[p]
         e = voltage[node]
         if node < n_sub:
-            current = (feeding.substation_emf_V[node] - e) / feeding.substation_resistance_ohm[node]
-            if current < 0.0:
-                current = 0.0
+            current, _ = substation_current(e, feeding.substation_emf_V[node],
+                                            feeding.substation_resistance_ohm[node],
+                                            feeding.diode_smoothing_V)
             out_substation_current[node] = current
             branch += current
         else:
             j = node - n_sub
-            h, _ = train_injection(j, e, train_u[j], train_v[j], train_grade_sin[j],
-                                   train_active[j], traction_scale, trains, dt)
+            h, _ = train_injection(j, e, train_traction[j], train_brake[j], train_v[j], train_x[j],
+                                   train_active[j], traction_scale, trains, line, dt)
             out_train_current[j] = -h
             branch += h
         if p < n - 1:

@@ -5,22 +5,24 @@ Both differentiate the same discrete objective the forward sweep evaluates:
 
     J' = dt sum_k sum_m E_m I_m,k                                  (eqn 1)
        + terminal terms (kernels.layout.Terminal)                  (eqn 11)
-       + speed_penalty dt sum_k max(0, v_k - v_max(x_k))^2         (eqn 7)
+       + speed_penalty dt sum_k mean over step k of
+             max(0, v_k - v_max(x))^2                              (eqn 7)
 
-Controls enter at u = 0 with a kink (traction on one side, braking on the
-other), so each sweep writes the derivative from above (``out_grad_plus``)
-and from below (``out_grad_minus``); they differ only where u = 0.
+The overspeed term averages over the route the step covers, so it moves
+continuously when a step's end crosses a speed-limit change. The controls
+are the traction and brake commands (kernels.train), and each sweep writes
+dJ'/da and dJ'/db.
 """
 import numpy as np
 
 from kernels._jit import inline_kernel, kernel
-from kernels.circuit import CIRCUIT_WORK_ROWS, place_nodes, solve_path_network
-from kernels.train import STEP_DPOWER_DE, STEP_POWER, profile_value, step_train
+from kernels.circuit import CIRCUIT_WORK_ROWS, place_nodes, solve_path_network, substation_current
+from kernels.train import profile_index, segment_end, step_train
 
-# step_train result indices of the partials used here.
-_DVN_DU, _DVN_DV, _DVN_DE = 9, 10, 11
-_DDS_DU, _DDS_DV, _DDS_DE = 12, 13, 14
-_DP_DU, _DP_DV = 15, 16
+# Per-train scratch of the adjoint's circuit pass: the node's conductance
+# and its right-hand side.
+_CONDUCTANCE, _RHS = 0, 1
+_SCRATCH = 2
 
 
 @inline_kernel
@@ -49,23 +51,39 @@ def terminal_cost(j, distance, speed, trains, terminal):
 
 
 @inline_kernel
-def overspeed(j, distance, speed, trains, line):
-    """v - v_max(x) where positive, else 0. [m/s]"""
-    x = trains.origin_m[j] + trains.direction[j] * distance
-    excess = speed - profile_value(x, line.speed_limit_breaks_m, line.speed_limit_mps)
-    return excess if excess > 0.0 else 0.0
-
-
-@inline_kernel
-def grade_along_route(j, distance, trains, line):
-    x = trains.origin_m[j] + trains.direction[j] * distance
-    return trains.direction[j] * profile_value(x, line.grade_breaks_m, line.grade_sin)
+def overspeed_mean(v, x, ds, direction, line):
+    """Mean of max(0, v - v_max)^2 over the route [x, x + direction ds] a
+    step covers, and its partials by v, the start s and ds. [m^2/s^2]"""
+    breaks = line.speed_limit_breaks_m
+    limit = line.speed_limit_mps
+    i = profile_index(x, breaks, direction)
+    excess = max(0.0, v - limit[i])
+    if ds <= 0.0:
+        return excess * excess, 2.0 * excess, 0.0, 0.0
+    first = excess
+    walk = 1 if direction > 0.0 else -1
+    integral = 0.0
+    dintegral_dv = 0.0
+    start = 0.0
+    while True:
+        end = segment_end(x, i, direction, breaks)
+        excess = max(0.0, v - limit[i])
+        length = min(end, ds) - start
+        integral += length * excess * excess
+        dintegral_dv += 2.0 * length * excess
+        if end >= ds:
+            break
+        start = end
+        i += walk
+    mean = integral / ds
+    return mean, dintegral_dv / ds, (excess * excess - first * first) / ds, (excess * excess - mean) / ds
 
 
 @kernel
 def sweep_adjoint(trains, feeding, line, numerics, traj, terminal, speed_penalty,
-                  out_grad_plus, out_grad_minus):
-    """Exact gradient of J' by every u[j, k], through the circuit (Algorithm I).
+                  out_grad_traction, out_grad_brake):
+    """Exact gradient of J' by every command a[j, k], b[j, k], through the
+    circuit (Algorithm I).
 
     Backward over the steps: at each step the circuit's KCL Jacobian (the
     Newton matrix at the solution, symmetric) is solved for the multipliers
@@ -77,12 +95,12 @@ def sweep_adjoint(trains, feeding, line, numerics, traj, terminal, speed_penalty
     ----------
     trains, feeding, line, numerics : kernels.layout named tuples
     traj : kernels.layout.Trajectory
-        A forward run (kernels.integrate.simulate) with controls traj.u.
+        A forward run (kernels.integrate.simulate).
     terminal : kernels.layout.Terminal
     speed_penalty : float
         Weight of the overspeed term. [J / (m/s)^2 / s]
-    out_grad_plus, out_grad_minus : (N, K) float arrays
-        dJ'/du from above and below; zero where a train is not running. [J]
+    out_grad_traction, out_grad_brake : (N, K) float arrays
+        dJ'/da and dJ'/db; zero where a train is not running. [J]
 
     Returns
     -------
@@ -92,7 +110,7 @@ def sweep_adjoint(trains, feeding, line, numerics, traj, terminal, speed_penalty
     n_trains = trains.mass_kg.shape[0]
     n_sub = feeding.substation_emf_V.shape[0]
     n = n_trains + n_sub
-    n_steps = traj.u.shape[1]
+    n_steps = traj.traction_command.shape[1]
     dt = numerics.dt_s
     r_line = feeding.line_resistance_ohm_per_m
     lam_s = np.zeros(n_trains)
@@ -100,12 +118,13 @@ def sweep_adjoint(trains, feeding, line, numerics, traj, terminal, speed_penalty
     order = np.arange(n)
     slot = np.empty(n, dtype=np.int64)  # sorted position of each node
     train_x = np.empty(n_trains)
+    scratch = np.zeros((n_trains, _SCRATCH))
     work = np.empty((CIRCUIT_WORK_ROWS + 1, n))
     # Rows by index, not by unpacking: unpacked rows lose their contiguous layout.
     position, node_g, node_j, seg_r = work[0], work[1], work[2], work[3]
     seg_g, seg_j, pi, adjoint_branch, branch = work[4], work[5], work[6], work[7], work[8]
-    out_grad_plus[:, :] = 0.0
-    out_grad_minus[:, :] = 0.0
+    out_grad_traction[:, :] = 0.0
+    out_grad_brake[:, :] = 0.0
     singular_steps = 0
 
     for k in range(n_steps - 1, -1, -1):
@@ -120,6 +139,21 @@ def sweep_adjoint(trains, feeding, line, numerics, traj, terminal, speed_penalty
         for p in range(n):
             slot[order[p]] = p
 
+        # Each train's d(current)/de and the sensitivity of what follows to e.
+        for j in range(n_trains):
+            e = traj.voltage_V[j, k]
+            if trains.departure_step[j] <= k < trains.arrival_step[j]:
+                res = step_train(traj.traction_command[j, k], traj.brake_command[j, k],
+                                 traj.speed_mps[j, k], e, train_x[j], traj.traction_scale[k],
+                                 j, trains, line, dt)
+                _, _, _, os_ds = overspeed_mean(traj.speed_mps[j, k], train_x[j], res.ds,
+                                                trains.direction[j], line)
+                scratch[j, _CONDUCTANCE] = (res.dp_de * e - res.power) / (e * e)
+                scratch[j, _RHS] = (lam_s[j] + speed_penalty * dt * os_ds) * res.dds_de \
+                    + lam_v[j] * res.dvn_de
+            else:
+                scratch[j, _CONDUCTANCE] = -trains.aux_power_W[j] / (e * e)
+                scratch[j, _RHS] = 0.0
         # KCL Jacobian at the solution, and dJ/de on the right-hand side. A
         # blocked diode whose side of the kink leaves the network singular
         # (the solution sits at E) is taken from its conducting side.
@@ -130,27 +164,16 @@ def sweep_adjoint(trains, feeding, line, numerics, traj, terminal, speed_penalty
                 if node < n_sub:
                     emf = feeding.substation_emf_V[node]
                     resistance = feeding.substation_resistance_ohm[node]
-                    if force_conducting or traj.substation_voltage_V[node, k] <= emf:
-                        node_g[p] = 1.0 / resistance
-                        node_j[p] = -dt * emf / resistance
+                    if force_conducting:
+                        slope = -1.0 / resistance
                     else:
-                        node_g[p] = 0.0
-                        node_j[p] = 0.0
+                        _, slope = substation_current(traj.substation_voltage_V[node, k], emf, resistance,
+                                                      feeding.diode_smoothing_V)
+                    node_g[p] = -slope
+                    node_j[p] = dt * emf * slope
                 else:
-                    j = node - n_sub
-                    e = traj.voltage_V[j, k]
-                    if trains.departure_step[j] <= k < trains.arrival_step[j]:
-                        res = step_train(traj.u[j, k], traj.speed_mps[j, k], e,
-                                         grade_along_route(j, traj.distance_m[j, k], trains, line),
-                                         traj.traction_scale[k], 0, j, trains, dt)
-                        power = res[STEP_POWER]
-                        dpower_de = res[STEP_DPOWER_DE]
-                        node_j[p] = lam_s[j] * res[_DDS_DE] + lam_v[j] * res[_DVN_DE]
-                    else:
-                        power = trains.aux_power_W[j]
-                        dpower_de = 0.0
-                        node_j[p] = 0.0
-                    node_g[p] = (dpower_de * e - power) / (e * e)
+                    node_g[p] = scratch[node - n_sub, _CONDUCTANCE]
+                    node_j[p] = scratch[node - n_sub, _RHS]
             if solve_path_network(node_g, node_j, seg_r, seg_g, seg_j, pi, adjoint_branch, True):
                 break
             singular_steps += 1
@@ -163,9 +186,7 @@ def sweep_adjoint(trains, feeding, line, numerics, traj, terminal, speed_penalty
         for p in range(n - 1):
             node = order[p]
             if node < n_sub:
-                current = (feeding.substation_emf_V[node] - traj.substation_voltage_V[node, k]) \
-                    / feeding.substation_resistance_ohm[node]
-                flow += current if current > 0.0 else 0.0
+                flow += traj.substation_current_A[node, k]
             else:
                 flow -= traj.current_A[node - n_sub, k]
             branch[p] = flow
@@ -181,21 +202,19 @@ def sweep_adjoint(trains, feeding, line, numerics, traj, terminal, speed_penalty
                 dline_dx -= adjoint_branch[p] * branch[p]
             new_lam_s = lam_s[j] + trains.direction[j] * r_line * dline_dx
             if trains.departure_step[j] <= k < trains.arrival_step[j]:
-                u = traj.u[j, k]
                 v = traj.speed_mps[j, k]
                 e = traj.voltage_V[j, k]
-                grade = grade_along_route(j, traj.distance_m[j, k], trains, line)
                 price = pi[p] / e  # -pi dF/dtheta = pi dh/dtheta, h = -P / e
-                res = step_train(u, v, e, grade, traj.traction_scale[k], 1, j, trains, dt)
-                out_grad_plus[j, k] = lam_s[j] * res[_DDS_DU] + lam_v[j] * res[_DVN_DU] - price * res[_DP_DU]
-                if u == 0.0:
-                    low = step_train(u, v, e, grade, traj.traction_scale[k], -1, j, trains, dt)
-                    out_grad_minus[j, k] = (lam_s[j] * low[_DDS_DU] + lam_v[j] * low[_DVN_DU]
-                                            - price * low[_DP_DU])
-                else:
-                    out_grad_minus[j, k] = out_grad_plus[j, k]
-                lam_v[j] = (lam_v[j] * res[_DVN_DV] + lam_s[j] * res[_DDS_DV] - price * res[_DP_DV]
-                            + 2.0 * speed_penalty * dt * overspeed(j, traj.distance_m[j, k], v, trains, line))
+                res = step_train(traj.traction_command[j, k], traj.brake_command[j, k], v, e,
+                                 train_x[j], traj.traction_scale[k], j, trains, line, dt)
+                _, os_v, os_s, os_ds = overspeed_mean(v, train_x[j], res.ds, trains.direction[j], line)
+                weight = speed_penalty * dt
+                lam_ds = lam_s[j] + weight * os_ds  # what one more metre in this step costs
+                out_grad_traction[j, k] = lam_ds * res.dds_da + lam_v[j] * res.dvn_da - price * res.dp_da
+                out_grad_brake[j, k] = lam_ds * res.dds_db + lam_v[j] * res.dvn_db - price * res.dp_db
+                new_lam_s += (lam_ds * res.dds_ds + lam_v[j] * res.dvn_ds - price * res.dp_ds
+                              + weight * os_s)
+                lam_v[j] = lam_ds * res.dds_dv + lam_v[j] * res.dvn_dv - price * res.dp_dv + weight * os_v
             lam_s[j] = new_lam_s
     return singular_steps
 
@@ -213,7 +232,7 @@ def price_current(trains, feeding, traj, out_price):
     n_trains = trains.mass_kg.shape[0]
     n_sub = feeding.substation_emf_V.shape[0]
     n = n_trains + n_sub
-    n_steps = traj.u.shape[1]
+    n_steps = traj.traction_command.shape[1]
     order = np.arange(n)
     train_x = np.empty(n_trains)
     work = np.empty((CIRCUIT_WORK_ROWS, n))
@@ -227,10 +246,15 @@ def price_current(trains, feeding, traj, out_price):
             node = order[p]
             node_g[p] = 0.0
             node_j[p] = 0.0
-            if node < n_sub and traj.substation_voltage_V[node, k] <= feeding.substation_emf_V[node]:
-                node_g[p] = 1.0 / feeding.substation_resistance_ohm[node]
-                node_j[p] = feeding.substation_emf_V[node] * node_g[p]
-                conducting += 1
+            if node < n_sub:
+                _, slope = substation_current(traj.substation_voltage_V[node, k],
+                                              feeding.substation_emf_V[node],
+                                              feeding.substation_resistance_ohm[node],
+                                              feeding.diode_smoothing_V)
+                if slope < 0.0:
+                    node_g[p] = -slope
+                    node_j[p] = feeding.substation_emf_V[node] * node_g[p]
+                    conducting += 1
         if conducting == 0 or not solve_path_network(node_g, node_j, seg_r, seg_g, seg_j, voltage, branch, False):
             out_price[:, k] = 0.0
             continue
@@ -240,7 +264,7 @@ def price_current(trains, feeding, traj, out_price):
 
 
 @kernel
-def integrate_train_frozen(j, u, voltage, price, traction_scale, trains, line, numerics,
+def integrate_train_frozen(j, a, b, voltage, price, traction_scale, trains, line, numerics,
                            terminal, speed_penalty, out_distance, out_speed):
     """Train j alone at frozen voltages, its current priced by alpha (Alg. III (b)).
 
@@ -253,46 +277,46 @@ def integrate_train_frozen(j, u, voltage, price, traction_scale, trains, line, n
     last = trains.arrival_step[j]
     out_distance[:first + 1] = 0.0
     out_speed[:first + 1] = 0.0
+    direction = trains.direction[j]
     cost = 0.0
     for k in range(first, last):
         s = out_distance[k]
         v = out_speed[k]
-        res = step_train(u[k], v, voltage[k], grade_along_route(j, s, trains, line),
-                         traction_scale[k], 0, j, trains, dt)
-        excess = overspeed(j, s, v, trains, line)
-        cost += dt * price[k] * res[STEP_POWER] / voltage[k] + speed_penalty * dt * excess * excess
-        out_distance[k + 1] = s + res[1]
-        out_speed[k + 1] = res[0]
+        x = trains.origin_m[j] + direction * s
+        res = step_train(a[k], b[k], v, voltage[k], x, traction_scale[k], j, trains, line, dt)
+        excess2, _, _, _ = overspeed_mean(v, x, res.ds, direction, line)
+        cost += dt * price[k] * res.power / voltage[k] + speed_penalty * dt * excess2
+        out_distance[k + 1] = s + res.ds
+        out_speed[k + 1] = res.v_next
     return cost + terminal_cost(j, out_distance[last], out_speed[last], trains, terminal)
 
 
 @kernel
-def sweep_costate_frozen(j, u, voltage, price, traction_scale, distance, speed, trains, line,
-                         numerics, terminal, speed_penalty, out_grad_plus, out_grad_minus):
+def sweep_costate_frozen(j, a, b, voltage, price, traction_scale, distance, speed, trains, line,
+                         numerics, terminal, speed_penalty, out_grad_traction, out_grad_brake):
     """Costates (16) of train j backward at frozen voltages, pi neglected, and
-    dU_j/du (Alg. III (c)-(d)). ``distance``, ``speed`` from integrate_train_frozen."""
+    dU_j/da, dU_j/db (Alg. III (c)-(d)). ``distance``, ``speed`` from
+    integrate_train_frozen."""
     dt = numerics.dt_s
     first = trains.departure_step[j]
     last = trains.arrival_step[j]
-    out_grad_plus[:] = 0.0
-    out_grad_minus[:] = 0.0
+    direction = trains.direction[j]
+    out_grad_traction[:] = 0.0
+    out_grad_brake[:] = 0.0
     lam_s, lam_v = terminal_gradient(j, distance[last], speed[last], trains, terminal)
+    penalty = speed_penalty * dt
     for k in range(last - 1, first - 1, -1):
-        s = distance[k]
         v = speed[k]
-        grade = grade_along_route(j, s, trains, line)
+        x = trains.origin_m[j] + direction * distance[k]
         weight = dt * price[k] / voltage[k]
-        res = step_train(u[k], v, voltage[k], grade, traction_scale[k], 1, j, trains, dt)
-        out_grad_plus[k] = weight * res[_DP_DU] + lam_s * res[_DDS_DU] + lam_v * res[_DVN_DU]
-        if u[k] == 0.0:
-            low = step_train(u[k], v, voltage[k], grade, traction_scale[k], -1, j, trains, dt)
-            out_grad_minus[k] = weight * low[_DP_DU] + lam_s * low[_DDS_DU] + lam_v * low[_DVN_DU]
-        else:
-            out_grad_minus[k] = out_grad_plus[k]
-        # Grade and speed limit are piecewise constant in x: s enters only
-        # through the next position, so lam_s carries back unchanged.
-        lam_v = (weight * res[_DP_DV] + lam_v * res[_DVN_DV] + lam_s * res[_DDS_DV]
-                 + 2.0 * speed_penalty * dt * overspeed(j, s, v, trains, line))
+        res = step_train(a[k], b[k], v, voltage[k], x, traction_scale[k], j, trains, line, dt)
+        _, os_v, os_s, os_ds = overspeed_mean(v, x, res.ds, direction, line)
+        lam_ds = lam_s + penalty * os_ds
+        out_grad_traction[k] = weight * res.dp_da + lam_ds * res.dds_da + lam_v * res.dvn_da
+        out_grad_brake[k] = weight * res.dp_db + lam_ds * res.dds_db + lam_v * res.dvn_db
+        lam_s_next = lam_s + weight * res.dp_ds + lam_ds * res.dds_ds + lam_v * res.dvn_ds + penalty * os_s
+        lam_v = weight * res.dp_dv + lam_ds * res.dds_dv + lam_v * res.dvn_dv + penalty * os_v
+        lam_s = lam_s_next
 
 
 @kernel
@@ -304,8 +328,11 @@ def objective_value(trains, feeding, line, numerics, traj, terminal, speed_penal
         total += dt * feeding.substation_emf_V[m] * traj.substation_current_A[m].sum()
     for j in range(trains.mass_kg.shape[0]):
         for k in range(trains.departure_step[j], trains.arrival_step[j]):
-            excess = overspeed(j, traj.distance_m[j, k], traj.speed_mps[j, k], trains, line)
-            total += speed_penalty * dt * excess * excess
+            s = traj.distance_m[j, k]
+            x = trains.origin_m[j] + trains.direction[j] * s
+            excess2, _, _, _ = overspeed_mean(traj.speed_mps[j, k], x, traj.distance_m[j, k + 1] - s,
+                                              trains.direction[j], line)
+            total += speed_penalty * dt * excess2
         last = trains.arrival_step[j]
         total += terminal_cost(j, traj.distance_m[j, last], traj.speed_mps[j, last], trains, terminal)
     return total

@@ -1,16 +1,18 @@
 """Forward sweep of all trains on one time grid, the circuit solved every step.
 
-Step k: the trains' states at t_k and their controls u[:, k] fix the loads;
+Step k: the trains' states at t_k and their commands at step k fix the loads;
 the circuit gives every pantograph voltage; each train then moves over the
-step at that voltage (eqns 2-5). Controls are replayed from ``traj.u`` or, for
-trains with the baseline driver enabled, computed from the driver's rule and
-written into ``traj.u`` so the run can be replayed (and optimised) later.
+step at that voltage (eqns 2-5). Commands are replayed from
+``traj.traction_command`` and ``traj.brake_command`` or, for trains with the
+baseline driver enabled, computed from the driver's rule and written there so
+the run can be replayed (and optimised) later.
 """
 import numpy as np
 
 from kernels._jit import inline_kernel, kernel
 from kernels.circuit import CIRCUIT_OK, CIRCUIT_WORK_ROWS, solve_circuit
-from kernels.train import STEP_POWER, profile_value, running_resistance, step_train, voltage_scaled_force
+from kernels.train import (profile_index, profile_value, running_resistance, step_train,
+                           voltage_scaled_force)
 from kernels.layout import GRAVITY_MPS2
 
 # Bits of Trajectory.step_flags.
@@ -32,14 +34,37 @@ def force_to_control(force, traction_max, brake_max):
     return max(-1.0, force / brake_max)
 
 
-@inline_kernel
-def driver_control(j, phase, reached, distance, v, x, e_prev, grade_sin_route,
-                   trains, line, driver, dt):
-    """Baseline driver: power to a target speed (hold it up to coast_start_m),
-    coast, then brake so as to stop exactly at the end of the route.
+@kernel
+def limit_ahead(x, direction, v, decel, line):
+    """The speed a train at x may run so that braking at ``decel`` brings it
+    under every lower speed limit ahead by the limit's start. [m/s]"""
+    breaks = line.speed_limit_breaks_m
+    i = profile_index(x, breaks, direction)
+    allowed = line.speed_limit_mps[i]
+    reach = 0.5 * v * v / decel
+    walk = 1 if direction > 0.0 else -1
+    while True:
+        i += walk
+        if i < 0 or i >= line.speed_limit_mps.shape[0]:
+            return allowed
+        distance = breaks[i] - x if direction > 0.0 else x - breaks[i + 1]
+        if distance > reach:
+            return allowed
+        limit = line.speed_limit_mps[i]
+        if limit < allowed:
+            allowed = min(allowed, (limit * limit + 2.0 * decel * distance) ** 0.5)
 
-    ``phase`` and ``reached`` are (N,) state arrays updated in place.
+
+@inline_kernel
+def driver_control(j, phase, reached, distance, v, x, e_prev, trains, line, driver, dt):
+    """Baseline driver: power to a target speed (hold it up to coast_start_m),
+    coast, then brake so as to stop exactly at the end of the route; lower
+    speed limits ahead are met by braking at brake_fraction of b_max.
+
+    Returns the control u in [-1, 1]. ``phase`` and ``reached`` are (N,)
+    state arrays updated in place.
     """
+    grade_sin_route = trains.direction[j] * profile_value(x, line.grade_breaks_m, line.grade_sin)
     mass_eff = trains.mass_eff_kg[j]
     brake_max = mass_eff * trains.max_decel_mps2[j]
     resistance, _ = running_resistance(
@@ -59,7 +84,8 @@ def driver_control(j, phase, reached, distance, v, x, e_prev, grade_sin_route,
         return force_to_control(opposing - mass_eff * v * v / (2.0 * to_go), traction_max, brake_max)
     if phase[j] == PHASE_POWER and reached[j] and distance >= driver.coast_start_m[j]:
         phase[j] = PHASE_COAST
-    limit = profile_value(x, line.speed_limit_breaks_m, line.speed_limit_mps)
+    limit = limit_ahead(x, trains.direction[j], v, driver.brake_fraction[j] * trains.max_decel_mps2[j],
+                        line)
     if phase[j] == PHASE_COAST:
         if v <= limit:
             return 0.0
@@ -90,7 +116,7 @@ def simulate(trains, feeding, line, numerics, driver, traj):
     n_trains = trains.mass_kg.shape[0]
     n_sub = feeding.substation_emf_V.shape[0]
     n = n_trains + n_sub
-    n_steps = traj.u.shape[1]
+    n_steps = traj.traction_command.shape[1]
     dt = numerics.dt_s
     no_load_voltage = feeding.substation_emf_V.max()
 
@@ -98,9 +124,9 @@ def simulate(trains, feeding, line, numerics, driver, traj):
     order = np.arange(n)
     work = np.empty((CIRCUIT_WORK_ROWS, n))
     train_x = np.empty(n_trains)
-    train_u = np.zeros(n_trains)
+    train_a = np.zeros(n_trains)
+    train_b = np.zeros(n_trains)
     train_v = np.empty(n_trains)
-    train_grade = np.empty(n_trains)
     train_active = np.zeros(n_trains, dtype=np.bool_)
     train_current = np.empty(n_trains)
     sub_current = np.empty(n_sub)
@@ -117,15 +143,17 @@ def simulate(trains, feeding, line, numerics, driver, traj):
             x = trains.origin_m[j] + trains.direction[j] * distance
             train_x[j] = x
             train_v[j] = traj.speed_mps[j, k]
-            train_grade[j] = trains.direction[j] * profile_value(x, line.grade_breaks_m, line.grade_sin)
             train_active[j] = trains.departure_step[j] <= k < trains.arrival_step[j]
             if train_active[j] and driver.enabled[j]:
-                traj.u[j, k] = driver_control(j, phase, reached, distance, train_v[j], x, e_prev[j],
-                                              train_grade[j], trains, line, driver, dt)
-            train_u[j] = traj.u[j, k] if train_active[j] else 0.0
+                u = driver_control(j, phase, reached, distance, train_v[j], x, e_prev[j],
+                                   trains, line, driver, dt)
+                traj.traction_command[j, k] = max(u, 0.0)
+                traj.brake_command[j, k] = max(-u, 0.0)
+            train_a[j] = traj.traction_command[j, k] if train_active[j] else 0.0
+            train_b[j] = traj.brake_command[j, k] if train_active[j] else 0.0
 
         status, iterations, line_loss = solve_circuit(
-            train_x, train_u, train_v, train_grade, train_active, 1.0, trains, feeding, numerics,
+            train_x, train_a, train_b, train_v, train_active, 1.0, trains, feeding, line, numerics,
             voltage, order, work, sub_current, train_current)
         scale = 1.0
         flags = 0
@@ -139,7 +167,7 @@ def simulate(trains, feeding, line, numerics, driver, traj):
                 trial = 0.0 if b == 0 else 0.5 * (low + high)
                 voltage[:] = no_load_voltage
                 status, _, _ = solve_circuit(
-                    train_x, train_u, train_v, train_grade, train_active, trial, trains, feeding,
+                    train_x, train_a, train_b, train_v, train_active, trial, trains, feeding, line,
                     numerics, voltage, order, work, sub_current, train_current)
                 good = circuit_acceptable(status, voltage, n_sub, feeding.min_voltage_V)
                 if b == 0 and not good:
@@ -153,7 +181,7 @@ def simulate(trains, feeding, line, numerics, driver, traj):
             scale = low
             voltage[:] = no_load_voltage
             status, iterations, line_loss = solve_circuit(
-                train_x, train_u, train_v, train_grade, train_active, scale, trains, feeding,
+                train_x, train_a, train_b, train_v, train_active, scale, trains, feeding, line,
                 numerics, voltage, order, work, sub_current, train_current)
         if status != CIRCUIT_OK:
             flags |= STEP_NOT_CONVERGED
@@ -173,34 +201,27 @@ def simulate(trains, feeding, line, numerics, driver, traj):
             traj.current_A[j, k] = train_current[j]
             if train_active[j]:
                 e_prev[j] = e
-                result = step_train(train_u[j], train_v[j], e, train_grade[j], scale, 0, j, trains, dt)
-                v_next = result[0]
-                ds = result[1]
-                tractive = result[2]
-                brake = result[3]
-                electric = result[4]
-                capacity = result[5]
-                resistance = result[6]
-                grade_force = result[7]
-                power = result[STEP_POWER]
+                r = step_train(train_a[j], train_b[j], train_v[j], e, train_x[j], scale, j, trains,
+                               line, dt)
+                traj.speed_mps[j, k + 1] = r.v_next
+                traj.distance_m[j, k + 1] = traj.distance_m[j, k] + r.ds
+                traj.mean_speed_mps[j, k] = r.ds / dt
+                traj.power_W[j, k] = r.power
+                traj.tractive_force_N[j, k] = r.tractive
+                traj.brake_force_N[j, k] = r.brake
+                traj.electric_brake_force_N[j, k] = r.electric
+                traj.electric_brake_capacity_N[j, k] = r.capacity
+                traj.resistance_force_N[j, k] = r.resistance
+                traj.grade_force_N[j, k] = r.grade_force
             else:
-                v_next = train_v[j]
-                ds = 0.0
-                tractive = 0.0
-                brake = 0.0
-                electric = 0.0
-                capacity = 0.0
-                resistance = 0.0
-                grade_force = 0.0
-                power = trains.aux_power_W[j]
-            traj.speed_mps[j, k + 1] = v_next
-            traj.distance_m[j, k + 1] = traj.distance_m[j, k] + ds
-            traj.mean_speed_mps[j, k] = ds / dt
-            traj.power_W[j, k] = power
-            traj.tractive_force_N[j, k] = tractive
-            traj.brake_force_N[j, k] = brake
-            traj.electric_brake_force_N[j, k] = electric
-            traj.electric_brake_capacity_N[j, k] = capacity
-            traj.resistance_force_N[j, k] = resistance
-            traj.grade_force_N[j, k] = grade_force
+                traj.speed_mps[j, k + 1] = train_v[j]
+                traj.distance_m[j, k + 1] = traj.distance_m[j, k]
+                traj.mean_speed_mps[j, k] = 0.0
+                traj.power_W[j, k] = trains.aux_power_W[j]
+                traj.tractive_force_N[j, k] = 0.0
+                traj.brake_force_N[j, k] = 0.0
+                traj.electric_brake_force_N[j, k] = 0.0
+                traj.electric_brake_capacity_N[j, k] = 0.0
+                traj.resistance_force_N[j, k] = 0.0
+                traj.grade_force_N[j, k] = 0.0
     return flagged

@@ -6,6 +6,8 @@ N = trains, M = substations, K = time steps.
 """
 from collections import namedtuple
 
+import numpy as np
+
 GRAVITY_MPS2 = 9.80665
 
 # Per-train arrays, shape (N,) unless noted. Tabulated characteristics are
@@ -21,6 +23,8 @@ Trains = namedtuple(
         "eta_braking",             # wheel -> pantograph efficiency [-]
         "squeeze_start_V",         # regeneration starts to be cut here [V]
         "squeeze_end_V",           # regeneration fully cut here [V]
+        "squeeze_smoothing_V",     # half-width of the rounded corner at squeeze_start_V [V]
+        "electric_blend_N",        # half-width of the rounded corner of min(demand, B_max) [N]
         "max_current_A",           # line-current limit, inf if none [A]
         "aux_power_W",             # auxiliary load, drawn at all times [W]
         "davis_a_N",               # running resistance A + B v + C v^2 [N]
@@ -49,20 +53,39 @@ Feeding = namedtuple(
         "substation_resistance_ohm",  # (M,) internal resistance R_m [ohm]
         "line_resistance_ohm_per_m",  # loop resistance, feeder plus rail [ohm/m]
         "min_voltage_V",           # traction is cut to keep trains above this [V]
+        "diode_smoothing_V",       # the rectifiers' forward drop, over which they turn on [V]
     ],
 )
 
 # Piecewise-constant profiles in line coordinates: value[i] holds on
-# [breaks[i], breaks[i + 1]); outside the breaks the end values hold.
+# [breaks[i], breaks[i + 1]), breaks[0] = -inf and breaks[-1] = +inf. The
+# elevation h is their integral: h(x) = elevation_m[i] + grade_sin[i] *
+# (x - elevation_anchor_m[i]) on segment i, continuous across the breaks.
 Line = namedtuple(
     "Line",
     [
         "grade_breaks_m",          # (G + 1,) [m]
         "grade_sin",               # (G,) sine of the slope, rising towards +x [-]
+        "elevation_anchor_m",      # (G,) a point of segment i where h is given [m]
+        "elevation_m",             # (G,) h at that point [m]
         "speed_limit_breaks_m",    # (S + 1,) [m]
         "speed_limit_mps",         # (S,) [m/s]
     ],
 )
+
+
+
+def make_line(grade_breaks_m, grade_sin, speed_limit_breaks_m, speed_limit_mps) -> Line:
+    """A Line with its elevation integrated from the grade profile, h = 0 at
+    the first finite grade break (at x = 0 on a line of one grade)."""
+    breaks = np.asarray(grade_breaks_m, dtype=float)
+    sin = np.asarray(grade_sin, dtype=float)
+    anchor = breaks[1:-1] if len(sin) > 1 else np.zeros(1)
+    anchor = np.concatenate([anchor[:1], anchor])[:len(sin)]
+    height = np.concatenate([[0.0, 0.0], np.cumsum(sin[1:-1] * np.diff(breaks[1:-1]))])[:len(sin)]
+    return Line(breaks, sin, anchor, height, np.asarray(speed_limit_breaks_m, dtype=float),
+                np.asarray(speed_limit_mps, dtype=float))
+
 
 Numerics = namedtuple(
     "Numerics",
@@ -90,7 +113,8 @@ Driver = namedtuple(
 Trajectory = namedtuple(
     "Trajectory",
     [
-        "u",                       # (N, K) control in [-1, 1] (written by the driver)
+        "traction_command",        # (N, K) a in [0, 1] (written by the driver)
+        "brake_command",           # (N, K) b in [0, 1]; the paper's u is a - b
         "distance_m",              # (N, K + 1) s_j along the route [m]
         "speed_mps",               # (N, K + 1) [m/s]
         "mean_speed_mps",          # (N, K) distance over the step / dt [m/s]
@@ -102,7 +126,7 @@ Trajectory = namedtuple(
         "electric_brake_force_N",  # (N, K) regenerating part [N]
         "electric_brake_capacity_N",  # (N, K) min(brake, B_max): before squeezing [N]
         "resistance_force_N",      # (N, K) running resistance [N]
-        "grade_force_N",           # (N, K) gravity along the route, + opposes [N]
+        "grade_force_N",           # (N, K) mean gravity force over the step, + opposes [N]
         "substation_voltage_V",    # (M, K) [V]
         "substation_current_A",    # (M, K) [A]
         "line_loss_W",             # (K,) [W]

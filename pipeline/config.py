@@ -159,6 +159,16 @@ class Line(Strict):
 
 class Numerics(Strict):
     time_step_s: Positive = 0.1
+    # The paper's mollifiers (sec. 2.4): optima sit on these corners (the
+    # substation's diode just blocking, braking just short of squeezing, the
+    # electric brake at its limit), and a kink there stalls the optimisers.
+    # Rectifier forward drop over which a diode turns on [V].
+    diode_smoothing_V: Positive = 1.0
+    # Half-width of the rounded corner at squeeze_start_V [V].
+    squeeze_smoothing_V: Positive = 2.0
+    # Half-width of the rounded corner of min(brake demand, B_max), as a
+    # share of the full blended brake force [-].
+    electric_brake_blend: Annotated[float, Field(gt=0, lt=0.5)] = 0.005
     newton_tolerance_V: Positive = 1e-8
     newton_max_iterations: Annotated[int, Field(ge=1)] = 60
     newton_max_step_V: Positive = 100.0
@@ -174,25 +184,33 @@ class BaselineDriver(Strict):
 
 class Optimizer(Strict):
     """How the optimal controls are found (pipeline.optimize, MODEL.md sec. 4)."""
-    method: Literal["algorithm3", "exact_cg", "lbfgsb"] = "algorithm3"
+    method: Literal["lbfgsb", "exact_cg", "algorithm3"] = "lbfgsb"
     max_iterations: Annotated[int, Field(ge=1)] = 2000
     max_outer_iterations: Annotated[int, Field(ge=1)] = 8
-    # Converged when J' moved less than energy_rtol (relative) over the last
-    # energy_window_iterations iterations (L-BFGS-B: over one restart).
+    # Converged (exact methods) when no command moved over its range could
+    # lower J' by more than this share of J', to first order.
+    stationarity_rtol: Positive = 1e-5
+    # A restart of L-BFGS-B, or a frozen-voltage CG step of Algorithm III,
+    # that gains less than this share of J' does not pay.
     energy_rtol: Positive = 1e-6
-    energy_window_iterations: Annotated[int, Field(ge=1)] = 10
+    # Algorithm III: CG steps per train and outer iteration, at most.
+    frozen_iterations: Annotated[int, Field(ge=1)] = 20
     voltage_tolerance_V: Positive = 0.1
     # The voltage test looks only where a train exchanges this much current:
     # with no current anywhere the line's voltage is not determined.
     voltage_check_min_current_A: Positive = 1.0
     # Controls are held over intervals of this length from each departure.
     control_interval_s: Positive = 1.0
+    # Exact methods: coarser intervals solved first, each from the last, with
+    # at most continuation_iterations iterations each.
+    continuation_intervals_s: list[Positive] = Field(default_factory=lambda: [8.0, 4.0, 2.0])
+    continuation_iterations: Annotated[int, Field(ge=1)] = 300
     position_tolerance_m: Positive = 0.5
     speed_tolerance_mps: Positive = 0.05
     # Eqn (11): p_j1 (s(t_f) - L)^2 + p_j2 v(t_f)^2, the same for every train.
     position_penalty_J_per_m2: Positive = 1e6
     speed_penalty_J_per_mps2: Positive = 1e7
-    # Speed limit (7) as dt * weight * max(0, v - v_max)^2 per step.
+    # Speed limit (7) as dt * weight * (mean over the step of max(0, v - v_max)^2).
     overspeed_penalty_J_per_mps2_s: Positive = 1e7
 
 

@@ -6,6 +6,8 @@ here once, so the kernels see plain SI arrays (:mod:`kernels.layout`).
 """
 from __future__ import annotations
 
+import functools
+from collections import namedtuple
 from dataclasses import dataclass
 
 import numpy as np
@@ -63,6 +65,9 @@ class TrainModel:
         return self.departure_s + self.run_time_s
 
 
+KernelInputs = namedtuple("KernelInputs", ["trains", "feeding", "line", "numerics"])
+
+
 @dataclass(frozen=True)
 class CaseModel:
     """A whole scenario in SI: trains, feeding network, line profiles, grid."""
@@ -96,6 +101,12 @@ class CaseModel:
     def step_of(self, time_s: float) -> int:
         return int(round(time_s / self.dt_s))
 
+    @functools.cached_property
+    def kernels(self) -> KernelInputs:
+        """The kernel arrays, built once per case."""
+        return KernelInputs(self.kernel_trains(), self.kernel_feeding(), self.kernel_line(),
+                            self.kernel_numerics())
+
     def kernel_trains(self) -> layout.Trains:
         t = self.trains
 
@@ -114,6 +125,9 @@ class CaseModel:
             max_decel_mps2=column("max_decel_mps2"), base_voltage_V=column("base_voltage_V"),
             eta_motoring=column("eta_motoring"), eta_braking=column("eta_braking"),
             squeeze_start_V=column("squeeze_start_V"), squeeze_end_V=column("squeeze_end_V"),
+            squeeze_smoothing_V=np.full(len(t), float(self.numerics.squeeze_smoothing_V)),
+            electric_blend_N=np.array([self.numerics.electric_brake_blend * x.mass_eff_kg * x.max_decel_mps2
+                                       for x in t]),
             max_current_A=column("max_current_A"), aux_power_W=column("aux_power_W"),
             davis_a_N=column("davis_a_N"), davis_b_N_per_mps=column("davis_b_N_per_mps"),
             davis_c_N_per_mps2=column("davis_c_N_per_mps2"), origin_m=column("origin_m"),
@@ -127,11 +141,11 @@ class CaseModel:
     def kernel_feeding(self) -> layout.Feeding:
         return layout.Feeding(self.substation_position_m, self.substation_emf_V,
                               self.substation_resistance_ohm, float(self.line_resistance_ohm_per_m),
-                              float(self.min_voltage_V))
+                              float(self.min_voltage_V), float(self.numerics.diode_smoothing_V))
 
     def kernel_line(self) -> layout.Line:
-        return layout.Line(self.grade_breaks_m, self.grade_sin,
-                           self.speed_limit_breaks_m, self.speed_limit_mps)
+        return layout.make_line(self.grade_breaks_m, self.grade_sin,
+                                self.speed_limit_breaks_m, self.speed_limit_mps)
 
     def kernel_numerics(self) -> layout.Numerics:
         n = self.numerics

@@ -1,20 +1,30 @@
-"""Energy-optimal controls of all trains (MODEL.md sec. 4).
+"""Energy-optimal commands of all trains (MODEL.md sec. 4).
 
-Three methods, chosen by ``optimizer.method``:
+The controls are each train's traction command a and brake command b, held
+over intervals of ``control_interval_s`` (the paper's u is a - b). Three
+methods, chosen by ``optimizer.method``:
 
+- ``lbfgsb`` (the default): scipy's L-BFGS-B on the exact gradient of J'
+  through the circuit (Algorithm I, kernels.costate.sweep_adjoint), on a and
+  b within [0, 1]. Using both at once only wastes energy, so the kink of the
+  paper's u at coasting is two bounds here and J' is smooth in each.
+- ``exact_cg``: the paper's conjugate gradients with clipping-off on the same
+  exact gradient and the same bounds.
 - ``algorithm3``: the paper's simplified parallel method. Each outer
   iteration freezes the pantograph voltages and the KCL price of current at
-  the last circuit solve; every train then takes one conjugate-gradient step
-  with clipping-off on its own share U_j of J' (eqn 18), its costates (16)
-  neglecting the circuit multipliers; the circuit is then solved for the new
-  controls. The terminal conditions are the paper's penalty (eqn 11).
-- ``exact_cg``: the same CG with clipping-off on the exact gradient of J'
-  through the circuit (Algorithm I, kernels.costate.sweep_adjoint).
-- ``lbfgsb``: scipy's L-BFGS-B on the exact gradient, the control split into
-  traction and braking parts so the kink at u = 0 sits on a bound.
+  the last circuit solve; every train then solves its own share U_j of J'
+  (eqn 18), costates (16) neglecting the circuit multipliers, by CG with
+  clipping-off on u in [-1, 1], as far as pays; the circuit is then solved
+  for the new controls, until the voltages stop changing (step (g)). The
+  terminal conditions are the paper's penalty (eqn 11).
 
 The exact methods meet the terminal conditions by an augmented Lagrangian
-around the same penalty. Every result records how and why it stopped.
+around that penalty, and refine the control intervals from coarse to fine
+(``continuation_intervals_s``), each stage starting from the last one's
+optimum. A result is ``converged`` only where it is stationary (the
+projected gradient of J' below ``stationarity_rtol`` of J' per unit of a
+command), on target and below its start; a run that stops improving short of
+that is ``stalled``.
 """
 from __future__ import annotations
 
@@ -38,89 +48,102 @@ _ARMIJO = 1e-4  # sufficient-decrease constant of the line searches
 @dataclass(frozen=True)
 class OptimizationResult:
     method: str
-    u: np.ndarray                     # (N, K) optimal controls [-]
-    trajectory: layout.Trajectory     # forward run at u
+    traction: np.ndarray              # (N, K) traction commands a [-]
+    brake: np.ndarray                 # (N, K) brake commands b [-]
+    trajectory: layout.Trajectory     # forward run at them
     energy_MJ: float                  # J, eqn (1)
+    start_energy_MJ: float            # J of the starting commands
     objective_MJ: float               # J' with the final terminal terms
-    converged: bool
+    status: str                       # converged | stalled | max_iterations
     stop_reason: str
     iterations: int
     function_evaluations: int
     gradient_evaluations: int
     terminal_position_error_m: float  # worst train
     terminal_speed_error_mps: float
+    stationarity: float               # max projected |dJ'/dcommand| / J' [-]
     max_voltage_change_V: float       # between the last two iterates
     wall_s: float
     history_MJ: tuple = field(default_factory=tuple)  # J per iteration
 
+    @property
+    def converged(self) -> bool:
+        return self.status == "converged"
+
+    @property
+    def u(self) -> np.ndarray:
+        """The paper's control u = a - b, (N, K). [-]"""
+        return self.traction - self.brake
+
 
 class Problem:
-    """J' of a case and its gradients, counting evaluations."""
+    """J' of a case as a function of interval commands x = (a, b), and its
+    gradients, counting evaluations. ``interval_s`` overrides the
+    settings' control interval (for continuation)."""
 
-    def __init__(self, case: CaseModel, settings: Optimizer):
+    def __init__(self, case: CaseModel, settings: Optimizer, interval_s: float | None = None):
         self.case = case
         self.settings = settings
-        self.trains = case.kernel_trains()
-        self.feeding = case.kernel_feeding()
-        self.line = case.kernel_line()
-        self.numerics = case.kernel_numerics()
+        k = case.kernels
+        self.trains, self.feeding, self.line, self.numerics = k.trains, k.feeding, k.line, k.numerics
         n = len(case.trains)
-        self.active = np.zeros((n, case.n_steps), dtype=bool)
-        # Controls are held over intervals of control_interval_s from each
-        # departure: x holds one value per interval, trains end to end.
-        per_interval = max(1, case.step_of(settings.control_interval_s))
+        per_interval = max(1, case.step_of(interval_s or settings.control_interval_s))
+        starts, owner, lengths = [], [], []
         self.train_slices = []
-        starts, owner = [], []
         for j, train in enumerate(case.trains):
             first, last = case.step_of(train.departure_s), case.step_of(train.arrival_s)
-            self.active[j, first:last] = True
             begin = len(starts)
-            starts += list(range(first, last, per_interval))
-            owner += [j] * (len(starts) - begin)
+            for k0 in range(first, last, per_interval):
+                starts.append(k0)
+                owner.append(j)
+                lengths.append(min(per_interval, last - k0))
             self.train_slices.append(slice(begin, len(starts)))
+        self.size = len(starts)  # intervals; x holds a then b for each
         self.interval_train = np.array(owner)
-        self.interval_start = np.array(starts)
-        self.interval_length = np.array([min(per_interval, case.step_of(case.trains[j].arrival_s) - k)
-                                         for j, k in zip(owner, starts)])
+        self.interval_length = np.array(lengths)
         self._rows = np.repeat(self.interval_train, self.interval_length)
-        self._cols = np.concatenate([np.arange(k, k + n) for k, n in zip(starts, self.interval_length)])
+        self._cols = np.concatenate([np.arange(k0, k0 + m) for k0, m in zip(starts, lengths)])
         self._offsets = np.concatenate([[0], np.cumsum(self.interval_length)[:-1]])
+        self.shape = (n, case.n_steps)
         self.penalty = layout.Terminal(
             np.zeros(n), np.full(n, 2.0 * settings.position_penalty_J_per_m2),
             np.zeros(n), np.full(n, 2.0 * settings.speed_penalty_J_per_mps2))
         self.function_evaluations = 0
         self.gradient_evaluations = 0
 
-    def expand(self, x: np.ndarray) -> np.ndarray:
-        """Per-interval controls x -> per-step controls u (N, K)."""
-        u = np.zeros(self.active.shape)
-        u[self._rows, self._cols] = np.repeat(x, self.interval_length)
-        return u
+    def expand(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Interval commands x (2 * intervals,) -> per-step (a, b), (N, K) each."""
+        a = np.zeros(self.shape)
+        b = np.zeros(self.shape)
+        a[self._rows, self._cols] = np.repeat(x[:self.size], self.interval_length)
+        b[self._rows, self._cols] = np.repeat(x[self.size:], self.interval_length)
+        return a, b
 
-    def reduce(self, g: np.ndarray) -> np.ndarray:
-        """Per-step gradient (N, K) -> gradient by the interval controls."""
-        return np.add.reduceat(g[self._rows, self._cols], self._offsets)
+    def reduce(self, grad_a: np.ndarray, grad_b: np.ndarray) -> np.ndarray:
+        """Per-step gradients (N, K) -> the gradient by the interval commands."""
+        return np.concatenate([np.add.reduceat(g[self._rows, self._cols], self._offsets)
+                               for g in (grad_a, grad_b)])
 
-    def sample(self, u: np.ndarray) -> np.ndarray:
-        """Interval controls of a per-step u: each interval's first step."""
-        return u[self.interval_train, self.interval_start].copy()
+    def average(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Per-step commands -> interval commands, each interval's mean."""
+        return self.reduce(a, b) / np.tile(self.interval_length, 2)
 
-    def run(self, u: np.ndarray) -> layout.Trajectory:
+    def run(self, x: np.ndarray) -> layout.Trajectory:
         self.function_evaluations += 1
-        return simulation.run(self.case, u=u)
+        return simulation.run(self.case, *self.expand(x))
 
     def objective(self, traj, terminal) -> float:
         return objective_value(self.trains, self.feeding, self.line, self.numerics, traj, terminal,
                                self.settings.overspeed_penalty_J_per_mps2_s)
 
-    def exact_gradient(self, traj, terminal):
-        """dJ'/du from above and below, (N, K) each. [J]"""
+    def gradient(self, traj, terminal) -> np.ndarray:
+        """dJ'/dx by the interval commands. [J]"""
         self.gradient_evaluations += 1
-        plus = np.zeros_like(traj.u)
-        minus = np.zeros_like(traj.u)
+        grad_a = np.zeros(self.shape)
+        grad_b = np.zeros(self.shape)
         sweep_adjoint(self.trains, self.feeding, self.line, self.numerics, traj, terminal,
-                      self.settings.overspeed_penalty_J_per_mps2_s, plus, minus)
-        return plus, minus
+                      self.settings.overspeed_penalty_J_per_mps2_s, grad_a, grad_b)
+        return self.reduce(grad_a, grad_b)
 
     def terminal_gaps(self, traj):
         """s - L [m] and v [m/s] of every train at its arrival, (N,) each."""
@@ -132,18 +155,15 @@ class Problem:
                     and np.all(speed <= self.settings.speed_tolerance_mps))
 
 
-def descent_gradient(plus, minus, u):
-    """The gradient a projected descent method should follow.
+def projected_gradient(x: np.ndarray, g: np.ndarray, low: float = 0.0, high: float = 1.0) -> np.ndarray:
+    """The gradient with the parts that would push x out of [low, high] removed."""
+    return np.where(((x <= low) & (g > 0.0)) | ((x >= high) & (g < 0.0)), 0.0, g)
 
-    At u = 0 the smaller one-sided slope in the direction of descent (the
-    minimum-norm subgradient), zero if both sides rise; at a bound, zero where
-    descent would leave [-1, 1] (clipping-off).
-    """
-    g = np.where(u == 0.0, np.where(plus < 0.0, plus, np.where(minus > 0.0, minus, 0.0)), plus)
-    both = (u == 0.0) & (plus < 0.0) & (minus > 0.0)
-    g = np.where(both & (-minus < plus), minus, g)
-    g = np.where((u >= 1.0) & (g < 0.0), 0.0, g)
-    return np.where((u <= -1.0) & (g > 0.0), 0.0, g)
+
+def stationarity(x: np.ndarray, g: np.ndarray, value: float) -> float:
+    """Largest projected |dJ'/dx| relative to |J'|: no single command moved
+    over its whole range could lower J' by more, to first order. [-]"""
+    return float(np.max(np.abs(projected_gradient(x, g)), initial=0.0)) / max(abs(value), 1e-300)
 
 
 def conjugate_direction(g, g_previous, d_previous):
@@ -158,35 +178,35 @@ def conjugate_direction(g, g_previous, d_previous):
     return d
 
 
-def clipped_line_search(phi, u, d, g, value, first_step, max_halvings=40):
-    """Backtracking Armijo search on phi(clip(u + a d, -1, 1)), then one
-    step to the minimum of the parabola through phi(0), phi'(0), phi(a):
+def clipped_line_search(phi, x, d, g, value, first_step, low, high, max_halvings=40):
+    """Backtracking Armijo search on phi(clip(x + s d, low, high)), then one
+    step to the minimum of the parabola through phi(0), phi'(0), phi(s):
     conjugate directions need near-exact line minima to stay conjugate.
 
-    Returns (step, new u, new value, extra) where extra is phi's second
+    Returns (step, new x, new value, extra) where extra is phi's second
     return; step 0 when no decrease was found.
     """
     step = first_step
     slope = float(np.dot(g, d))
     for _ in range(max_halvings):
-        trial = np.clip(u + step * d, -1.0, 1.0)
+        trial = np.clip(x + step * d, low, high)
         trial_value, extra = phi(trial)
-        if trial_value <= value + _ARMIJO * float(np.dot(g, trial - u)):
+        if trial_value <= value + _ARMIJO * float(np.dot(g, trial - x)):
             curvature = trial_value - value - slope * step
             if curvature > 0.0:
                 better = -0.5 * slope * step * step / curvature
                 if 0.1 * step < better < 10.0 * step and abs(better - step) > 0.05 * step:
-                    refined = np.clip(u + better * d, -1.0, 1.0)
+                    refined = np.clip(x + better * d, low, high)
                     refined_value, refined_extra = phi(refined)
                     if refined_value < trial_value:
                         return better, refined, refined_value, refined_extra
             return step, trial, trial_value, extra
         step *= 0.5
-    return 0.0, u, value, None
+    return 0.0, x, value, None
 
 
 def first_step(d, previous_step):
-    """Twice the last accepted step, or one that moves the largest control by 1."""
+    """Twice the last accepted step, or one that moves the largest command by 1."""
     if previous_step > 0.0:
         return 2.0 * previous_step
     largest = float(np.max(np.abs(d)))
@@ -204,238 +224,288 @@ def max_voltage_change(a: layout.Trajectory, b: layout.Trajectory, min_current_A
     return float(np.max(np.abs(a.voltage_V - b.voltage_V)[exchanging]))
 
 
-def settled(history, settings: Optimizer) -> bool:
-    """J moved less than energy_rtol (relative) over the last
-    energy_window_iterations iterations: one slow step is not convergence."""
-    window = settings.energy_window_iterations
-    if len(history) <= window:
-        return False
-    recent = history[-window - 1:]
-    return (max(recent) - min(recent)) <= settings.energy_rtol * abs(recent[-1])
-
-
 def energy_MJ(problem: Problem, traj) -> float:
     return energy.substation_energy_MJ(problem.case, traj)
 
 
-def _result(problem, method, x, traj, terminal, converged, reason, iterations, dv, started, history):
+def _result(problem, method, x, traj, terminal, status, reason, iterations, dv, started, history,
+            start_energy, stationary):
     gap, speed = problem.terminal_gaps(traj)
+    a, b = problem.expand(x)
+    value = energy_MJ(problem, traj)
+    if status == "converged" and value > start_energy:
+        status, reason = "stalled", f"stationary but above the start ({value:.3f} > {start_energy:.3f} MJ)"
     return OptimizationResult(
-        method=method, u=problem.expand(x), trajectory=traj, energy_MJ=energy_MJ(problem, traj),
-        objective_MJ=MJ * problem.objective(traj, terminal), converged=converged, stop_reason=reason,
-        iterations=iterations, function_evaluations=problem.function_evaluations,
+        method=method, traction=a, brake=b, trajectory=traj, energy_MJ=value,
+        start_energy_MJ=start_energy, objective_MJ=MJ * problem.objective(traj, terminal),
+        status=status, stop_reason=reason, iterations=iterations,
+        function_evaluations=problem.function_evaluations,
         gradient_evaluations=problem.gradient_evaluations,
         terminal_position_error_m=float(np.max(np.abs(gap))),
-        terminal_speed_error_mps=float(np.max(speed)), max_voltage_change_V=dv,
-        wall_s=time.perf_counter() - started, history_MJ=tuple(history))
+        terminal_speed_error_mps=float(np.max(speed)), stationarity=stationary,
+        max_voltage_change_V=dv, wall_s=time.perf_counter() - started, history_MJ=tuple(history))
 
 
-def algorithm3(case: CaseModel, u0: np.ndarray, settings: Optimizer) -> OptimizationResult:
+# ---------------------------------------------------------------- Algorithm III
+
+def algorithm3(case: CaseModel, start: tuple[np.ndarray, np.ndarray], settings: Optimizer) -> OptimizationResult:
     """The paper's Algorithm III (see the module docstring)."""
     started = time.perf_counter()
     problem = Problem(case, settings)
     terminal = problem.penalty
     penalty = settings.overspeed_penalty_J_per_mps2_s
-    n, steps = u0.shape
-    x = problem.sample(u0)
-    traj = problem.run(problem.expand(x))
-    history = [energy_MJ(problem, traj)]
-    g_previous = [None] * n
-    d_previous = [None] * n
-    step_previous = np.zeros(n)
+    n, steps = problem.shape
+    ab = problem.average(*start)
+    u = ab[:problem.size] - ab[problem.size:]
+    traj = problem.run(_split(u))
+    start_energy = energy_MJ(problem, traj)
+    history = [start_energy]
     distance = np.zeros(steps + 1)
     speed = np.zeros(steps + 1)
-    plus = np.zeros((n, steps))
-    minus = np.zeros((n, steps))
+    grad_a = np.zeros((n, steps))
+    grad_b = np.zeros((n, steps))
     price = np.zeros((n, steps))
     dv = np.inf
-    reason = "max_iterations"
-    converged = False
-    iteration = 0
-    for iteration in range(1, settings.max_iterations + 1):
+    status, reason = "max_iterations", "max_iterations"
+    iterations = 0
+    for outer in range(1, settings.max_outer_iterations * 50 + 1):
         # (b)-(e): every train alone at the frozen voltages and prices.
         price_current(problem.trains, problem.feeding, traj, price)
-        x_next = x.copy()
+        u_next = u.copy()
         moved = False
         for j, part in enumerate(problem.train_slices):
-            def train_cost(x_train, j=j, part=part):
-                trial = x.copy()
-                trial[part] = x_train
+            def train_cost(u_train, j=j, part=part):
+                trial = u_next.copy()
+                trial[part] = u_train
+                a, b = problem.expand(_split(trial))
                 value = integrate_train_frozen(
-                    j, problem.expand(trial)[j], traj.voltage_V[j], price[j], traj.traction_scale,
-                    problem.trains, problem.line, problem.numerics, terminal, penalty, distance, speed)
+                    j, a[j], b[j], traj.voltage_V[j], price[j], traj.traction_scale, problem.trains,
+                    problem.line, problem.numerics, terminal, penalty, distance, speed)
                 return value, None
 
-            value, _ = train_cost(x[part])
-            sweep_costate_frozen(j, problem.expand(x)[j], traj.voltage_V[j], price[j],
-                                 traj.traction_scale, distance, speed, problem.trains, problem.line,
-                                 problem.numerics, terminal, penalty, plus[j], minus[j])
-            g = descent_gradient(problem.reduce(plus)[part], problem.reduce(minus)[part], x[part])
-            d = conjugate_direction(g, g_previous[j], d_previous[j])
-            step, x_next[part], _, _ = clipped_line_search(
-                train_cost, x[part], d, g, value, first_step(d, step_previous[j]))
-            if step > 0.0:
-                g_previous[j], d_previous[j], step_previous[j] = g, d, step
+            g_previous = d_previous = None
+            step_previous = 0.0
+            value, _ = train_cost(u_next[part])
+            start_value = value
+            for inner in range(settings.frozen_iterations):
+                a, b = problem.expand(_split(u_next))
+                integrate_train_frozen(j, a[j], b[j], traj.voltage_V[j], price[j], traj.traction_scale,
+                                       problem.trains, problem.line, problem.numerics, terminal, penalty,
+                                       distance, speed)
+                sweep_costate_frozen(j, a[j], b[j], traj.voltage_V[j], price[j], traj.traction_scale,
+                                     distance, speed, problem.trains, problem.line, problem.numerics,
+                                     terminal, penalty, grad_a[j], grad_b[j])
+                plus = problem.reduce(grad_a, grad_b)
+                g = descent_gradient(plus[:problem.size][part], -plus[problem.size:][part], u_next[part])
+                d = conjugate_direction(g, g_previous, d_previous)
+                step, u_next[part], new_value, _ = clipped_line_search(
+                    train_cost, u_next[part], d, g, value, first_step(d, step_previous), -1.0, 1.0)
+                iterations += 1
+                if step == 0.0:
+                    break
                 moved = True
-            else:
-                g_previous[j], step_previous[j] = None, 0.0  # restart CG next time
+                improvement = value - new_value
+                value = new_value
+                g_previous, d_previous, step_previous = g, d, step
+                # As far as pays: stop when a step gains little against the circuit's next answer.
+                if improvement <= settings.energy_rtol * abs(start_value):
+                    break
         # (f): the circuit for the new controls.
-        traj_next = problem.run(problem.expand(x_next))
+        traj_next = problem.run(_split(u_next))
         dv = max_voltage_change(traj, traj_next, settings.voltage_check_min_current_A)
         history.append(energy_MJ(problem, traj_next))
-        x, traj = x_next, traj_next
-        # (g): voltages settled, terminal conditions met, J no longer moving.
-        if dv <= settings.voltage_tolerance_V and problem.terminal_met(traj) and settled(history, settings):
-            converged, reason = True, "converged"
+        u, traj = u_next, traj_next
+        # (g): voltages settled and terminal conditions met.
+        if dv <= settings.voltage_tolerance_V and problem.terminal_met(traj):
+            status, reason = "converged", "voltages settled"
             break
         if not moved:
-            reason = "line_search_failed"
-            converged = problem.terminal_met(traj) and dv <= settings.voltage_tolerance_V
+            status, reason = "stalled", "no train's line search found a decrease"
             break
-    return _result(problem, "algorithm3", x, traj, terminal, converged, reason, iteration, dv,
-                   started, history)
+        if iterations >= settings.max_iterations:
+            break
+    x = _split(u)
+    stationary = stationarity(x, problem.gradient(traj, terminal) * MJ, MJ * problem.objective(traj, terminal))
+    return _result(problem, "algorithm3", x, traj, terminal, status, reason, iterations, dv,
+                   started, history, start_energy, stationary)
 
 
-def _cg_inner(problem, x, terminal, settings, budget, history):
-    """Projected CG with clipping-off on the exact gradient of J' at fixed
-    terminal terms. Returns (x, traj, iterations, reason, last voltage change)."""
-    traj = problem.run(problem.expand(x))
+def _split(u: np.ndarray) -> np.ndarray:
+    """Interval u in [-1, 1] -> interval commands x = (a, b)."""
+    return np.concatenate([np.maximum(u, 0.0), np.maximum(-u, 0.0)])
+
+
+def descent_gradient(plus, minus, u):
+    """The gradient in u a projected descent method should follow.
+
+    At u = 0 the smaller one-sided slope in the direction of descent (the
+    minimum-norm subgradient), zero if both sides rise; at a bound, zero where
+    descent would leave [-1, 1] (clipping-off).
+    """
+    g = np.where(u == 0.0, np.where(plus < 0.0, plus, np.where(minus > 0.0, minus, 0.0)),
+                 np.where(u > 0.0, plus, minus))
+    both = (u == 0.0) & (plus < 0.0) & (minus > 0.0)
+    g = np.where(both & (-minus < plus), minus, g)
+    g = np.where((u >= 1.0) & (g < 0.0), 0.0, g)
+    return np.where((u <= -1.0) & (g > 0.0), 0.0, g)
+
+
+# ---------------------------------------------------------------- exact methods
+
+def _cg_inner(problem, x, terminal, settings, budget, gtol):
+    """Projected CG with clipping-off on the exact gradient, at fixed terminal terms.
+
+    Returns (x, traj, value, grad, iterations, reason)."""
+    traj = problem.run(x)
     value = problem.objective(traj, terminal)
     g_previous = d_previous = None
     step_previous = 0.0
-    dv = np.inf
-    values = [MJ * value]  # J' at fixed terminal terms, for the stopping test
 
     def phi(trial):
-        trial_traj = problem.run(problem.expand(trial))
+        trial_traj = problem.run(trial)
         return problem.objective(trial_traj, terminal), trial_traj
 
+    grad = problem.gradient(traj, terminal)
     for iteration in range(1, budget + 1):
-        plus, minus = problem.exact_gradient(traj, terminal)
-        g = descent_gradient(problem.reduce(plus), problem.reduce(minus), x)
+        g = projected_gradient(x, grad)
+        if np.max(np.abs(g), initial=0.0) <= gtol / MJ:
+            return x, traj, value, grad, iteration - 1, "stationary"
         d = conjugate_direction(g, g_previous, d_previous)
         step, x_next, value_next, traj_next = clipped_line_search(
-            phi, x, d, g, value, first_step(d, step_previous))
+            phi, x, d, g, value, first_step(d, step_previous), 0.0, 1.0)
         if step == 0.0:
             if g_previous is None:
-                return x, traj, iteration, "line_search_failed", dv
+                return x, traj, value, grad, iteration, "line search found no decrease"
             g_previous, step_previous = None, 0.0  # restart with steepest descent
             continue
-        dv = max_voltage_change(traj, traj_next, settings.voltage_check_min_current_A)
         x, traj, value = x_next, traj_next, value_next
-        values.append(MJ * value)
-        history.append(energy_MJ(problem, traj))
+        grad = problem.gradient(traj, terminal)
         g_previous, d_previous, step_previous = g, d, step
-        if settled(values, settings) and dv <= settings.voltage_tolerance_V:
-            return x, traj, iteration, "converged", dv
-    return x, traj, budget, "max_iterations", dv
+    return x, traj, value, grad, budget, "max_iterations"
 
 
-def _lbfgsb_inner(problem, x, terminal, settings, budget, history):
-    """L-BFGS-B on the exact gradient, x = traction - braking, both in [0, 1].
+def _lbfgsb_inner(problem, x, terminal, settings, budget, gtol):
+    """L-BFGS-B on the exact gradient within [0, 1], at fixed terminal terms.
 
-    J' has kinks (diodes, squeezing, u = 0) where L-BFGS-B's curvature
-    memory goes stale and it stops early; it is restarted from where it
-    stopped until a whole run improves J' by less than energy_rtol.
+    Returns (x, traj, value, grad, iterations, reason). J' has kinks (diodes,
+    squeezing, the B_max corner) where the curvature memory goes stale and
+    L-BFGS-B stops short; it is restarted from there while a restart pays.
     """
-    size = x.size
     cache = {}
 
     def fun(z):
-        traj = problem.run(problem.expand(z[:size] - z[size:]))
+        traj = problem.run(z)
         value = problem.objective(traj, terminal)
-        plus, minus = problem.exact_gradient(traj, terminal)
-        # d/d(traction) takes the slope from above at u = 0, d/d(braking) from below.
-        grad = np.concatenate([problem.reduce(plus), -problem.reduce(minus)])
-        cache["z"], cache["traj"], cache["value"] = z.copy(), traj, value
+        grad = problem.gradient(traj, terminal)
+        cache.update(z=z.copy(), traj=traj, value=value, grad=grad)
         return value * MJ, grad * MJ
 
-    z = np.concatenate([np.maximum(x, 0.0), np.maximum(-x, 0.0)])
-    value, _ = fun(z)
-    previous_traj = cache["traj"]
+    fun(x)
     used = 0
     reason = "max_iterations"
-    dv = np.inf
+    bounds = [(0.0, 1.0)] * x.size
     while used < budget:
+        before = cache["value"]
         outcome = scipy.optimize.minimize(
-            fun, z, jac=True, method="L-BFGS-B", bounds=[(0.0, 1.0)] * z.size,
-            options={"maxiter": budget - used, "ftol": 1e-3 * settings.energy_rtol, "gtol": 1e-12,
-                     "maxcor": 20})
+            fun, cache["z"], jac=True, method="L-BFGS-B", bounds=bounds,
+            options={"maxiter": budget - used, "ftol": 1e-12, "gtol": gtol, "maxcor": 30})
         used += max(int(outcome.nit), 1)
         if not np.array_equal(cache["z"], outcome.x):
             fun(outcome.x)
-        z = outcome.x
-        history.append(energy_MJ(problem, cache["traj"]))
-        dv = max_voltage_change(previous_traj, cache["traj"], settings.voltage_check_min_current_A)
-        previous_traj = cache["traj"]
-        improvement = (value - outcome.fun) / max(abs(outcome.fun), 1e-12)
-        value = outcome.fun
-        if improvement <= settings.energy_rtol:
-            reason = "converged"
+        if np.max(np.abs(projected_gradient(cache["z"], cache["grad"])), initial=0.0) * MJ <= gtol:
+            reason = "stationary"
             break
-    return z[:size] - z[size:], cache["traj"], used, reason, dv
+        if before - cache["value"] <= settings.energy_rtol * abs(cache["value"]):
+            reason = f"stalled: {outcome.message}"
+            break
+    return cache["z"], cache["traj"], cache["value"], cache["grad"], used, reason
 
 
-def _augmented_lagrangian(case, u0, settings, method, inner):
-    """Outer loop: multipliers on s(t_f) - L and v(t_f), penalty raised when
+def _exact(case, start, settings, method, inner):
+    """Continuation over the control interval, each stage an augmented
+    Lagrangian: multipliers on s(t_f) - L and v(t_f), the penalty raised when
     the terminal errors do not shrink fast enough."""
     started = time.perf_counter()
-    problem = Problem(case, settings)
     n = len(case.trains)
-    mu_s = np.zeros(n)
-    mu_v = np.zeros(n)
-    rho_s = problem.penalty.position_weight_J_per_m2.copy()
-    rho_v = problem.penalty.speed_weight_J_per_mps2.copy()
-    x = problem.sample(u0)
-    history = [energy_MJ(problem, problem.run(problem.expand(x)))]
+    stages = [s for s in settings.continuation_intervals_s if s > settings.control_interval_s]
+    stages.append(settings.control_interval_s)
+    counts = [0, 0]
+    a, b = start
+    mu_s, mu_v = np.zeros(n), np.zeros(n)
+    base = Problem(case, settings)
+    rho_s = base.penalty.position_weight_J_per_m2.copy()
+    rho_v = base.penalty.speed_weight_J_per_mps2.copy()
     iterations = 0
-    previous_violation = np.inf
-    reason = "max_iterations"
-    traj, dv, terminal = None, np.inf, problem.penalty
-    for _ in range(settings.max_outer_iterations):
-        # Each subproblem gets half of what is left: long enough for
-        # L-BFGS-B's memory to pay (budget/8 chunks cost up to 11 % of J at
-        # 400 iterations), and the multipliers still get their turn (with the
-        # whole budget at once the terminal speed ended 0.2-0.6 m/s off).
-        remaining = settings.max_iterations - iterations
-        if remaining <= 0:
-            reason = "max_iterations"
-            break
-        terminal = layout.Terminal(mu_s.copy(), rho_s.copy(), mu_v.copy(), rho_v.copy())
-        x, traj, used, reason, dv = inner(problem, x, terminal, settings, max(1, remaining // 2), history)
-        iterations += used
-        if problem.terminal_met(traj):
-            if reason == "converged":
+    start_energy = None
+    history = []
+    traj = previous = None
+    for stage, interval in enumerate(stages):
+        final = stage == len(stages) - 1
+        problem = base if final else Problem(case, settings, interval)
+        x = np.clip(problem.average(a, b), 0.0, 1.0)
+        if start_energy is None:
+            start_energy = energy_MJ(problem, simulation.run(case, a, b))
+            history.append(start_energy)
+        previous_violation = np.inf
+        status, reason = "max_iterations", "max_iterations"
+        budget = settings.max_iterations if final else settings.continuation_iterations
+        used_here = 0
+        for _ in range(settings.max_outer_iterations):
+            terminal = layout.Terminal(mu_s.copy(), rho_s.copy(), mu_v.copy(), rho_v.copy())
+            remaining = budget - used_here
+            if remaining <= 0:
                 break
-            continue  # on target: keep the terms, spend more iterations
-        gap, speed = problem.terminal_gaps(traj)
-        violation = max(np.max(np.abs(gap)) / settings.position_tolerance_m,
-                        np.max(speed) / settings.speed_tolerance_mps)
-        mu_s += rho_s * gap
-        mu_v += rho_v * speed
-        if violation > 0.25 * previous_violation:
-            rho_s *= 10.0
-            rho_v *= 10.0
-        previous_violation = violation
-        if reason == "converged":
-            reason = "terminal_conditions_not_met"
-    converged = reason == "converged" and problem.terminal_met(traj)
-    return _result(problem, method, x, traj, terminal, converged, reason, iterations, dv, started, history)
+            scale = max(abs(problem.objective(problem.run(x), terminal)) * MJ, 1e-12)
+            gtol = settings.stationarity_rtol * scale
+            previous = traj
+            x, traj, value, grad, used, reason = inner(problem, x, terminal, settings,
+                                                      max(1, remaining // 2 if final else remaining), gtol)
+            used_here += used
+            history.append(energy_MJ(problem, traj))
+            gap, speed = problem.terminal_gaps(traj)
+            violation = max(np.max(np.abs(gap)) / settings.position_tolerance_m,
+                            np.max(speed) / settings.speed_tolerance_mps)
+            if violation <= 1.0:
+                status = "converged" if reason == "stationary" else "stalled"
+                if reason == "stationary" or used_here >= budget:
+                    break
+                continue  # on target but not stationary: spend more iterations
+            mu_s += rho_s * gap
+            mu_v += rho_v * speed
+            if violation > 0.25 * previous_violation:
+                rho_s *= 10.0
+                rho_v *= 10.0
+            previous_violation = violation
+            status = "stalled"
+            reason = f"terminal conditions not met ({reason})"
+        iterations += used_here
+        counts[0] += problem.function_evaluations
+        counts[1] += problem.gradient_evaluations
+        a, b = problem.expand(x)
+    stationary = stationarity(x, grad * MJ, value * MJ)
+    if status == "stalled" and reason == "stationary":
+        reason = "stationary, terminal conditions not met"
+    base.function_evaluations, base.gradient_evaluations = counts
+    dv = np.nan if previous is None else max_voltage_change(previous, traj,
+                                                            settings.voltage_check_min_current_A)
+    return _result(base, method, x, traj, terminal, status, reason, iterations, dv,
+                   started, history, start_energy, stationary)
 
 
-def exact_cg(case: CaseModel, u0: np.ndarray, settings: Optimizer) -> OptimizationResult:
-    return _augmented_lagrangian(case, u0, settings, "exact_cg", _cg_inner)
+def exact_cg(case, start, settings):
+    return _exact(case, start, settings, "exact_cg", _cg_inner)
 
 
-def lbfgsb(case: CaseModel, u0: np.ndarray, settings: Optimizer) -> OptimizationResult:
-    return _augmented_lagrangian(case, u0, settings, "lbfgsb", _lbfgsb_inner)
+def lbfgsb(case, start, settings):
+    return _exact(case, start, settings, "lbfgsb", _lbfgsb_inner)
 
 
-METHODS = {"algorithm3": algorithm3, "exact_cg": exact_cg, "lbfgsb": lbfgsb}
+METHODS = {"lbfgsb": lbfgsb, "exact_cg": exact_cg, "algorithm3": algorithm3}
 
 
-def optimize(case: CaseModel, settings: Optimizer, u0: np.ndarray | None = None) -> OptimizationResult:
-    """Optimise from u0, by default the tuned baseline driver's controls."""
-    if u0 is None:
-        u0 = baseline.tune(case).trajectory.u
-    return METHODS[settings.method](case, u0, settings)
+def optimize(case: CaseModel, settings: Optimizer,
+             start: layout.Trajectory | None = None) -> OptimizationResult:
+    """Optimise from the commands of ``start``, by default the tuned baseline driver's."""
+    if start is None:
+        start = baseline.tune(case).trajectory
+    return METHODS[settings.method](case, (start.traction_command, start.brake_command), settings)

@@ -46,7 +46,7 @@ def train_table(case, traj) -> pd.DataFrame:
             "x_m": train.origin_m + train.direction * distance,
             "s_m": distance,
             "v_mps": traj.speed_mps[j, :-1],
-            "u": traj.u[j],
+            "u": traj.traction_command[j] - traj.brake_command[j],
             "voltage_V": traj.voltage_V[j],
             "current_A": traj.current_A[j],
             "power_W": traj.power_W[j],
@@ -72,7 +72,7 @@ def substation_table(case, traj) -> pd.DataFrame:
 
 def _empty_summary(spec: ScenarioSpec, status: str, message: str) -> dict:
     return {"scenario_id": spec.scenario_id, **spec.parameters, "status": status, "message": message,
-            "method": spec.resolved.get("optimizer", {}).get("method", "algorithm3"),
+            "method": spec.resolved.get("optimizer", {}).get("method", "lbfgsb"),
             "energy_MJ": np.nan, "baseline_energy_MJ": np.nan}
 
 
@@ -90,9 +90,9 @@ def run_scenario(spec: ScenarioSpec) -> tuple[dict, pd.DataFrame | None, pd.Data
             row["baseline_energy_MJ"] = start["energy_MJ"]
             row["wall_s"] = time.perf_counter() - started
             return row, None, None
-        result = optimize.optimize(case, case.optimizer, u0=tuned.trajectory.u)
+        result = optimize.optimize(case, case.optimizer, start=tuned.trajectory)
         traj = result.trajectory
-        status = "converged" if result.converged else "not_converged"
+        status = result.status
         message = result.stop_reason
         if np.any(traj.step_flags & STEP_NO_SOLUTION):
             status, message = "infeasible", "the circuit has no solution at some steps even without traction"
@@ -104,6 +104,7 @@ def run_scenario(spec: ScenarioSpec) -> tuple[dict, pd.DataFrame | None, pd.Data
                "terminal_position_error_m": result.terminal_position_error_m,
                "terminal_speed_error_mps": result.terminal_speed_error_mps,
                "max_voltage_change_V": result.max_voltage_change_V,
+               "stationarity": result.stationarity,
                "wall_s": time.perf_counter() - started}
         return row, train_table(case, traj), substation_table(case, traj)
     except Exception as error:  # a failed scenario is a row, not a crashed study
@@ -163,7 +164,7 @@ def warm_up(specs) -> None:
     tuned = baseline.tune(quick)
     for method in optimize.METHODS:
         settings = case.optimizer.model_copy(update={"method": method, "max_iterations": 1})
-        optimize.optimize(case, settings, u0=tuned.trajectory.u)
+        optimize.optimize(case, settings, start=tuned.trajectory)
 
 
 def scenario_dir(study_dir: Path, scenario_id: str) -> Path:

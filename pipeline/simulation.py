@@ -1,4 +1,4 @@
-"""Forward simulation of a case for given controls or the driver's rule."""
+"""Forward simulation of a case for given commands or the driver's rule."""
 from __future__ import annotations
 
 import numpy as np
@@ -8,26 +8,32 @@ from kernels.integrate import simulate
 from pipeline.model import CaseModel
 
 
-def run(case: CaseModel, u: np.ndarray | None = None,
+def split_control(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The paper's u in [-1, 1] as traction and brake commands, each in [0, 1]."""
+    return np.maximum(u, 0.0), np.maximum(-u, 0.0)
+
+
+def run(case: CaseModel, traction: np.ndarray | None = None, brake: np.ndarray | None = None,
         driver: layout.Driver | None = None) -> layout.Trajectory:
     """Simulate every train with the circuit solved at each step.
 
     Parameters
     ----------
     case : CaseModel
-    u : (N, K) array, optional
-        Controls to replay. [-]
+    traction, brake : (N, K) arrays, optional
+        Commands to replay, each in [0, 1] (zero where not given). [-]
     driver : kernels.layout.Driver, optional
-        Set points for trains whose controls come from the baseline rule.
+        Set points for trains whose commands come from the baseline rule.
     """
     n = len(case.trains)
     traj = case.empty_trajectory()
-    if u is not None:
-        if u.shape != traj.u.shape:
-            raise ValueError(f"u must have shape {traj.u.shape} (got {u.shape})")
-        traj.u[:] = u
+    for given, out in ((traction, traj.traction_command), (brake, traj.brake_command)):
+        if given is not None:
+            if given.shape != out.shape:
+                raise ValueError(f"commands must have shape {out.shape} (got {given.shape})")
+            out[:] = given
     if driver is None:
         driver = layout.Driver(np.zeros(n, dtype=bool), np.zeros(n), np.zeros(n), np.ones(n))
-    simulate(case.kernel_trains(), case.kernel_feeding(), case.kernel_line(),
-             case.kernel_numerics(), driver, traj)
+    k = case.kernels
+    simulate(k.trains, k.feeding, k.line, k.numerics, driver, traj)
     return traj

@@ -27,6 +27,7 @@ def make_trains(n=1, **overrides):
     fields = dict(
         mass_kg=mass, mass_eff_kg=mass_eff, max_decel_mps2=4.0 * KMH, base_voltage_V=1500.0,
         eta_motoring=0.856, eta_braking=0.856, squeeze_start_V=1750.0, squeeze_end_V=1850.0,
+        squeeze_smoothing_V=2.0, electric_blend_N=0.005 * mass_eff * 4.0 * KMH,
         max_current_A=np.inf, aux_power_W=0.0, davis_a_N=5000.0, davis_b_N_per_mps=200.0,
         davis_c_N_per_mps2=12.0, origin_m=0.0, direction=1.0, route_length_m=2000.0,
     )
@@ -45,9 +46,11 @@ def make_trains(n=1, **overrides):
     )
 
 
-def make_feeding(positions=(0.0,), emf=(1500.0,), resistance=(0.05,), line=4e-5, min_voltage=900.0):
+def make_feeding(positions=(0.0,), emf=(1500.0,), resistance=(0.05,), line=4e-5, min_voltage=900.0,
+                 diode_smoothing=1.0):
     return layout.Feeding(np.array(positions, float), np.array(emf, float),
-                          np.array(resistance, float), float(line), float(min_voltage))
+                          np.array(resistance, float), float(line), float(min_voltage),
+                          float(diode_smoothing))
 
 
 NUMERICS = layout.Numerics(dt_s=0.1, newton_tolerance_V=1e-9, newton_max_iterations=80,
@@ -55,12 +58,12 @@ NUMERICS = layout.Numerics(dt_s=0.1, newton_tolerance_V=1e-9, newton_max_iterati
 
 
 def level_line(limit_kmh=100.0):
-    return layout.Line(np.array([-np.inf, np.inf]), np.zeros(1),
-                       np.array([-np.inf, np.inf]), np.array([limit_kmh * KMH]))
+    return layout.make_line([-np.inf, np.inf], [0.0], [-np.inf, np.inf], [limit_kmh * KMH])
 
 
-def circuit_at(trains, feeding, x, u, v, active, numerics=NUMERICS, guess=None):
-    """Solve one step; returns (status, voltages, substation I, train i, line loss)."""
+def circuit_at(trains, feeding, x, u, v, active, numerics=NUMERICS, guess=None, line=None):
+    """Solve one step at controls u in [-1, 1]; returns (status, voltages,
+    substation I, train i, line loss)."""
     n_trains = len(x)
     n = n_trains + len(feeding.substation_emf_V)
     voltage = np.full(n, feeding.substation_emf_V.max() if guess is None else guess)
@@ -68,10 +71,11 @@ def circuit_at(trains, feeding, x, u, v, active, numerics=NUMERICS, guess=None):
     work = np.empty((CIRCUIT_WORK_ROWS, n))
     sub_current = np.empty(len(feeding.substation_emf_V))
     train_current = np.empty(n_trains)
+    u = np.asarray(u, float)
     status, iterations, line_loss = solve_circuit(
-        np.asarray(x, float), np.asarray(u, float), np.asarray(v, float), np.zeros(n_trains),
-        np.asarray(active, bool), 1.0, trains, feeding, numerics, voltage, order, work,
-        sub_current, train_current)
+        np.asarray(x, float), np.maximum(u, 0.0), np.maximum(-u, 0.0), np.asarray(v, float),
+        np.asarray(active, bool), 1.0, trains, feeding, level_line() if line is None else line,
+        numerics, voltage, order, work, sub_current, train_current)
     return status, voltage, sub_current, train_current, line_loss
 
 

@@ -1,5 +1,6 @@
 """Gradients: Taylor tests of the exact adjoint and of the paper's frozen-voltage
-costates, single components by finite differences, and the current price."""
+costates, single components by finite differences, J' continuous across the
+breaks of the grade and speed-limit profiles, and the current price."""
 import numpy as np
 import pytest
 
@@ -8,65 +9,106 @@ from kernels.costate import (integrate_train_frozen, objective_value, price_curr
                              sweep_adjoint, sweep_costate_frozen)
 from kernels.integrate import simulate
 
-from .conftest import NUMERICS, level_line, make_feeding
-from .test_integrate import driver_for, empty_trajectory, two_train_run
+from .conftest import KMH, NUMERICS, level_line, make_feeding, make_trains
+from .test_integrate import driver_for, empty_trajectory
 
-LINE = level_line(70.0)  # below the driver's peak, so the overspeed term is active
 TERMINAL = layout.Terminal(np.zeros(2), np.full(2, 2e6), np.zeros(2), np.full(2, 2e7))
 SPEED_PENALTY = 1e6
 STEPS = np.array([1e-4, 1e-5, 1e-6, 1e-7])
+
+
+def rugged_line(seed=7, length_m=2000.0):
+    """Grades of +-35 permille changing every 40-160 m, and speed limits of
+    45-90 km/h changing every 150-500 m: steps cross breaks all the time."""
+    rng = np.random.default_rng(seed)
+    grade_breaks = np.cumsum(rng.uniform(40.0, 160.0, 40))
+    grade_breaks = grade_breaks[grade_breaks < length_m]
+    limit_breaks = np.cumsum(rng.uniform(150.0, 500.0, 12))
+    limit_breaks = limit_breaks[limit_breaks < length_m]
+    grades = rng.uniform(-35.0, 35.0, len(grade_breaks) + 1) / 1000.0
+    limits = rng.uniform(45.0, 90.0, len(limit_breaks) + 1) * KMH
+    return layout.make_line(np.concatenate([[-np.inf], grade_breaks, [np.inf]]), np.sin(np.arctan(grades)),
+                            np.concatenate([[-np.inf], limit_breaks, [np.inf]]), limits)
+
+
+LINES = {"level": level_line(70.0),  # below the driver's peak: the overspeed term is active
+         "rugged": rugged_line()}
+# On the rugged line a second substation at the far end keeps both trains
+# above min_voltage_V: the traction-cut fallback is not differentiated.
+FEEDINGS = {"level": make_feeding(), "rugged": make_feeding(positions=(0.0, 2000.0), emf=(1500.0, 1500.0),
+                                                            resistance=(0.05, 0.05))}
+
+
+def driven_run(line, feeding):
+    """Train 1 runs 0 -> 2000 m from t = 0; train 2 runs 2000 -> 0 m from
+    t = 100 s, as train 1 brakes; both have 130 s, driven by the baseline rule."""
+    trains = make_trains(2, origin_m=[0.0, 2000.0], direction=[1.0, -1.0],
+                         departure_step=[0, 1000], arrival_step=[1300, 2300])
+    traj = empty_trajectory(2, len(feeding.substation_emf_V), 2300)
+    # Hold the target speed (or the limit) to the braking point, so both trains arrive.
+    driver = layout.Driver(np.ones(2, dtype=bool), np.full(2, 25.0), np.full(2, 1e4), np.full(2, 0.9))
+    simulate(trains, feeding, line, NUMERICS, driver, traj)
+    return trains, feeding, traj
+
+
+@pytest.fixture(scope="module", params=sorted(LINES))
+def problem(request):
+    """Two trains with noisy commands near the driver's: diodes switch,
+    regeneration is squeezed, the overspeed and terminal terms are active.
+    The step is smooth in each command through 0 (traction a F_max, brake b
+    M b_max), so the directions may move commands that sit at 0 either way."""
+    line = LINES[request.param]
+    trains, feeding, traj = driven_run(line, FEEDINGS[request.param])
+    rng = np.random.default_rng(1)
+    u = traj.traction_command - traj.brake_command
+    u = np.clip(u * 0.95 + 0.03 * rng.standard_normal(u.shape), -0.98, 0.98)
+    shape = u.shape
+    commands = np.stack([np.maximum(u, 0.0), np.maximum(-u, 0.0)])
+    t = np.arange(shape[1]) * NUMERICS.dt_s
+    direction = np.zeros_like(commands)
+    for c in range(2):
+        for j in range(2):
+            for f in range(1, 6):  # smooth, so few commands reach a bound
+                direction[c, j] += rng.standard_normal() * np.sin(2 * np.pi * f * t / 130 + rng.uniform(0, 6))
+            direction[c, j, :trains.departure_step[j]] = 0.0
+            direction[c, j, trains.arrival_step[j]:] = 0.0
+    return trains, feeding, line, commands, direction
+
+
+def run(trains, feeding, line, commands):
+    traj = empty_trajectory(commands.shape[1], len(feeding.substation_emf_V), commands.shape[2])
+    traj.traction_command[:] = commands[0]
+    traj.brake_command[:] = commands[1]
+    simulate(trains, feeding, line, NUMERICS, driver_for(commands.shape[1], enabled=False), traj)
+    return objective_value(trains, feeding, line, NUMERICS, traj, TERMINAL, SPEED_PENALTY), traj
+
+
+def exact_gradient(trains, feeding, line, traj):
+    grad = np.zeros((2,) + traj.traction_command.shape)
+    singular = sweep_adjoint(trains, feeding, line, NUMERICS, traj, TERMINAL, SPEED_PENALTY, grad[0], grad[1])
+    return grad, singular
 
 
 def slope(h, remainder):
     return np.polyfit(np.log10(h), np.log10(remainder), 1)[0]
 
 
-@pytest.fixture(scope="module")
-def problem():
-    """Two trains with noisy controls near the driver's: diodes switch,
-    regeneration is squeezed, the overspeed and terminal terms are active."""
-    trains, feeding, traj = two_train_run()
-    rng = np.random.default_rng(1)
-    u = np.clip(traj.u * 0.95 + 0.03 * rng.standard_normal(traj.u.shape), -0.98, 0.98)
-    t = np.arange(u.shape[1]) * NUMERICS.dt_s
-    direction = np.zeros_like(u)
-    for j in range(2):
-        for f in range(1, 6):  # smooth, so few controls cross the kink at u = 0
-            direction[j] += rng.standard_normal() * np.sin(2 * np.pi * f * t / 130 + rng.uniform(0, 6))
-        direction[j, :trains.departure_step[j]] = 0.0
-        direction[j, trains.arrival_step[j]:] = 0.0
-    return trains, feeding, u, direction
-
-
-def run(trains, feeding, u):
-    traj = empty_trajectory(len(u), 1, u.shape[1])
-    traj.u[:] = u
-    simulate(trains, feeding, LINE, NUMERICS, driver_for(len(u), enabled=False), traj)
-    return objective_value(trains, feeding, LINE, NUMERICS, traj, TERMINAL, SPEED_PENALTY), traj
-
-
-def exact_gradient(trains, feeding, traj):
-    plus = np.zeros_like(traj.u)
-    minus = np.zeros_like(traj.u)
-    singular = sweep_adjoint(trains, feeding, LINE, NUMERICS, traj, TERMINAL, SPEED_PENALTY, plus, minus)
-    return plus, minus, singular
-
-
 def test_taylor_remainders_of_the_exact_gradient_fall_at_slopes_one_and_two(problem):
-    trains, feeding, u, direction = problem
-    value, traj = run(trains, feeding, u)
+    trains, feeding, line, commands, direction = problem
+    value, traj = run(trains, feeding, line, commands)
     # What the test must exercise: switching diodes and squeezed regeneration.
-    blocked = traj.substation_current_A[0] == 0.0
+    blocked = traj.substation_current_A == 0.0
     assert blocked.any() and (~blocked).any()
-    assert np.any((traj.u < 0) & (traj.voltage_V > trains.squeeze_start_V[0]))
+    assert np.any((traj.brake_command > 0.1) & (traj.voltage_V > trains.squeeze_start_V[0]))
+    gap = traj.distance_m[:, trains.arrival_step] .diagonal() - trains.route_length_m
+    assert np.all(np.abs(gap) < 100.0)  # near the platform: the terminal terms do not swamp J
     assert not traj.step_flags.any()
-    plus, minus, singular = exact_gradient(trains, feeding, traj)
+    grad, singular = exact_gradient(trains, feeding, line, traj)
     assert singular == 0
-    np.testing.assert_array_equal(plus, minus)  # no control sits exactly at 0
-    derivative = np.sum(plus * direction)
+    derivative = np.sum(grad * direction)
     first, second = [], []
     for h in STEPS:
-        shifted, _ = run(trains, feeding, u + h * direction)
+        shifted, _ = run(trains, feeding, line, commands + h * direction)
         first.append(abs(shifted - value))
         second.append(abs(shifted - value - h * derivative))
     # Over three decades: first order without the gradient, second with it.
@@ -78,45 +120,70 @@ def test_taylor_remainders_of_the_exact_gradient_fall_at_slopes_one_and_two(prob
     assert second[-1] < 1e-5 * first[-1]
 
 
-@pytest.mark.parametrize("index", [(0, 150), (0, 1250), (1, 1100), (1, 2150)])
+@pytest.mark.parametrize("index", [(0, 0, 150), (0, 0, 1250), (1, 1, 1100), (1, 1, 2150), (1, 0, 1200)])
 def test_single_components_match_central_differences(problem, index):
-    trains, feeding, u, _ = problem
-    _, traj = run(trains, feeding, u)
-    plus, _, _ = exact_gradient(trains, feeding, traj)
+    trains, feeding, line, commands, _ = problem
+    _, traj = run(trains, feeding, line, commands)
+    grad, _ = exact_gradient(trains, feeding, line, traj)
     h = 1e-4
-    bumped = u.copy()
+    bumped = commands.copy()
     bumped[index] += h
-    up, _ = run(trains, feeding, bumped)
+    up, _ = run(trains, feeding, line, bumped)
     bumped[index] -= 2 * h
-    down, _ = run(trains, feeding, bumped)
+    down, _ = run(trains, feeding, line, bumped)
     numeric = (up - down) / (2 * h)
     # Central difference error ~h^2 J''' plus noise 1e-3 J / h ~ 10 J; the
     # components are 1e5-1e7 J, so 1e-4 relative is a real check.
-    assert plus[index] == pytest.approx(numeric, rel=1e-4)
+    assert grad[index] == pytest.approx(numeric, rel=1e-4)
+
+
+def test_j_prime_has_no_jumps_along_a_line_in_the_controls(problem):
+    """J' sampled 400 times along a direction in the commands: each change
+    between neighbours is what the gradients at both ends predict (trapezoid
+    rule). A grade or speed limit taken at each step's start made J' jump by
+    ~M g (grade change) (step length) ~1e4-1e5 J wherever a step's start
+    crossed a break; what is allowed here is 1 % of the largest change
+    between neighbours, and the kinks of diodes and squeezing stay below it."""
+    trains, feeding, line, commands, direction = problem
+    # Commands inside (0.05, 0.95) move, by up to 0.04 over the 400 samples,
+    # so none leaves [0, 1]; the trains' positions move by metres.
+    direction = direction * ((commands > 0.05) & (commands < 0.95))
+    spacing = 0.04 / 400 / np.abs(direction).max()
+    values, slopes = [], []
+    for i in range(400):
+        value, traj = run(trains, feeding, line, commands + i * spacing * direction)
+        grad, _ = exact_gradient(trains, feeding, line, traj)
+        values.append(value)
+        slopes.append(np.sum(grad * direction))
+    change = np.diff(values)
+    predicted = 0.5 * (np.array(slopes[1:]) + np.array(slopes[:-1])) * spacing
+    assert np.abs(change).min() > 1e4  # J' does move along the line, by more than a jump
+    assert np.abs(change - predicted).max() < 1e-2 * np.abs(change).max()
 
 
 def test_taylor_remainders_of_the_frozen_voltage_costates(problem):
-    trains, feeding, u, direction = problem
-    _, traj = run(trains, feeding, u)
-    price = np.zeros_like(traj.u)
+    trains, feeding, line, commands, direction = problem
+    _, traj = run(trains, feeding, line, commands)
+    price = np.zeros_like(traj.traction_command)
     price_current(trains, feeding, traj, price)
-    n_steps = u.shape[1]
+    n_steps = commands.shape[2]
     for j in range(2):
         distance = np.zeros(n_steps + 1)
         speed = np.zeros(n_steps + 1)
 
-        def train_cost(controls):
-            return integrate_train_frozen(j, controls, traj.voltage_V[j], price[j], traj.traction_scale,
-                                          trains, LINE, NUMERICS, TERMINAL, SPEED_PENALTY, distance, speed)
+        def train_cost(c):
+            return integrate_train_frozen(j, c[0, j], c[1, j], traj.voltage_V[j], price[j],
+                                          traj.traction_scale, trains, line, NUMERICS, TERMINAL,
+                                          SPEED_PENALTY, distance, speed)
 
-        value = train_cost(u[j])
-        plus = np.zeros(n_steps)
-        minus = np.zeros(n_steps)
-        sweep_costate_frozen(j, u[j], traj.voltage_V[j], price[j], traj.traction_scale, distance, speed,
-                             trains, LINE, NUMERICS, TERMINAL, SPEED_PENALTY, plus, minus)
-        derivative = np.sum(plus * direction[j])
-        first = [abs(train_cost(u[j] + h * direction[j]) - value) for h in STEPS]
-        second = [abs(train_cost(u[j] + h * direction[j]) - value - h * derivative) for h in STEPS]
+        value = train_cost(commands)
+        grad = np.zeros((2, n_steps))
+        sweep_costate_frozen(j, commands[0, j], commands[1, j], traj.voltage_V[j], price[j],
+                             traj.traction_scale, distance, speed, trains, line, NUMERICS, TERMINAL,
+                             SPEED_PENALTY, grad[0], grad[1])
+        derivative = np.sum(grad * direction[:, j])
+        first = [abs(train_cost(commands + h * direction) - value) for h in STEPS]
+        second = [abs(train_cost(commands + h * direction) - value - h * derivative) for h in STEPS]
         assert slope(STEPS, first) == pytest.approx(1.0, abs=0.05)
         assert slope(STEPS, second) >= 1.8  # see the exact-gradient test
         assert second[-1] < 1e-5 * first[-1]
@@ -125,10 +192,12 @@ def test_taylor_remainders_of_the_frozen_voltage_costates(problem):
 def test_price_of_current_is_the_no_load_voltage_of_the_conducting_substations():
     # Two substations at 0 and 4000 m, both conducting: alpha is the mean of
     # their EMFs weighted by the other side's resistance (current division).
-    trains, _, traj = two_train_run(feeding=make_feeding(
-        positions=(0.0, 4000.0), emf=(1500.0, 1550.0), resistance=(0.05, 0.08)))
     feeding = make_feeding(positions=(0.0, 4000.0), emf=(1500.0, 1550.0), resistance=(0.05, 0.08))
-    price = np.zeros_like(traj.u)
+    trains = make_trains(2, origin_m=[0.0, 2000.0], direction=[1.0, -1.0],
+                         departure_step=[0, 1000], arrival_step=[1300, 2300])
+    traj = empty_trajectory(2, 2, 2300)
+    simulate(trains, feeding, level_line(), NUMERICS, driver_for(2), traj)
+    price = np.zeros_like(traj.traction_command)
     price_current(trains, feeding, traj, price)
     k = 100  # train 1 accelerating, both substations feeding it
     assert np.all(traj.substation_voltage_V[:, k] < feeding.substation_emf_V)
@@ -139,10 +208,10 @@ def test_price_of_current_is_the_no_load_voltage_of_the_conducting_substations()
 
 
 def test_price_is_the_emf_with_one_substation_and_zero_when_it_blocks():
-    trains, feeding, traj = two_train_run()
-    price = np.zeros_like(traj.u)
+    trains, feeding, traj = driven_run(level_line(), make_feeding())
+    price = np.zeros_like(traj.traction_command)
     price_current(trains, feeding, traj, price)
-    conducting = traj.substation_voltage_V[0] <= 1500.0
+    conducting = traj.substation_voltage_V[0] < 1500.0  # the rectifier turns on below E
     assert conducting.any() and (~conducting).any()
     np.testing.assert_allclose(price[:, conducting], 1500.0, rtol=1e-12)
     np.testing.assert_array_equal(price[:, ~conducting], 0.0)

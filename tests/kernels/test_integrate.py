@@ -37,7 +37,8 @@ def two_train_run(numerics=NUMERICS, feeding=None):
 def test_power_balance_holds_on_every_step_of_a_two_train_run():
     trains, feeding, traj = two_train_run()
     supplied = feeding.substation_emf_V @ traj.substation_current_A
-    internal = feeding.substation_resistance_ohm @ traj.substation_current_A**2
+    internal = np.sum((feeding.substation_emf_V[:, None] - traj.substation_voltage_V)
+                      * traj.substation_current_A, axis=0)
     at_trains = np.sum(traj.voltage_V * traj.current_A, axis=0)
     scale = supplied + internal + traj.line_loss_W + np.sum(np.abs(traj.voltage_V * traj.current_A), axis=0)
     floor = NUMERICS.newton_tolerance_V * 1500.0 / 0.05  # see test_circuit
@@ -74,7 +75,8 @@ def fixed_control_run(dt):
     numerics = NUMERICS._replace(dt_s=dt)
     traj = empty_trajectory(1, 1, steps)
     t = np.arange(steps) * dt
-    traj.u[0] = np.where(t < 30.0, 1.0, np.where(t < 70.0, 0.0, -0.6))
+    traj.traction_command[0] = np.where(t < 30.0, 1.0, 0.0)
+    traj.brake_command[0] = np.where(t < 70.0, 0.0, 0.6)
     simulate(trains, feeding, level_line(), numerics, driver_for(1, enabled=False), traj)
     return traj
 
@@ -94,8 +96,9 @@ def test_driver_stops_exactly_at_the_platform_and_its_controls_replay():
     for j, (arrive, length) in enumerate(zip(trains.arrival_step, trains.route_length_m)):
         assert traj.speed_mps[j, arrive] == 0.0
         assert traj.distance_m[j, arrive] == pytest.approx(length, abs=1e-6)
-    replay = empty_trajectory(2, 1, traj.u.shape[1])
-    replay.u[:] = traj.u
+    replay = empty_trajectory(2, 1, traj.traction_command.shape[1])
+    replay.traction_command[:] = traj.traction_command
+    replay.brake_command[:] = traj.brake_command
     simulate(trains, feeding, level_line(), NUMERICS, driver_for(2, enabled=False), replay)
     np.testing.assert_array_equal(replay.speed_mps, traj.speed_mps)
     np.testing.assert_array_equal(replay.voltage_V, traj.voltage_V)
@@ -106,8 +109,8 @@ def test_a_lone_braking_train_holds_the_line_at_the_squeeze_end():
     # the line to take the regenerated current.
     trains = make_trains(1, origin_m=[1500.0], arrival_step=[400], route_length_m=[1e5])
     traj_full = empty_trajectory(1, 1, 400)
-    traj_full.u[0, :300] = 1.0
-    traj_full.u[0, 300:] = -0.5
+    traj_full.traction_command[0, :300] = 1.0
+    traj_full.brake_command[0, 300:] = 0.5
     simulate(trains, make_feeding(), level_line(), NUMERICS, driver_for(1, enabled=False), traj_full)
     braking = slice(300, 400)
     assert np.all(traj_full.speed_mps[0, 300:400] > 0.0)

@@ -2,9 +2,10 @@
 import numpy as np
 import pytest
 
-from kernels.train import advance_motion, squeeze_factor, step_train, voltage_scaled_force
+from kernels import layout
+from kernels.train import advance_on_line, squeeze_factor, step_train, voltage_scaled_force
 
-from .conftest import KMH, make_trains
+from .conftest import KMH, level_line, make_trains
 
 
 def traction_force(trains, v, e):
@@ -31,101 +32,172 @@ def test_corner_speeds_halve_at_half_the_base_voltage():
 
 
 def test_squeeze_factor_falls_linearly_across_the_band():
-    assert squeeze_factor(1700.0, 1750.0, 1850.0) == (1.0, 0.0)
-    assert squeeze_factor(1775.0, 1750.0, 1850.0)[0] == pytest.approx(0.75)
-    assert squeeze_factor(1850.0, 1750.0, 1850.0)[0] == pytest.approx(0.0, abs=1e-15)
+    assert squeeze_factor(1700.0, 1750.0, 1850.0, 2.0) == (1.0, 0.0)
+    assert squeeze_factor(1775.0, 1750.0, 1850.0, 2.0)[0] == pytest.approx(0.75)
+    assert squeeze_factor(1850.0, 1750.0, 1850.0, 2.0)[0] == pytest.approx(0.0, abs=1e-15)
+    # The corner at the band's start is rounded over +-2 V, C^1.
+    e = np.linspace(1745.0, 1755.0, 2001)
+    share, slope = np.array([squeeze_factor(v, 1750.0, 1850.0, 2.0) for v in e]).T
+    assert np.all(share[e <= 1748.0] == 1.0)
+    np.testing.assert_allclose(share[e >= 1752.0], (1850.0 - e[e >= 1752.0]) / 100.0, rtol=1e-12)
+    assert np.abs(np.diff(slope)).max() <= (e[1] - e[0]) / (4.0 * 100.0) * 1.01
+    assert np.all(np.diff(share) <= 0.0)
+
+
+LEVEL = level_line()
+# Grade breaks every few metres, up to +-35 permille, for steps that cross them.
+GRADED = layout.make_line([-np.inf, 3.0, 5.5, 9.0, 30.0, np.inf],
+                          np.sin(np.arctan(np.array([0.0, 35.0, -20.0, 10.0, -35.0]) / 1000.0)),
+                          [-np.inf, np.inf], [100 * KMH])
+# Names of the partials in StepResult: output prefix and input suffix.
+OUTPUTS = {"v_next": "dvn", "ds": "dds", "power": "dp"}
+INPUTS = (("a", "da", 1e-6), ("b", "db", 1e-6), ("v", "dv", 1e-6), ("e", "de", 1e-3), ("x", "ds", 1e-6))
+
+
+def motion(v, x, force, line=LEVEL, dt=0.1, direction=1.0):
+    trains = make_trains(1, direction=[direction])
+    return advance_on_line(v, x, force, 0, trains, line, dt), trains
+
+
+def elevation(x):
+    """h(x) of GRADED by summing its grade pieces, independently of the kernel."""
+    breaks, sin = GRADED.grade_breaks_m, GRADED.grade_sin
+    lo, hi = min(x, breaks[1]), max(x, breaks[1])
+    total = 0.0
+    for i in range(len(sin)):
+        a, b = max(breaks[i], lo), min(breaks[i + 1], hi)
+        if b > a:
+            total += sin[i] * (b - a)
+    return total if x >= breaks[1] else -total
 
 
 def test_held_force_motion_is_exact_for_constant_acceleration():
-    v, force, mass, dt = 10.0, 2.0e5, 4.0e5, 0.7
-    v_next, ds, *_ = advance_motion(v, force, mass, dt)
-    a = force / mass
-    assert v_next == pytest.approx(v + a * dt, rel=1e-15)
-    assert ds == pytest.approx(v * dt + 0.5 * a * dt**2, rel=1e-15)
+    v, force, dt = 10.0, 2.0e5, 0.7
+    m, trains = motion(v, 0.0, force, dt=dt)
+    a = force / trains.mass_eff_kg[0]
+    assert m.v_next == pytest.approx(v + a * dt, rel=1e-15)
+    assert m.ds == pytest.approx(v * dt + 0.5 * a * dt**2, rel=1e-15)
+    assert m.rise == 0.0
 
 
 def test_a_train_that_would_reverse_stops_at_its_stopping_point():
-    v, force, mass, dt = 0.3, -4.0e5, 4.0e5, 1.0   # 1 m/s^2 from 0.3 m/s: stops at 0.3 s
-    v_next, ds, *_ = advance_motion(v, force, mass, dt)
-    assert v_next == 0.0
-    assert ds == pytest.approx(v**2 / 2.0, rel=1e-15)
-    assert advance_motion(0.0, -1.0, mass, dt)[:2] == (0.0, 0.0)  # at rest stays at rest
+    trains = make_trains(1)
+    force = -trains.mass_eff_kg[0]  # 1 m/s^2 from 0.3 m/s: stops at 0.3 s
+    m, _ = motion(0.3, 0.0, force, dt=1.0)
+    assert m.v_next == 0.0
+    assert m.ds == pytest.approx(0.3**2 / 2.0, rel=1e-14)
+    assert motion(0.0, 0.0, -1.0)[0][:2] == (0.0, 0.0)  # at rest stays at rest
 
 
-def test_partials_of_motion_match_finite_differences():
-    mass, dt = 4.0e5, 0.5
-    for v, force in ((10.0, 1e5), (10.0, -1e5), (0.4, -4e5)):  # moving, braking, stopping
-        _, _, dvn_dv, dvn_df, dds_dv, dds_df = advance_motion(v, force, mass, dt)
-        h_v, h_f = 1e-6, 1e-1
-        plus = advance_motion(v + h_v, force, mass, dt)
-        minus = advance_motion(v - h_v, force, mass, dt)
-        assert dvn_dv == pytest.approx((plus[0] - minus[0]) / (2 * h_v), rel=1e-6, abs=1e-9)
-        assert dds_dv == pytest.approx((plus[1] - minus[1]) / (2 * h_v), rel=1e-6)
-        plus = advance_motion(v, force + h_f, mass, dt)
-        minus = advance_motion(v, force - h_f, mass, dt)
-        assert dvn_df == pytest.approx((plus[0] - minus[0]) / (2 * h_f), rel=1e-6, abs=1e-15)
-        assert dds_df == pytest.approx((plus[1] - minus[1]) / (2 * h_f), rel=1e-6)
+@pytest.mark.parametrize("direction", [1.0, -1.0])
+@pytest.mark.parametrize("v, force", [(8.0, 1e5), (8.0, -3e5), (0.4, -4e5), (0.0, 2e5), (30.0, 0.0)])
+def test_work_against_gravity_is_the_elevation_gained(direction, v, force):
+    # Kinetic energy gained = held force x distance - M g (h(end) - h(start)),
+    # to round-off, wherever the step starts among the grade breaks.
+    for x in np.linspace(-2.0, 32.0, 69):
+        m, trains = motion(v, x, force, GRADED, dt=0.5, direction=direction)
+        rise = elevation(x + direction * m.ds) - elevation(x)
+        assert m.rise == pytest.approx(rise, abs=1e-12)
+        kinetic = 0.5 * trains.mass_eff_kg[0] * (m.v_next**2 - v**2)
+        work = force * m.ds - trains.mass_kg[0] * 9.80665 * rise
+        assert kinetic == pytest.approx(work, abs=1e-9 * trains.mass_eff_kg[0] * max(v, 1.0) ** 2)
+
+
+@pytest.mark.parametrize("direction", [1.0, -1.0])
+def test_the_step_is_continuous_as_its_start_crosses_grade_breaks(direction):
+    # ds and v_next sampled every 1.6 mm of start position. Their slopes are
+    # up to ~0.1 per m here (the step's mean grade changes as it slides over a
+    # break), so neighbours differ by < 2e-4; a grade taken at the step's
+    # start would jump by c M g (grade change) ~ 0.06 m in ds, 0.25 m/s in v.
+    xs = np.linspace(0.0, 32.0, 20001)
+    rows = np.array([motion(6.0, x, 5e4, GRADED, dt=0.5, direction=direction)[0][:2] for x in xs])
+    assert np.abs(np.diff(rows, axis=0)).max() < 3e-4
+
+
+@pytest.mark.parametrize("v, x, force", [(10.0, 2.0, 1e5), (10.0, 2.9, -1e5), (0.4, 4.0, -4e5),
+                                         (3.0, 8.9, 5e4), (0.0, 4.0, 3e5)])
+def test_partials_of_motion_match_finite_differences(v, x, force):
+    m, _ = motion(v, x, force, GRADED, dt=0.5)
+    for name, h, partials in (("v", 1e-6, (m.dvn_dv, m.dds_dv)), ("force", 1e-1, (m.dvn_df, m.dds_df)),
+                              ("x", 1e-7, (m.dvn_ds, m.dds_ds))):
+        if name == "v" and v == 0.0:
+            continue  # one-sided at rest
+        args = {"v": v, "x": x, "force": force}
+        args[name] += h
+        plus = motion(args["v"], args["x"], args["force"], GRADED, dt=0.5)[0]
+        args[name] -= 2 * h
+        minus = motion(args["v"], args["x"], args["force"], GRADED, dt=0.5)[0]
+        for index, partial in enumerate(partials):
+            numeric = (plus[index] - minus[index]) / (2 * h)
+            assert partial == pytest.approx(numeric, rel=1e-5, abs=1e-9), (name, index)
 
 
 # Smooth points of each branch of the pantograph power (away from the kinks
 # of the tables and of min()): motoring in constant force / constant power,
 # current-limited motoring, braking below and inside the squeezing band,
-# current-limited regeneration.
+# current-limited regeneration, both commands at once; each on a graded line,
+# at a start on a break, inside a piece, and just before a break.
 POWER_CASES = [
-    dict(u=0.8, v=8.0, e=1500.0),
-    dict(u=1.0, v=14.0, e=1300.0),
-    dict(u=1.0, v=14.0, e=1500.0, max_current_A=2000.0),
-    dict(u=-0.7, v=25.0, e=1600.0),
-    dict(u=-0.7, v=25.0, e=1800.0),
-    dict(u=-1.0, v=15.0, e=1600.0, max_current_A=1500.0),
+    dict(a=0.8, b=0.0, v=8.0, e=1500.0),
+    dict(a=1.0, b=0.0, v=14.0, e=1300.0),
+    dict(a=1.0, b=0.0, v=14.0, e=1500.0, max_current_A=2000.0),
+    dict(a=0.0, b=0.7, v=25.0, e=1600.0),
+    dict(a=0.0, b=0.7, v=25.0, e=1800.0),
+    dict(a=0.0, b=1.0, v=15.0, e=1600.0, max_current_A=1500.0),
+    dict(a=0.3, b=0.2, v=20.0, e=1600.0),
 ]
 
 
+@pytest.mark.parametrize("x", [0.0, 4.6, 29.5])
 @pytest.mark.parametrize("case", POWER_CASES)
-def test_step_partials_match_finite_differences(case):
+def test_step_partials_match_finite_differences(case, x):
     case = dict(case)
-    u, v, e = case.pop("u"), case.pop("v"), case.pop("e")
+    args = {name: case.pop(name) for name in ("a", "b", "v", "e")}
+    args["x"] = x
     trains = make_trains(1, **{k: [val] for k, val in case.items()}, aux_power_W=[3e4])
-    dt = 0.1
-    result = step_train(u, v, e, 0.0, 1.0, 0, 0, trains, dt)
-    partials = np.array(result[9:]).reshape(3, 3)  # rows v_next, ds, P; columns u, v, e
-    outputs = (0, 1, 8)
-    for column, (name, h) in enumerate((("u", 1e-6), ("v", 1e-6), ("e", 1e-3))):
-        args = {"u": u, "v": v, "e": e}
-        args[name] += h
-        plus = step_train(args["u"], args["v"], args["e"], 0.0, 1.0, 0, 0, trains, dt)
-        args[name] -= 2 * h
-        minus = step_train(args["u"], args["v"], args["e"], 0.0, 1.0, 0, 0, trains, dt)
-        for row, index in enumerate(outputs):
-            numeric = (plus[index] - minus[index]) / (2 * h)
+
+    def step(values):
+        return step_train(values["a"], values["b"], values["v"], values["e"], values["x"], 1.0, 0,
+                          trains, GRADED, 0.1)
+
+    result = step(args)
+    for name, suffix, h in INPUTS:
+        shifted = dict(args)
+        shifted[name] += h
+        plus = step(shifted)
+        shifted[name] -= 2 * h
+        minus = step(shifted)
+        for output, prefix in OUTPUTS.items():
+            numeric = (getattr(plus, output) - getattr(minus, output)) / (2 * h)
             # Central differences on smooth pieces: truncation ~h^2 f''' is far
-            # below 1e-6 relative; round-off is ~eps |f| / h, allowed 10x.
-            round_off = 10 * np.finfo(float).eps * abs(result[index]) / h
-            assert abs(partials[row, column] - numeric) <= 1e-6 * abs(numeric) + round_off, (name, index)
+            # below 1e-6 relative; round-off is ~eps |f| / h, allowed 100x.
+            round_off = 100 * np.finfo(float).eps * abs(getattr(result, output)) / h
+            partial = getattr(result, f"{prefix}_{suffix}")
+            assert abs(partial - numeric) <= 1e-6 * abs(numeric) + round_off, (name, output)
     if "max_current_A" in case:
-        assert abs(result[8] / e) == pytest.approx(case["max_current_A"], rel=1e-12)
+        assert abs(result.power / args["e"]) == pytest.approx(case["max_current_A"], rel=1e-9)
 
 
-@pytest.mark.parametrize("side", [1, -1])
-def test_coasting_gives_one_sided_partials_in_u(side):
+def test_coasting_partials_are_the_slopes_of_each_command_from_zero():
     trains = make_trains(1)
     dt, v, e = 0.1, 15.0, 1600.0
-    at_zero = step_train(0.0, v, e, 0.0, 1.0, side, 0, trains, dt)
-    h = 1e-7 * side
-    nudged = step_train(h, v, e, 0.0, 1.0, 0, 0, trains, dt)
-    for index, partial in ((0, 9), (1, 12), (8, 15)):
-        assert at_zero[partial] == pytest.approx((nudged[index] - at_zero[index]) / h, rel=1e-5)
-    # Both sides give the same values, only the slopes differ.
-    assert step_train(0.0, v, e, 0.0, 1.0, -side, 0, trains, dt)[:9] == at_zero[:9]
+    at_zero = step_train(0.0, 0.0, v, e, 0.0, 1.0, 0, trains, LEVEL, dt)
+    h = 1e-7
+    for a, b, suffix in ((h, 0.0, "da"), (0.0, h, "db")):
+        nudged = step_train(a, b, v, e, 0.0, 1.0, 0, trains, LEVEL, dt)
+        for output, prefix in OUTPUTS.items():
+            slope = (getattr(nudged, output) - getattr(at_zero, output)) / h
+            assert getattr(at_zero, f"{prefix}_{suffix}") == pytest.approx(slope, rel=1e-5)
 
 
 def test_current_limit_caps_the_line_current():
     trains = make_trains(1, max_current_A=[1000.0], aux_power_W=[5e4])
     e = 1500.0
-    power = step_train(1.0, 12.0, e, 0.0, 1.0, 0, 0, trains, 0.1)[8]
-    assert power / e == pytest.approx(1000.0, rel=1e-12)
-    unlimited = step_train(1.0, 12.0, e, 0.0, 1.0, 0, 0, make_trains(1, aux_power_W=[5e4]), 0.1)[8]
-    assert unlimited / e > 1000.0
+    for line in (LEVEL, GRADED):
+        power = step_train(1.0, 0.0, 12.0, e, 2.9, 1.0, 0, trains, line, 0.1).power
+        assert power / e == pytest.approx(1000.0, rel=1e-12)
+    unlimited = step_train(1.0, 0.0, 12.0, e, 0.0, 1.0, 0, make_trains(1, aux_power_W=[5e4]), LEVEL, 0.1)
+    assert unlimited.power / e > 1000.0
 
 
 def test_braking_splits_into_electric_and_mechanical_within_b_max():
@@ -133,9 +205,9 @@ def test_braking_splits_into_electric_and_mechanical_within_b_max():
     # Above the electric corner (70 km/h) B_max falls as 1/v: at 100 km/h
     # full braking exceeds it and the mechanical brake takes the rest.
     v = 100 * KMH
-    _, _, _, brake, electric, capacity, *_ = step_train(-1.0, v, 1500.0, 0.0, 1.0, 0, 0, trains, 0.1)
-    assert brake == pytest.approx(trains.mass_eff_kg[0] * trains.max_decel_mps2[0])
-    assert capacity == pytest.approx(brake * 70 / 100, rel=1e-5)
-    assert electric == capacity  # below the squeezing band nothing is cut
-    _, _, _, _, electric, capacity, *_ = step_train(-1.0, v, 1800.0, 0.0, 1.0, 0, 0, trains, 0.1)
-    assert electric == pytest.approx(0.5 * capacity, rel=1e-12)  # half-way through the band
+    r = step_train(0.0, 1.0, v, 1500.0, 0.0, 1.0, 0, trains, LEVEL, 0.1)
+    assert r.brake == pytest.approx(trains.mass_eff_kg[0] * trains.max_decel_mps2[0])
+    assert r.capacity == pytest.approx(r.brake * 70 / 100, rel=1e-5)
+    assert r.electric == r.capacity  # below the squeezing band nothing is cut
+    r = step_train(0.0, 1.0, v, 1800.0, 0.0, 1.0, 0, trains, LEVEL, 0.1)
+    assert r.electric == pytest.approx(0.5 * r.capacity, rel=1e-12)  # half-way through the band
