@@ -12,6 +12,8 @@ folding the left part of the line into one equivalent and passing it through
 a segment of resistance R maps (G, J) to (G, J) / (1 + G R), which stays exact
 when two nodes coincide (R = 0), as a train at a substation's station does.
 """
+import numpy as np
+
 from kernels._jit import inline_kernel, kernel
 from kernels.train import step_train
 
@@ -51,20 +53,14 @@ def place_nodes(feeding, train_x, position, order, seg_r):
 
 
 @inline_kernel
-def substation_current(e, emf, resistance, smoothing):
-    """Current a substation delivers at its node voltage e [A], and dI/de [A/V].
-
-    A diode rectifier never absorbs current. It turns on over 2 smoothing
-    below E, (E - e)^2 / (4 smoothing R), and beyond that is a source E less
-    a forward drop of ``smoothing`` behind R: C^1, so that J' has no kink
-    where a diode switches (the paper's mollifier, sec. 2.4).
-    """
-    over = emf - e
-    if over <= 0.0:
+def substation_current(e, emf, resistance):
+    """Current a substation delivers at its node voltage e [A], and dI/de
+    [A/V]: a source E behind R with a diode rectifier, which never absorbs
+    current. At e = E exactly it is taken as conducting (the side where more
+    consumption leaves it)."""
+    if e > emf:
         return 0.0, 0.0
-    if over >= 2.0 * smoothing:
-        return (over - smoothing) / resistance, -1.0 / resistance
-    return over * over / (4.0 * smoothing * resistance), -over / (2.0 * smoothing * resistance)
+    return (emf - e) / resistance, -1.0 / resistance
 
 
 @kernel
@@ -180,14 +176,10 @@ def solve_circuit(train_x, train_traction, train_brake, train_v, train_active, t
                 if node < n_sub:
                     resistance = feeding.substation_resistance_ohm[node]
                     emf = feeding.substation_emf_V[node]
-                    if force_conducting:
-                        node_g[p] = 1.0 / resistance
-                        node_j[p] = (emf - feeding.diode_smoothing_V) / resistance
-                    else:
-                        current, slope = substation_current(e, emf, resistance,
-                                                            feeding.diode_smoothing_V)
-                        node_g[p] = -slope
-                        node_j[p] = current - slope * e
+                    current, slope = substation_current(-np.inf if force_conducting else e, emf,
+                                                        resistance)
+                    node_g[p] = -slope
+                    node_j[p] = emf / resistance if force_conducting else current - slope * e
                 else:
                     j = node - n_sub
                     h, dh = train_injection(j, e, train_traction[j], train_brake[j], train_v[j],
@@ -232,9 +224,8 @@ def solve_circuit(train_x, train_traction, train_brake, train_v, train_active, t
         e = voltage[node]
         if node < n_sub:
             current, _ = substation_current(e, feeding.substation_emf_V[node],
-                                            feeding.substation_resistance_ohm[node],
-                                            feeding.diode_smoothing_V)
-            out_substation_current[node] = current
+                                            feeding.substation_resistance_ohm[node])
+            out_substation_current[node] = max(current, 0.0)
             branch += current
         else:
             j = node - n_sub

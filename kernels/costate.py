@@ -104,8 +104,8 @@ def sweep_adjoint(trains, feeding, line, numerics, traj, terminal, speed_penalty
 
     Returns
     -------
-    Number of steps whose adjoint circuit was singular at the diode states of
-    the solution (taken from the conducting side; pi = 0 if still singular).
+    Number of steps whose adjoint circuit stayed singular even with every
+    diode conducting (pi = 0 there).
     """
     n_trains = trains.mass_kg.shape[0]
     n_sub = feeding.substation_emf_V.shape[0]
@@ -155,8 +155,12 @@ def sweep_adjoint(trains, feeding, line, numerics, traj, terminal, speed_penalty
                 scratch[j, _CONDUCTANCE] = -trains.aux_power_W[j] / (e * e)
                 scratch[j, _RHS] = 0.0
         # KCL Jacobian at the solution, and dJ/de on the right-hand side. A
-        # blocked diode whose side of the kink leaves the network singular
-        # (the solution sits at E) is taken from its conducting side.
+        # network with no conductance (diodes blocked or just at E, no train
+        # exchanging current) floats: there the derivative is one-sided. More
+        # consumption makes the diodes conduct, so traction is priced with
+        # every diode conducting; more regeneration finds no taker and is
+        # squeezed, so braking is priced at nothing.
+        floating = False
         for attempt in range(2):
             force_conducting = attempt == 1
             for p in range(n):
@@ -167,8 +171,7 @@ def sweep_adjoint(trains, feeding, line, numerics, traj, terminal, speed_penalty
                     if force_conducting:
                         slope = -1.0 / resistance
                     else:
-                        _, slope = substation_current(traj.substation_voltage_V[node, k], emf, resistance,
-                                                      feeding.diode_smoothing_V)
+                        _, slope = substation_current(traj.substation_voltage_V[node, k], emf, resistance)
                     node_g[p] = -slope
                     node_j[p] = dt * emf * slope
                 else:
@@ -176,10 +179,11 @@ def sweep_adjoint(trains, feeding, line, numerics, traj, terminal, speed_penalty
                     node_j[p] = scratch[node - n_sub, _RHS]
             if solve_path_network(node_g, node_j, seg_r, seg_g, seg_j, pi, adjoint_branch, True):
                 break
-            singular_steps += 1
             if force_conducting:
+                singular_steps += 1
                 pi[:] = 0.0
                 adjoint_branch[:] = 0.0
+            floating = True
 
         # Branch currents of the forward solution, by KCL from the left.
         flow = 0.0
@@ -205,13 +209,14 @@ def sweep_adjoint(trains, feeding, line, numerics, traj, terminal, speed_penalty
                 v = traj.speed_mps[j, k]
                 e = traj.voltage_V[j, k]
                 price = pi[p] / e  # -pi dF/dtheta = pi dh/dtheta, h = -P / e
+                brake_price = 0.0 if floating else price
                 res = step_train(traj.traction_command[j, k], traj.brake_command[j, k], v, e,
                                  train_x[j], traj.traction_scale[k], j, trains, line, dt)
                 _, os_v, os_s, os_ds = overspeed_mean(v, train_x[j], res.ds, trains.direction[j], line)
                 weight = speed_penalty * dt
                 lam_ds = lam_s[j] + weight * os_ds  # what one more metre in this step costs
                 out_grad_traction[j, k] = lam_ds * res.dds_da + lam_v[j] * res.dvn_da - price * res.dp_da
-                out_grad_brake[j, k] = lam_ds * res.dds_db + lam_v[j] * res.dvn_db - price * res.dp_db
+                out_grad_brake[j, k] = lam_ds * res.dds_db + lam_v[j] * res.dvn_db - brake_price * res.dp_db
                 new_lam_s += (lam_ds * res.dds_ds + lam_v[j] * res.dvn_ds - price * res.dp_ds
                               + weight * os_s)
                 lam_v[j] = lam_ds * res.dds_dv + lam_v[j] * res.dvn_dv - price * res.dp_dv + weight * os_v
@@ -249,8 +254,7 @@ def price_current(trains, feeding, traj, out_price):
             if node < n_sub:
                 _, slope = substation_current(traj.substation_voltage_V[node, k],
                                               feeding.substation_emf_V[node],
-                                              feeding.substation_resistance_ohm[node],
-                                              feeding.diode_smoothing_V)
+                                              feeding.substation_resistance_ohm[node])
                 if slope < 0.0:
                     node_g[p] = -slope
                     node_j[p] = feeding.substation_emf_V[node] * node_g[p]

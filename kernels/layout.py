@@ -53,7 +53,6 @@ Feeding = namedtuple(
         "substation_resistance_ohm",  # (M,) internal resistance R_m [ohm]
         "line_resistance_ohm_per_m",  # loop resistance, feeder plus rail [ohm/m]
         "min_voltage_V",           # traction is cut to keep trains above this [V]
-        "diode_smoothing_V",       # the rectifiers' forward drop, over which they turn on [V]
     ],
 )
 

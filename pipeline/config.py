@@ -159,11 +159,9 @@ class Line(Strict):
 
 class Numerics(Strict):
     time_step_s: Positive = 0.1
-    # The paper's mollifiers (sec. 2.4): optima sit on these corners (the
-    # substation's diode just blocking, braking just short of squeezing, the
-    # electric brake at its limit), and a kink there stalls the optimisers.
-    # Rectifier forward drop over which a diode turns on [V].
-    diode_smoothing_V: Positive = 1.0
+    # The paper's mollifiers (sec. 2.4): optima sit on these corners (braking
+    # just short of squeezing, the electric brake at its limit), and a kink
+    # there stalls the optimisers.
     # Half-width of the rounded corner at squeeze_start_V [V].
     squeeze_smoothing_V: Positive = 2.0
     # Half-width of the rounded corner of min(brake demand, B_max), as a
@@ -188,23 +186,18 @@ class Optimizer(Strict):
     max_iterations: Annotated[int, Field(ge=1)] = 2000
     max_outer_iterations: Annotated[int, Field(ge=1)] = 8
     # Converged (exact methods) when no command moved over its range could
-    # lower J' by more than this share of J', to first order.
-    stationarity_rtol: Positive = 1e-5
-    # A restart of L-BFGS-B, or a frozen-voltage CG step of Algorithm III,
-    # that gains less than this share of J' does not pay.
+    # lower J' by more than this share of J', to first order (at kinks of J',
+    # as probed by moving the commands the gradient names).
+    stationarity_rtol: Positive = 1e-4
+    # A restart of L-BFGS-B that gains less than this share of J' does not
+    # pay; Algorithm III has settled when J' moves by less between iterations.
     energy_rtol: Positive = 1e-6
-    # Algorithm III: CG steps per train and outer iteration, at most.
-    frozen_iterations: Annotated[int, Field(ge=1)] = 20
     voltage_tolerance_V: Positive = 0.1
     # The voltage test looks only where a train exchanges this much current:
     # with no current anywhere the line's voltage is not determined.
     voltage_check_min_current_A: Positive = 1.0
     # Controls are held over intervals of this length from each departure.
     control_interval_s: Positive = 1.0
-    # Exact methods: coarser intervals solved first, each from the last, with
-    # at most continuation_iterations iterations each.
-    continuation_intervals_s: list[Positive] = Field(default_factory=lambda: [8.0, 4.0, 2.0])
-    continuation_iterations: Annotated[int, Field(ge=1)] = 300
     position_tolerance_m: Positive = 0.5
     speed_tolerance_mps: Positive = 0.05
     # Eqn (11): p_j1 (s(t_f) - L)^2 + p_j2 v(t_f)^2, the same for every train.

@@ -50,9 +50,7 @@ def totals(case: CaseModel, traj: layout.Trajectory) -> dict:
     current = traj.substation_current_A
     result = {
         "energy_MJ": substation_energy_MJ(case, traj),
-        # Internal resistance and rectifier drop: what the sources give less what the line takes.
-        "substation_loss_MJ": MJ * dt * np.sum((case.substation_emf_V[:, None] - traj.substation_voltage_V)
-                                               * current),
+        "substation_loss_MJ": MJ * dt * np.sum(case.substation_resistance_ohm[:, None] * current ** 2),
         "line_loss_MJ": MJ * dt * np.sum(traj.line_loss_W),
     }
     for row in train_energies(case, traj):

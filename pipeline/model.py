@@ -141,7 +141,7 @@ class CaseModel:
     def kernel_feeding(self) -> layout.Feeding:
         return layout.Feeding(self.substation_position_m, self.substation_emf_V,
                               self.substation_resistance_ohm, float(self.line_resistance_ohm_per_m),
-                              float(self.min_voltage_V), float(self.numerics.diode_smoothing_V))
+                              float(self.min_voltage_V))
 
     def kernel_line(self) -> layout.Line:
         return layout.make_line(self.grade_breaks_m, self.grade_sin,

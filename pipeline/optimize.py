@@ -19,9 +19,7 @@ methods, chosen by ``optimizer.method``:
   terminal conditions are the paper's penalty (eqn 11).
 
 The exact methods meet the terminal conditions by an augmented Lagrangian
-around that penalty, and refine the control intervals from coarse to fine
-(``continuation_intervals_s``), each stage starting from the last one's
-optimum. A result is ``converged`` only where it is stationary (the
+around that penalty. A result is ``converged`` only where it is stationary (the
 projected gradient of J' below ``stationarity_rtol`` of J' per unit of a
 command), on target and below its start; a run that stops improving short of
 that is ``stalled``.
@@ -64,6 +62,7 @@ class OptimizationResult:
     stationarity: float               # max projected |dJ'/dcommand| / J' [-]
     max_voltage_change_V: float       # between the last two iterates
     wall_s: float
+    terminal: layout.Terminal         # the terminal terms of J' at the end (multipliers, weights)
     history_MJ: tuple = field(default_factory=tuple)  # J per iteration
 
     @property
@@ -79,7 +78,7 @@ class OptimizationResult:
 class Problem:
     """J' of a case as a function of interval commands x = (a, b), and its
     gradients, counting evaluations. ``interval_s`` overrides the
-    settings' control interval (for continuation)."""
+    settings' control interval."""
 
     def __init__(self, case: CaseModel, settings: Optimizer, interval_s: float | None = None):
         self.case = case
@@ -155,15 +154,42 @@ class Problem:
                     and np.all(speed <= self.settings.speed_tolerance_mps))
 
 
+_AT_BOUND = 1e-9  # a command this close to a bound is on it (solvers leave round-off)
+
+
 def projected_gradient(x: np.ndarray, g: np.ndarray, low: float = 0.0, high: float = 1.0) -> np.ndarray:
     """The gradient with the parts that would push x out of [low, high] removed."""
-    return np.where(((x <= low) & (g > 0.0)) | ((x >= high) & (g < 0.0)), 0.0, g)
+    return np.where(((x <= low + _AT_BOUND) & (g > 0.0)) | ((x >= high - _AT_BOUND) & (g < 0.0)), 0.0, g)
 
 
 def stationarity(x: np.ndarray, g: np.ndarray, value: float) -> float:
-    """Largest projected |dJ'/dx| relative to |J'|: no single command moved
-    over its whole range could lower J' by more, to first order. [-]"""
-    return float(np.max(np.abs(projected_gradient(x, g)), initial=0.0)) / max(abs(value), 1e-300)
+    """max |clip(x - g / |J'|, 0, 1) - x|: the projected gradient of J'
+    relative to |J'| (L-BFGS-B's own measure), per unit of a command: no
+    command moved within its range could lower J' by more than this share,
+    to first order. Commands a hair off a bound count by that hair. [-]"""
+    step = np.clip(x - g / max(abs(value), 1e-300), 0.0, 1.0) - x
+    return float(np.max(np.abs(step), initial=0.0))
+
+
+def stationary_up_to_kinks(problem, x, terminal, value, grad, settings, probes=16, step=1e-3) -> bool:
+    """Whether the commands the projected gradient says to move do not, in
+    fact, lower J': each of the ``probes`` largest is moved by ``step`` in
+    its descent direction, and J' must fall by less than stationarity_rtol
+    of itself per unit of the command. Optima sit on kinks of J' (a
+    substation's current just at zero with another train taking all of the
+    regeneration, a train just at the squeezing band), where the gradient
+    from one side is not the slope the other side sees."""
+    tolerance = settings.stationarity_rtol * abs(value)
+    measure = np.abs(np.clip(x - grad / max(abs(value), 1e-300), 0.0, 1.0) - x)
+    for i in np.argsort(-measure)[:probes]:
+        if measure[i] <= settings.stationarity_rtol:
+            break
+        trial = x.copy()
+        trial[i] = np.clip(x[i] - step * np.sign(grad[i]), 0.0, 1.0)
+        moved = abs(trial[i] - x[i])
+        if moved > 0.0 and value - problem.objective(problem.run(trial), terminal) > tolerance * moved:
+            return False
+    return True
 
 
 def conjugate_direction(g, g_previous, d_previous):
@@ -243,13 +269,16 @@ def _result(problem, method, x, traj, terminal, status, reason, iterations, dv, 
         gradient_evaluations=problem.gradient_evaluations,
         terminal_position_error_m=float(np.max(np.abs(gap))),
         terminal_speed_error_mps=float(np.max(speed)), stationarity=stationary,
-        max_voltage_change_V=dv, wall_s=time.perf_counter() - started, history_MJ=tuple(history))
+        max_voltage_change_V=dv, wall_s=time.perf_counter() - started, terminal=terminal,
+        history_MJ=tuple(history))
 
 
 # ---------------------------------------------------------------- Algorithm III
 
 def algorithm3(case: CaseModel, start: tuple[np.ndarray, np.ndarray], settings: Optimizer) -> OptimizationResult:
-    """The paper's Algorithm III (see the module docstring)."""
+    """The paper's Algorithm III (see the module docstring): one CG step per
+    train at the frozen voltages and prices, then the circuit, until the
+    voltages, J' and the terminal errors settle (MODEL.md sec. 4)."""
     started = time.perf_counter()
     problem = Problem(case, settings)
     terminal = problem.penalty
@@ -260,74 +289,63 @@ def algorithm3(case: CaseModel, start: tuple[np.ndarray, np.ndarray], settings: 
     traj = problem.run(_split(u))
     start_energy = energy_MJ(problem, traj)
     history = [start_energy]
+    value_now = problem.objective(traj, terminal)
     distance = np.zeros(steps + 1)
     speed = np.zeros(steps + 1)
     grad_a = np.zeros((n, steps))
     grad_b = np.zeros((n, steps))
     price = np.zeros((n, steps))
+    g_previous, d_previous, step_previous = [None] * n, [None] * n, np.zeros(n)
     dv = np.inf
     status, reason = "max_iterations", "max_iterations"
-    iterations = 0
-    for outer in range(1, settings.max_outer_iterations * 50 + 1):
+    iteration = 0
+    for iteration in range(1, settings.max_iterations + 1):
         # (b)-(e): every train alone at the frozen voltages and prices.
         price_current(problem.trains, problem.feeding, traj, price)
+        a, b = problem.expand(_split(u))
         u_next = u.copy()
         moved = False
         for j, part in enumerate(problem.train_slices):
             def train_cost(u_train, j=j, part=part):
-                trial = u_next.copy()
+                trial = u.copy()
                 trial[part] = u_train
-                a, b = problem.expand(_split(trial))
-                value = integrate_train_frozen(
-                    j, a[j], b[j], traj.voltage_V[j], price[j], traj.traction_scale, problem.trains,
-                    problem.line, problem.numerics, terminal, penalty, distance, speed)
-                return value, None
+                ta, tb = problem.expand(_split(trial))
+                return integrate_train_frozen(
+                    j, ta[j], tb[j], traj.voltage_V[j], price[j], traj.traction_scale, problem.trains,
+                    problem.line, problem.numerics, terminal, penalty, distance, speed), None
 
-            g_previous = d_previous = None
-            step_previous = 0.0
-            value, _ = train_cost(u_next[part])
-            start_value = value
-            for inner in range(settings.frozen_iterations):
-                a, b = problem.expand(_split(u_next))
-                integrate_train_frozen(j, a[j], b[j], traj.voltage_V[j], price[j], traj.traction_scale,
-                                       problem.trains, problem.line, problem.numerics, terminal, penalty,
-                                       distance, speed)
-                sweep_costate_frozen(j, a[j], b[j], traj.voltage_V[j], price[j], traj.traction_scale,
-                                     distance, speed, problem.trains, problem.line, problem.numerics,
-                                     terminal, penalty, grad_a[j], grad_b[j])
-                plus = problem.reduce(grad_a, grad_b)
-                g = descent_gradient(plus[:problem.size][part], -plus[problem.size:][part], u_next[part])
-                d = conjugate_direction(g, g_previous, d_previous)
-                step, u_next[part], new_value, _ = clipped_line_search(
-                    train_cost, u_next[part], d, g, value, first_step(d, step_previous), -1.0, 1.0)
-                iterations += 1
-                if step == 0.0:
-                    break
+            value, _ = train_cost(u[part])
+            sweep_costate_frozen(j, a[j], b[j], traj.voltage_V[j], price[j], traj.traction_scale,
+                                 distance, speed, problem.trains, problem.line, problem.numerics,
+                                 terminal, penalty, grad_a[j], grad_b[j])
+            both = problem.reduce(grad_a, grad_b)
+            g = descent_gradient(both[:problem.size][part], -both[problem.size:][part], u[part])
+            d = conjugate_direction(g, g_previous[j], d_previous[j])
+            step, u_next[part], _, _ = clipped_line_search(
+                train_cost, u[part], d, g, value, first_step(d, step_previous[j]), -1.0, 1.0)
+            if step > 0.0:
+                g_previous[j], d_previous[j], step_previous[j] = g, d, step
                 moved = True
-                improvement = value - new_value
-                value = new_value
-                g_previous, d_previous, step_previous = g, d, step
-                # As far as pays: stop when a step gains little against the circuit's next answer.
-                if improvement <= settings.energy_rtol * abs(start_value):
-                    break
+            else:
+                g_previous[j], step_previous[j] = None, 0.0  # restart CG next time
         # (f): the circuit for the new controls.
         traj_next = problem.run(_split(u_next))
+        value_next = problem.objective(traj_next, terminal)
         dv = max_voltage_change(traj, traj_next, settings.voltage_check_min_current_A)
+        settled = abs(value_now - value_next) <= settings.energy_rtol * abs(value_next)
         history.append(energy_MJ(problem, traj_next))
-        u, traj = u_next, traj_next
-        # (g): voltages settled and terminal conditions met.
-        if dv <= settings.voltage_tolerance_V and problem.terminal_met(traj):
-            status, reason = "converged", "voltages settled"
+        u, traj, value_now = u_next, traj_next, value_next
+        # (g): voltages settled, J' no longer moving, terminal conditions met.
+        if dv <= settings.voltage_tolerance_V and settled and problem.terminal_met(traj):
+            status, reason = "converged", "voltages and J' settled"
             break
         if not moved:
             status, reason = "stalled", "no train's line search found a decrease"
             break
-        if iterations >= settings.max_iterations:
-            break
     x = _split(u)
-    stationary = stationarity(x, problem.gradient(traj, terminal) * MJ, MJ * problem.objective(traj, terminal))
-    return _result(problem, "algorithm3", x, traj, terminal, status, reason, iterations, dv,
-                   started, history, start_energy, stationary)
+    grad = problem.gradient(traj, terminal)
+    return _result(problem, "algorithm3", x, traj, terminal, status, reason, iteration, dv,
+                   started, history, start_energy, stationarity(x, grad, value_now))
 
 
 def _split(u: np.ndarray) -> np.ndarray:
@@ -352,7 +370,7 @@ def descent_gradient(plus, minus, u):
 
 # ---------------------------------------------------------------- exact methods
 
-def _cg_inner(problem, x, terminal, settings, budget, gtol):
+def _cg_inner(problem, x, terminal, settings, budget):
     """Projected CG with clipping-off on the exact gradient, at fixed terminal terms.
 
     Returns (x, traj, value, grad, iterations, reason)."""
@@ -368,14 +386,16 @@ def _cg_inner(problem, x, terminal, settings, budget, gtol):
     grad = problem.gradient(traj, terminal)
     for iteration in range(1, budget + 1):
         g = projected_gradient(x, grad)
-        if np.max(np.abs(g), initial=0.0) <= gtol / MJ:
+        if stationarity(x, grad, value) <= settings.stationarity_rtol:
             return x, traj, value, grad, iteration - 1, "stationary"
         d = conjugate_direction(g, g_previous, d_previous)
         step, x_next, value_next, traj_next = clipped_line_search(
             phi, x, d, g, value, first_step(d, step_previous), 0.0, 1.0)
         if step == 0.0:
             if g_previous is None:
-                return x, traj, value, grad, iteration, "line search found no decrease"
+                kinked = stationary_up_to_kinks(problem, x, terminal, value, grad, settings)
+                return x, traj, value, grad, iteration, "stationary" if kinked else \
+                    "line search found no decrease"
             g_previous, step_previous = None, 0.0  # restart with steepest descent
             continue
         x, traj, value = x_next, traj_next, value_next
@@ -384,7 +404,7 @@ def _cg_inner(problem, x, terminal, settings, budget, gtol):
     return x, traj, value, grad, budget, "max_iterations"
 
 
-def _lbfgsb_inner(problem, x, terminal, settings, budget, gtol):
+def _lbfgsb_inner(problem, x, terminal, settings, budget):
     """L-BFGS-B on the exact gradient within [0, 1], at fixed terminal terms.
 
     Returns (x, traj, value, grad, iterations, reason). J' has kinks (diodes,
@@ -392,15 +412,17 @@ def _lbfgsb_inner(problem, x, terminal, settings, budget, gtol):
     L-BFGS-B stops short; it is restarted from there while a restart pays.
     """
     cache = {}
+    scale = [1.0]  # J' is handed over relative to its start, so gtol is stationarity_rtol
 
     def fun(z):
         traj = problem.run(z)
         value = problem.objective(traj, terminal)
         grad = problem.gradient(traj, terminal)
         cache.update(z=z.copy(), traj=traj, value=value, grad=grad)
-        return value * MJ, grad * MJ
+        return value / scale[0], grad / scale[0]
 
     fun(x)
+    scale[0] = max(abs(cache["value"]), 1e-300)
     used = 0
     reason = "max_iterations"
     bounds = [(0.0, 1.0)] * x.size
@@ -408,88 +430,70 @@ def _lbfgsb_inner(problem, x, terminal, settings, budget, gtol):
         before = cache["value"]
         outcome = scipy.optimize.minimize(
             fun, cache["z"], jac=True, method="L-BFGS-B", bounds=bounds,
-            options={"maxiter": budget - used, "ftol": 1e-12, "gtol": gtol, "maxcor": 30})
+            options={"maxiter": budget - used, "ftol": 1e-12, "gtol": settings.stationarity_rtol,
+                     "maxcor": 30})
         used += max(int(outcome.nit), 1)
         if not np.array_equal(cache["z"], outcome.x):
             fun(outcome.x)
-        if np.max(np.abs(projected_gradient(cache["z"], cache["grad"])), initial=0.0) * MJ <= gtol:
+        if stationarity(cache["z"], cache["grad"], cache["value"]) <= settings.stationarity_rtol:
             reason = "stationary"
             break
         if before - cache["value"] <= settings.energy_rtol * abs(cache["value"]):
-            reason = f"stalled: {outcome.message}"
+            reason = "stationary" if stationary_up_to_kinks(
+                problem, cache["z"], terminal, cache["value"], cache["grad"], settings) \
+                else f"stalled: {outcome.message}"
             break
     return cache["z"], cache["traj"], cache["value"], cache["grad"], used, reason
 
 
 def _exact(case, start, settings, method, inner):
-    """Continuation over the control interval, each stage an augmented
-    Lagrangian: multipliers on s(t_f) - L and v(t_f), the penalty raised when
-    the terminal errors do not shrink fast enough."""
+    """An augmented Lagrangian around the inner solver: multipliers on
+    s(t_f) - L and v(t_f), the penalty raised when the terminal errors do not
+    shrink fast enough. Each subproblem gets half of the iterations left."""
     started = time.perf_counter()
+    problem = Problem(case, settings)
     n = len(case.trains)
-    stages = [s for s in settings.continuation_intervals_s if s > settings.control_interval_s]
-    stages.append(settings.control_interval_s)
-    counts = [0, 0]
-    a, b = start
     mu_s, mu_v = np.zeros(n), np.zeros(n)
-    base = Problem(case, settings)
-    rho_s = base.penalty.position_weight_J_per_m2.copy()
-    rho_v = base.penalty.speed_weight_J_per_mps2.copy()
+    rho_s = problem.penalty.position_weight_J_per_m2.copy()
+    rho_v = problem.penalty.speed_weight_J_per_mps2.copy()
+    x = np.clip(problem.average(*start), 0.0, 1.0)
+    traj = problem.run(x)
+    start_energy = energy_MJ(problem, traj)
+    history = [start_energy]
     iterations = 0
-    start_energy = None
-    history = []
-    traj = previous = None
-    for stage, interval in enumerate(stages):
-        final = stage == len(stages) - 1
-        problem = base if final else Problem(case, settings, interval)
-        x = np.clip(problem.average(a, b), 0.0, 1.0)
-        if start_energy is None:
-            start_energy = energy_MJ(problem, simulation.run(case, a, b))
-            history.append(start_energy)
-        previous_violation = np.inf
-        status, reason = "max_iterations", "max_iterations"
-        budget = settings.max_iterations if final else settings.continuation_iterations
-        used_here = 0
-        for _ in range(settings.max_outer_iterations):
-            terminal = layout.Terminal(mu_s.copy(), rho_s.copy(), mu_v.copy(), rho_v.copy())
-            remaining = budget - used_here
-            if remaining <= 0:
+    previous_violation = np.inf
+    status, reason = "max_iterations", "max_iterations"
+    previous = None
+    terminal = problem.penalty
+    grad, value = problem.gradient(traj, terminal), problem.objective(traj, terminal)
+    for _ in range(settings.max_outer_iterations):
+        remaining = settings.max_iterations - iterations
+        if remaining <= 0:
+            status, reason = "max_iterations", "max_iterations"
+            break
+        terminal = layout.Terminal(mu_s.copy(), rho_s.copy(), mu_v.copy(), rho_v.copy())
+        previous = traj
+        x, traj, value, grad, used, reason = inner(problem, x, terminal, settings, max(1, remaining // 2))
+        iterations += used
+        history.append(energy_MJ(problem, traj))
+        gap, speed = problem.terminal_gaps(traj)
+        violation = max(np.max(np.abs(gap)) / settings.position_tolerance_m,
+                        np.max(speed) / settings.speed_tolerance_mps)
+        if violation <= 1.0:
+            status = "converged" if reason == "stationary" else "stalled"
+            if reason == "stationary":
                 break
-            scale = max(abs(problem.objective(problem.run(x), terminal)) * MJ, 1e-12)
-            gtol = settings.stationarity_rtol * scale
-            previous = traj
-            x, traj, value, grad, used, reason = inner(problem, x, terminal, settings,
-                                                      max(1, remaining // 2 if final else remaining), gtol)
-            used_here += used
-            history.append(energy_MJ(problem, traj))
-            gap, speed = problem.terminal_gaps(traj)
-            violation = max(np.max(np.abs(gap)) / settings.position_tolerance_m,
-                            np.max(speed) / settings.speed_tolerance_mps)
-            if violation <= 1.0:
-                status = "converged" if reason == "stationary" else "stalled"
-                if reason == "stationary" or used_here >= budget:
-                    break
-                continue  # on target but not stationary: spend more iterations
-            mu_s += rho_s * gap
-            mu_v += rho_v * speed
-            if violation > 0.25 * previous_violation:
-                rho_s *= 10.0
-                rho_v *= 10.0
-            previous_violation = violation
-            status = "stalled"
-            reason = f"terminal conditions not met ({reason})"
-        iterations += used_here
-        counts[0] += problem.function_evaluations
-        counts[1] += problem.gradient_evaluations
-        a, b = problem.expand(x)
-    stationary = stationarity(x, grad * MJ, value * MJ)
-    if status == "stalled" and reason == "stationary":
-        reason = "stationary, terminal conditions not met"
-    base.function_evaluations, base.gradient_evaluations = counts
-    dv = np.nan if previous is None else max_voltage_change(previous, traj,
-                                                            settings.voltage_check_min_current_A)
-    return _result(base, method, x, traj, terminal, status, reason, iterations, dv,
-                   started, history, start_energy, stationary)
+            continue  # on target but not stationary: spend more iterations
+        mu_s += rho_s * gap
+        mu_v += rho_v * speed
+        if violation > 0.25 * previous_violation:
+            rho_s *= 10.0
+            rho_v *= 10.0
+        previous_violation = violation
+        status, reason = "stalled", f"terminal conditions not met ({reason})"
+    dv = max_voltage_change(previous, traj, settings.voltage_check_min_current_A)
+    return _result(problem, method, x, traj, terminal, status, reason, iterations, dv, started, history,
+                   start_energy, stationarity(x, grad, value))
 
 
 def exact_cg(case, start, settings):

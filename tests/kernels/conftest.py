@@ -46,11 +46,9 @@ def make_trains(n=1, **overrides):
     )
 
 
-def make_feeding(positions=(0.0,), emf=(1500.0,), resistance=(0.05,), line=4e-5, min_voltage=900.0,
-                 diode_smoothing=1.0):
+def make_feeding(positions=(0.0,), emf=(1500.0,), resistance=(0.05,), line=4e-5, min_voltage=900.0):
     return layout.Feeding(np.array(positions, float), np.array(emf, float),
-                          np.array(resistance, float), float(line), float(min_voltage),
-                          float(diode_smoothing))
+                          np.array(resistance, float), float(line), float(min_voltage))
 
 
 NUMERICS = layout.Numerics(dt_s=0.1, newton_tolerance_V=1e-9, newton_max_iterations=80,

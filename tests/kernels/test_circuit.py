@@ -2,29 +2,13 @@
 import numpy as np
 import pytest
 
-from kernels.circuit import CIRCUIT_OK, substation_current
+from kernels.circuit import CIRCUIT_OK
 
 from .conftest import NUMERICS, circuit_at, make_feeding, make_trains
 
 # Newton stops when no voltage moves more than 1e-9 V; on ~1500 V that is
 # ~1e-12 relative, so 1e-9 relative leaves three decades of margin.
 REL = 1e-9
-DROP = 1.0  # make_feeding's rectifier forward drop: a conducting substation is E - DROP behind R
-
-
-def test_the_rectifier_turns_on_smoothly_below_its_emf():
-    emf, resistance, drop = 1500.0, 0.05, 1.0
-    e = np.linspace(1490.0, 1510.0, 4001)
-    current = np.array([substation_current(v, emf, resistance, drop)[0] for v in e])
-    slope = np.array([substation_current(v, emf, resistance, drop)[1] for v in e])
-    assert np.all(current >= 0.0) and np.all(current[e >= emf] == 0.0)
-    np.testing.assert_allclose(current[e <= emf - 2 * drop], (emf - drop - e[e <= emf - 2 * drop]) / resistance,
-                               rtol=1e-12)
-    # C^1: the slope is continuous and is the derivative of the current.
-    assert np.abs(np.diff(slope)).max() < 1.01 * (1.0 / resistance) * (e[1] - e[0]) / (2 * drop)
-    # Central differences err by at most one sample's change of slope where the curvature jumps.
-    np.testing.assert_allclose(np.gradient(current, e)[1:-1], slope[1:-1],
-                               atol=(e[1] - e[0]) / (2 * drop * resistance))
 
 
 def constant_power_load(power_W, n=1):
@@ -40,8 +24,7 @@ def test_constant_power_load_matches_closed_form(x_m, power_W):
         constant_power_load(power_W), feeding, [x_m], [0.0], [0.0], [False])
     assert status == CIRCUIT_OK
     resistance = 0.05 + 4e-5 * x_m
-    emf = 1500.0 - DROP
-    expected = (emf + np.sqrt(emf**2 - 4 * resistance * power_W)) / 2
+    expected = (1500.0 + np.sqrt(1500.0**2 - 4 * resistance * power_W)) / 2
     assert voltage[1] == pytest.approx(expected, rel=REL)
     assert sub_current[0] == pytest.approx(power_W / expected, rel=REL)
     assert line_loss == pytest.approx(4e-5 * x_m * (power_W / expected) ** 2, rel=REL, abs=1e-9)
@@ -56,7 +39,7 @@ def test_two_substations_divide_the_current_by_resistance():
     right = 0.05 + 4e-5 * 3000.0
     assert sub_current[0] / sub_current[1] == pytest.approx(right / left, rel=REL)
     assert sub_current.sum() == pytest.approx(train_current[0], rel=REL)
-    assert voltage[2] == pytest.approx(1500.0 - DROP - left * sub_current[0], rel=REL)
+    assert voltage[2] == pytest.approx(1500.0 - left * sub_current[0], rel=REL)
 
 
 def test_diode_blocks_the_lower_substation():
@@ -69,8 +52,7 @@ def test_diode_blocks_the_lower_substation():
     assert status == CIRCUIT_OK
     assert sub_current[0] == 0.0
     resistance = 0.05 + 4e-5 * 500.0
-    emf = 1600.0 - DROP
-    expected = (emf + np.sqrt(emf**2 - 4 * resistance * power)) / 2
+    expected = (1600.0 + np.sqrt(1600.0**2 - 4 * resistance * power)) / 2
     assert voltage[2] == pytest.approx(expected, rel=REL)
     assert voltage[0] == pytest.approx(expected, rel=REL)  # no current in the left part
 
@@ -138,9 +120,7 @@ def test_power_balance_identity_on_random_networks(case):
         trains, feeding, x, u, v, np.ones(n_trains, bool))
     assert status == CIRCUIT_OK
     supplied = np.sum(feeding.substation_emf_V * sub_current)
-    # Internal resistance and rectifier drop: the source's power less what reaches the line.
-    internal = np.sum((feeding.substation_emf_V - voltage[:n_sub]) * sub_current)
-    assert np.all(internal >= feeding.substation_resistance_ohm * sub_current**2 - 1e-6)
+    internal = np.sum(feeding.substation_resistance_ohm * sub_current**2)
     at_trains = np.sum(voltage[n_sub:] * train_current)
     scale = supplied + internal + line_loss + np.sum(np.abs(voltage[n_sub:] * train_current))
     # With (nearly) no load the relative test is empty; then allow the power

@@ -211,7 +211,7 @@ def test_price_is_the_emf_with_one_substation_and_zero_when_it_blocks():
     trains, feeding, traj = driven_run(level_line(), make_feeding())
     price = np.zeros_like(traj.traction_command)
     price_current(trains, feeding, traj, price)
-    conducting = traj.substation_voltage_V[0] < 1500.0  # the rectifier turns on below E
+    conducting = traj.substation_voltage_V[0] <= 1500.0
     assert conducting.any() and (~conducting).any()
     np.testing.assert_allclose(price[:, conducting], 1500.0, rtol=1e-12)
     np.testing.assert_array_equal(price[:, ~conducting], 0.0)

@@ -37,8 +37,7 @@ def two_train_run(numerics=NUMERICS, feeding=None):
 def test_power_balance_holds_on_every_step_of_a_two_train_run():
     trains, feeding, traj = two_train_run()
     supplied = feeding.substation_emf_V @ traj.substation_current_A
-    internal = np.sum((feeding.substation_emf_V[:, None] - traj.substation_voltage_V)
-                      * traj.substation_current_A, axis=0)
+    internal = feeding.substation_resistance_ohm @ traj.substation_current_A**2
     at_trains = np.sum(traj.voltage_V * traj.current_A, axis=0)
     scale = supplied + internal + traj.line_loss_W + np.sum(np.abs(traj.voltage_V * traj.current_A), axis=0)
     floor = NUMERICS.newton_tolerance_V * 1500.0 / 0.05  # see test_circuit

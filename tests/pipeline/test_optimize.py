@@ -20,15 +20,17 @@ def stiff():
 
 
 ALGORITHM3_SLOW = pytest.mark.xfail(
-    strict=True, reason="Algorithm III (fixed eqn-11 penalty, one CG step per circuit solve) is "
-    "still creeping after 2000 iterations: J 143.12 MJ, terminal speed 0.082 m/s > 0.05")
+    strict=True, raises=AssertionError,
+    reason="Algorithm III settles (voltages, J' and terminal errors) after 16 iterations at "
+    "143.662 MJ, above the best simple run's 143.656: its frozen prices call traction free "
+    "while the lone braking train floats the line, so it is 'stalled', not converged")
 
 
 @pytest.mark.parametrize("method", ["exact_cg", "lbfgsb", pytest.param("algorithm3", marks=ALGORITHM3_SLOW)])
 def test_one_train_on_a_stiff_supply_has_the_classic_structure(stiff, method):
     case, tuned = stiff
     settings = case.optimizer.model_copy(update={"method": method})
-    result = optimize.optimize(case, settings, u0=tuned.trajectory.u)
+    result = optimize.optimize(case, settings, start=tuned.trajectory)
     assert result.converged, result.stop_reason
     assert result.terminal_position_error_m <= settings.position_tolerance_m
     assert result.terminal_speed_error_mps <= settings.speed_tolerance_mps
@@ -60,7 +62,7 @@ def test_every_method_lowers_the_paper_case_energy_from_the_baseline():
     for method in optimize.METHODS:
         settings = case.optimizer.model_copy(update={"method": method, "control_interval_s": 2.0,
                                                      "max_iterations": 400})
-        result = optimize.optimize(case, settings, u0=tuned.trajectory.u)
+        result = optimize.optimize(case, settings, start=tuned.trajectory)
         assert result.terminal_position_error_m <= 1.0
         energies[method] = result.energy_MJ
     assert all(value < 0.95 * start for value in energies.values()), (start, energies)

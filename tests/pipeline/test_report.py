@@ -65,7 +65,7 @@ def substations_rows(scenario_id: str, n_steps: int = 40) -> pd.DataFrame:
 
 # Lowest energy is 'notconv', which did not converge, so 'best' must be named instead.
 SCENARIOS = [("best", 30.0, 50.0, "converged"), ("worse", 60.0, 55.0, "converged"),
-             ("notconv", 90.0, 40.0, "not_converged"), ("failed", 120.0, np.nan, "error")]
+             ("notconv", 90.0, 40.0, "stalled"), ("failed", 120.0, np.nan, "error")]
 
 
 def tables() -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFrame]:
@@ -199,7 +199,7 @@ def test_plot_energy_breakdown_stacks_six_terms_per_scenario(tmp_path):
     assert len(ax.containers) == 6
     assert all(len(bars) == len(SCENARIOS) for bars in ax.containers)
     labels = [t.get_text() for t in ax.get_xticklabels()]
-    assert labels == ["30", "60", "90 [not_converged]", "120 [error]"]
+    assert labels == ["30", "60", "90 [stalled]", "120 [error]"]
     assert_png(tmp_path / "breakdown.png")
 
 

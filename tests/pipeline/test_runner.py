@@ -71,7 +71,7 @@ def test_every_study_runs_end_to_end_in_smoke_mode(path, tmp_path, capsys):
         return
     summary = pd.read_parquet(folder / runner.SUMMARY)
     assert len(summary) == min(study.SMOKE_SCENARIOS, len(study.load(path).scenarios))
-    assert set(summary["status"]) <= {"converged", "not_converged"}
+    assert set(summary["status"]) <= {"converged", "stalled", "max_iterations"}
     assert (folder / "report.md").stat().st_size > 0
     assert list((folder / "figures").glob("*.png"))
 
@@ -135,10 +135,10 @@ def test_a_failing_scenario_is_a_row_not_a_crash(tmp_path, monkeypatch):
     loaded = study.load(small_study(tmp_path))
     original = runner.optimize.optimize
 
-    def broken(case, settings, u0=None):
+    def broken(case, settings, start=None):
         if case.trains[1].departure_s == 70.0:
             raise RuntimeError("injected failure")
-        return original(case, settings, u0=u0)
+        return original(case, settings, start=start)
 
     monkeypatch.setattr(runner.optimize, "optimize", broken)
     with runner.make_executor("serial", 1) as executor:

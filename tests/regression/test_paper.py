@@ -113,7 +113,7 @@ def test_train_1_runs_faster_than_when_optimised_alone(paper):
                 if s.parameters == {DEPARTURE: 90.0, METHOD: "lbfgsb"})
     alone = dict(spec.resolved, trains=spec.resolved["trains"][:1])
     case = model.case_model(config.validate_scenario(alone))
-    result = optimize.optimize(case, case.optimizer, u0=baseline.tune(case).trajectory.u)
+    result = optimize.optimize(case, case.optimizer, start=baseline.tune(case).trajectory)
     assert result.converged
     peak_alone = float(result.trajectory.speed_mps[0].max() * 3.6)
     peak_paired = findings.peak_speed_kmh(trains, spec.scenario_id, "train_1")
