@@ -30,8 +30,8 @@ study: $(STAMP)  ## run a study, then its report: make study STUDY=paper_cases [
 	$(PY) -m pipeline run studies/$(STUDY).yaml $(RUN_ARGS)
 	$(PY) -m pipeline report studies/$(STUDY).yaml $(filter --smoke,$(RUN_ARGS))
 
-bench: $(STAMP)  ## time the kernels (medians of repeated runs)
-	$(PY) -m pipeline.bench
+bench: $(STAMP)  ## benchmarks -> results/bench/bench.json [BENCH_ARGS="--robustness --phase-sweep"]
+	$(PY) -m pipeline.bench $(BENCH_ARGS)
 
 clean-cache:  ## drop numba's compiled-kernel cache (needed after editing a called kernel)
 	find kernels -name '*.nbi' -delete -o -name '*.nbc' -delete

@@ -1,84 +1,148 @@
-"""Benchmarks: ``make bench``. Medians of repeated runs, measured in one go.
+"""Benchmarks: ``make bench [BENCH_ARGS=...]``. Medians of repeated runs, measured in one go.
 
-Timing lives here, never in test assertions: the machines are shared.
+Prints a table and writes ``results/bench/bench.json``: one record per case
+and method with wall_s (median, min, max over the repeats), iterations,
+evaluations, energy_MJ and converged. Timing lives here, never in test
+assertions: the machines are shared.
+
+Cases: one coupled simulation and one exact gradient (paper case t_s = 90 s,
+dt = 0.1 s); the cold start of a fresh process with the numba cache warm; the
+three paper cases with every method, each scenario whole (model, baseline
+driver, optimisation); the robustness study (``--robustness``, its full
+form) and phase_sweep at paper-grade settings (``--phase-sweep``), end to
+end on two worker processes.
 """
 from __future__ import annotations
 
-import concurrent.futures
+import argparse
+import json
 import statistics
+import subprocess
+import sys
+import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
-from kernels.costate import integrate_train_frozen, price_current, sweep_costate_frozen
-from pipeline import baseline, optimize, simulation, study
+from pipeline import baseline, config, optimize, runner, simulation, study
 
-PAPER_CASES = Path(__file__).resolve().parent.parent / "studies" / "paper_cases.yaml"
+ROOT = Path(__file__).resolve().parent.parent
+PAPER_CASES = ROOT / "studies" / "paper_cases.yaml"
+OUT = ROOT / "results" / "bench" / "bench.json"
 
 
-def median_time(function, repeats: int) -> float:
-    times = []
+def timed(function, repeats: int) -> tuple[dict, object]:
+    """wall_s median, min and max over ``repeats`` calls, and the last result."""
+    times, result = [], None
     for _ in range(repeats):
         started = time.perf_counter()
-        function()
+        result = function()
         times.append(time.perf_counter() - started)
-    return statistics.median(times)
+    return {"wall_s": statistics.median(times), "wall_min_s": min(times), "wall_max_s": max(times),
+            "repeats": repeats}, result
 
 
-def frozen_train_pass(problem, traj, price, j, out):
-    """Algorithm III steps (b)-(d) for one train: forward at frozen voltages
-    and its costate sweep (the line search repeats the forward part)."""
-    distance, speed, plus, minus = out
-    u = traj.u[j]
-    integrate_train_frozen(j, u, traj.voltage_V[j], price[j], traj.traction_scale, problem.trains,
-                           problem.line, problem.numerics, problem.penalty, 1e7, distance, speed)
-    sweep_costate_frozen(j, u, traj.voltage_V[j], price[j], traj.traction_scale, distance, speed,
-                         problem.trains, problem.line, problem.numerics, problem.penalty, 1e7,
-                         plus, minus)
-
-
-def main() -> None:
+def kernels(records: list) -> None:
     spec = study.load(PAPER_CASES).scenarios[0]
     case = study.case_of(spec)
-    tuned = baseline.tune(case)  # also compiles (or loads) the forward kernels
-    u = tuned.trajectory.u.copy()
-    steps, trains = case.n_steps, len(case.trains)
+    tuned = baseline.tune(case)
+    a, b = tuned.trajectory.traction_command, tuned.trajectory.brake_command
     problem = optimize.Problem(case, case.optimizer)
-    traj = simulation.run(case, u=u)
-    problem.exact_gradient(traj, problem.penalty)
-    price = np.zeros_like(u)
-    price_current(problem.trains, problem.feeding, traj, price)
-    work = [tuple(np.zeros(steps + 1) if i < 2 else np.zeros(steps) for i in range(4))
-            for _ in range(trains)]
-    for j in range(trains):
-        frozen_train_pass(problem, traj, price, j, work[j])
+    traj = simulation.run(case, a, b)
+    problem.gradient(traj, problem.penalty)
+    train_steps = case.n_steps * len(case.trains)
+    stats, _ = timed(lambda: simulation.run(case, a, b), 21)
+    records.append({"case": "simulation, paper t_s = 90 s", "method": "forward", **stats,
+                    "ns_per_train_step": 1e9 * stats["wall_s"] / train_steps})
+    stats, _ = timed(lambda: problem.gradient(traj, problem.penalty), 21)
+    records.append({"case": "gradient, paper t_s = 90 s", "method": "adjoint", **stats,
+                    "ns_per_train_step": 1e9 * stats["wall_s"] / train_steps})
 
-    print(f"case: paper_cases t_s = 90 s, {trains} trains, {steps} steps of {case.dt_s} s")
-    simulate_s = median_time(lambda: simulation.run(case, u=u), 21)
-    adjoint_s = median_time(lambda: problem.exact_gradient(traj, problem.penalty), 21)
-    print(f"coupled simulation (circuit every step): median {simulate_s * 1e3:.2f} ms "
-          f"({simulate_s / (steps * trains) * 1e9:.0f} ns per train-step)")
-    print(f"exact adjoint (Algorithm I):             median {adjoint_s * 1e3:.2f} ms "
-          f"({adjoint_s / simulate_s:.2f} x the simulation)")
 
-    serial_s = median_time(lambda: [frozen_train_pass(problem, traj, price, j, work[j])
-                                    for j in range(trains)], 51)
-    with concurrent.futures.ThreadPoolExecutor(trains) as pool:
-        threaded_s = median_time(lambda: list(pool.map(
-            lambda j: frozen_train_pass(problem, traj, price, j, work[j]), range(trains))), 51)
-    print(f"Algorithm III per-train pass, both trains: serial {serial_s * 1e3:.3f} ms, "
-          f"{trains} threads {threaded_s * 1e3:.3f} ms (ratio {threaded_s / serial_s:.2f})")
+def cold_start(records: list) -> None:
+    """A new process importing everything and running one simulation, the
+    numba cache warm (this process has filled it)."""
+    code = ("from pipeline import study, baseline; "
+            f"case = study.case_of(study.load({str(PAPER_CASES)!r}).scenarios[0]); baseline.tune(case)")
+    stats, _ = timed(lambda: subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT), 3)
+    records.append({"case": "cold start: import, model, baseline driver", "method": "-", **stats})
 
-    tune_s = median_time(lambda: baseline.tune(case), 3)
-    print(f"baseline driver tuning: median {tune_s:.2f} s")
-    for method in optimize.METHODS:
-        settings = case.optimizer.model_copy(update={"method": method})
-        results = []
-        wall = median_time(lambda: results.append(optimize.optimize(case, settings, u0=u)), 3)
-        r = results[-1]
-        print(f"optimise with {method:10s}: median {wall:6.2f} s, {r.iterations} iterations, "
-              f"J = {r.energy_MJ:.3f} MJ, converged={r.converged} ({r.stop_reason})")
+
+def paper_cases(records: list, repeats: int) -> None:
+    loaded = study.load(PAPER_CASES)
+    for spec in loaded.scenarios:
+        stats, row = timed(lambda: runner.run_scenario(spec)[0], repeats)
+        records.append({"case": f"paper t_s = {spec.parameters['trains[1].departure_s']:g} s",
+                        "method": spec.parameters["optimizer.method"], **stats,
+                        "scenario_wall_s": row["wall_s"], "iterations": row.get("iterations"),
+                        "evaluations": row.get("function_evaluations"), "energy_MJ": row["energy_MJ"],
+                        "baseline_energy_MJ": row["baseline_energy_MJ"],
+                        "converged": row["status"] == "converged", "status": row["status"]})
+
+
+def whole_study(records: list, path: Path, name: str) -> None:
+    loaded = study.load(path)
+    with tempfile.TemporaryDirectory() as folder, runner.make_executor("processes", 2) as executor:
+        stats, summary = timed(lambda: runner.run_study(loaded, Path(folder), executor, progress=False), 1)
+    converged = summary["status"] == "converged"
+    below = summary["energy_MJ"] < summary["baseline_energy_MJ"]
+    records.append({"case": name, "method": str(summary["method"].iloc[0]), **stats,
+                    "scenarios": len(summary), "converged_count": int(converged.sum()),
+                    "below_baseline_count": int(below.sum()),
+                    "iterations": int(summary["iterations"].sum()),
+                    "evaluations": int(summary["function_evaluations"].sum()),
+                    "energy_MJ": float(summary["energy_MJ"].sum()), "converged": bool(converged.all())})
+    failures = summary[~(converged & below)]
+    for _, row in failures.iterrows():
+        print(f"  {name}: {row['scenario_id']} {row['status']} ({row['message']}): "
+              f"{row['energy_MJ']:.3f} MJ against the baseline's {row['baseline_energy_MJ']:.3f}")
+
+
+def phase_sweep_paper_grade() -> Path:
+    """studies/phase_sweep.yaml at paper-grade settings: dt 0.1 s, 1 s
+    controls, the default optimiser budget and tolerances."""
+    raw = config.read_study(ROOT / "studies" / "phase_sweep.yaml")
+    raw["numerics"] = {"time_step_s": 0.1}
+    raw["optimizer"] = {"method": raw["optimizer"]["method"]}
+    path = Path(tempfile.mkdtemp()) / "phase_sweep_paper_grade.yaml"
+    path.write_text(json.dumps(raw))
+    return path
+
+
+def print_table(records: list) -> None:
+    columns = ("case", "method", "wall_s", "wall_min_s", "wall_max_s", "iterations", "evaluations",
+               "energy_MJ", "converged")
+    print(" | ".join(columns))
+    for r in records:
+        cells = []
+        for c in columns:
+            value = r.get(c, "")
+            cells.append(f"{value:.4g}" if isinstance(value, float) and not np.isnan(value) else str(value))
+        print(" | ".join(cells))
+        if "ns_per_train_step" in r:
+            print(f"    {r['ns_per_train_step']:.0f} ns per train-step")
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(prog="python -m pipeline.bench", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--repeats", type=int, default=1, help="repeats of each whole paper scenario")
+    parser.add_argument("--robustness", action="store_true", help="also the full robustness study")
+    parser.add_argument("--phase-sweep", action="store_true", help="also phase_sweep at paper grade")
+    args = parser.parse_args(argv)
+    records: list = []
+    kernels(records)
+    cold_start(records)
+    paper_cases(records, args.repeats)
+    if args.robustness:
+        whole_study(records, ROOT / "studies" / "robustness.yaml", "robustness study")
+    if args.phase_sweep:
+        whole_study(records, phase_sweep_paper_grade(), "phase_sweep, paper grade")
+    print_table(records)
+    OUT.parent.mkdir(parents=True, exist_ok=True)
+    OUT.write_text(json.dumps({"records": records}, indent=2, default=str))
+    print(f"wrote {OUT}")
 
 
 if __name__ == "__main__":

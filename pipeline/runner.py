@@ -12,6 +12,7 @@ from __future__ import annotations
 import concurrent.futures
 import contextlib
 import dataclasses
+import json
 import logging
 import multiprocessing
 import time
@@ -70,8 +71,15 @@ def substation_table(case, traj) -> pd.DataFrame:
     return pd.concat(frames, ignore_index=True)
 
 
+def parameter_columns(spec: ScenarioSpec) -> dict:
+    """The swept values as summary columns; a swept block (a whole line, a
+    list of trains) as its JSON text."""
+    return {path: json.dumps(value, sort_keys=True) if isinstance(value, (dict, list)) else value
+            for path, value in spec.parameters.items()}
+
+
 def _empty_summary(spec: ScenarioSpec, status: str, message: str) -> dict:
-    return {"scenario_id": spec.scenario_id, **spec.parameters, "status": status, "message": message,
+    return {"scenario_id": spec.scenario_id, **parameter_columns(spec), "status": status, "message": message,
             "method": spec.resolved.get("optimizer", {}).get("method", "lbfgsb"),
             "energy_MJ": np.nan, "baseline_energy_MJ": np.nan}
 
@@ -96,7 +104,7 @@ def run_scenario(spec: ScenarioSpec) -> tuple[dict, pd.DataFrame | None, pd.Data
         message = result.stop_reason
         if np.any(traj.step_flags & STEP_NO_SOLUTION):
             status, message = "infeasible", "the circuit has no solution at some steps even without traction"
-        row = {"scenario_id": spec.scenario_id, **spec.parameters, "status": status, "message": message,
+        row = {"scenario_id": spec.scenario_id, **parameter_columns(spec), "status": status, "message": message,
                "method": result.method, **energy.totals(case, traj),
                "baseline_energy_MJ": start["energy_MJ"], "iterations": result.iterations,
                "function_evaluations": result.function_evaluations,
