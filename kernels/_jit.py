@@ -10,3 +10,15 @@ kernel = numba.njit(cache=True, nogil=True, error_model="numpy")
 # take the named tuples of arrays; a real call would incref/decref every
 # array in them (about 300 ns per call), so numba inlines them instead.
 inline_kernel = numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+
+# Leaf kernels: functions that take the named tuples of arrays, only read
+# them and allocate nothing, compiled as real (not IR-inlined) calls without
+# the NRT. Reference counting is a compile-time property of the function
+# being lowered: IR-inlined code is lowered with its caller's flags, so inside
+# an ordinary kernel every tuple or array variable that lives across a loop
+# or branch costs an atomic incref and decref per array per call (numba's
+# refcount pruning only removes pairs in one basic block or simple
+# diamonds/fan-outs). Without the NRT the function emits none and LLVM can
+# still inline the helpers it calls. It cannot allocate arrays (compilation
+# fails loudly if it tries).
+leaf_kernel = numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)

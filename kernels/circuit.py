@@ -14,7 +14,7 @@ when two nodes coincide (R = 0), as a train at a substation's station does.
 """
 import numpy as np
 
-from kernels._jit import inline_kernel, kernel
+from kernels._jit import inline_kernel, kernel, leaf_kernel
 from kernels.train import step_train
 
 CIRCUIT_OK = 0
@@ -23,7 +23,7 @@ CIRCUIT_SINGULAR = 2
 CIRCUIT_WORK_ROWS = 9
 
 
-@kernel
+@leaf_kernel
 def sort_nodes(position, order):
     """Insertion sort of ``order`` by ``position``: cheap since the order from
     the last step is almost always still right."""
@@ -38,7 +38,7 @@ def sort_nodes(position, order):
         order[b + 1] = node
 
 
-@inline_kernel
+@leaf_kernel
 def place_nodes(feeding, train_x, position, order, seg_r):
     """Node positions (substations first, then the trains at line positions
     train_x), ``order`` sorted by them, and the segment resistances."""
@@ -63,7 +63,7 @@ def substation_current(e, emf, resistance):
     return (emf - e) / resistance, -1.0 / resistance
 
 
-@kernel
+@leaf_kernel
 def solve_path_network(node_g, node_j, seg_r, seg_g, seg_j, out_voltage, out_branch, indefinite):
     """Solve a path network, nodes in line order.
 
@@ -93,7 +93,7 @@ def solve_path_network(node_g, node_j, seg_r, seg_g, seg_j, out_voltage, out_bra
     return True
 
 
-@inline_kernel
+@leaf_kernel
 def train_injection(j, e, a, b, v, x, active, traction_scale, trains, line, dt):
     """Current train j injects into its node at voltage e [A], and d/de [A/V]."""
     if active:
@@ -106,7 +106,7 @@ def train_injection(j, e, a, b, v, x, active, traction_scale, trains, line, dt):
     return -power / e, -(dpower_de * e - power) / (e * e)
 
 
-@kernel
+@leaf_kernel
 def solve_circuit(train_x, train_traction, train_brake, train_v, train_active, traction_scale,
                   trains, feeding, line, numerics, voltage, order, work,
                   out_substation_current, out_train_current):

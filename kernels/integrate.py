@@ -9,7 +9,7 @@ the run can be replayed (and optimised) later.
 """
 import numpy as np
 
-from kernels._jit import inline_kernel, kernel
+from kernels._jit import inline_kernel, kernel, leaf_kernel
 from kernels.circuit import CIRCUIT_OK, CIRCUIT_WORK_ROWS, solve_circuit
 from kernels.train import (profile_index, profile_value, running_resistance, step_train,
                            voltage_scaled_force)
@@ -20,13 +20,16 @@ STEP_TRACTION_LIMITED = 1  # no solution at full demand: traction cut to hold mi
 STEP_NO_SOLUTION = 2       # no solution even without traction
 STEP_NOT_CONVERGED = 4     # Newton hit its iteration limit at the kept traction
 
+# The baseline driver creeps on after stopping short of its stop by more than this. [m]
+STOP_CREEP_M = 0.1
+
 # Baseline driver phases.
 PHASE_POWER = 0   # full traction up to the target speed, then hold it
 PHASE_COAST = 1
 PHASE_BRAKE = 2
 
 
-@kernel
+@leaf_kernel
 def force_to_control(force, traction_max, brake_max):
     """Control that asks for a net drive force (> 0 traction, < 0 brake)."""
     if force >= 0.0:
@@ -34,7 +37,24 @@ def force_to_control(force, traction_max, brake_max):
     return max(-1.0, force / brake_max)
 
 
-@kernel
+@leaf_kernel
+def steepest_descent(x, direction, distance, line):
+    """The most negative sine of the slope along the route over the next
+    ``distance`` (0 if all of it climbs or is level). [-]"""
+    breaks = line.grade_breaks_m
+    i = profile_index(x, breaks, direction)
+    walk = 1 if direction > 0.0 else -1
+    steepest = 0.0
+    while 0 <= i < line.grade_sin.shape[0]:
+        steepest = min(steepest, direction * line.grade_sin[i])
+        ahead = breaks[i + 1] - x if direction > 0.0 else x - breaks[i]
+        if ahead >= distance:
+            break
+        i += walk
+    return steepest
+
+
+@leaf_kernel
 def limit_ahead(x, direction, v, decel, line):
     """The speed a train at x may run so that braking at ``decel`` brings it
     under every lower speed limit ahead by the limit's start. [m/s]"""
@@ -55,7 +75,7 @@ def limit_ahead(x, direction, v, decel, line):
             allowed = min(allowed, (limit * limit + 2.0 * decel * distance) ** 0.5)
 
 
-@inline_kernel
+@leaf_kernel
 def driver_control(j, phase, reached, distance, v, x, e_prev, trains, line, driver, dt):
     """Baseline driver: power to a target speed (hold it up to coast_start_m),
     coast, then brake so as to stop exactly at the end of the route; lower
@@ -74,12 +94,21 @@ def driver_control(j, phase, reached, distance, v, x, e_prev, trains, line, driv
         v, e_prev, trains.base_voltage_V[j], trains.traction_speed_mps, trains.traction_force_N,
         trains.traction_offset[j], trains.traction_offset[j + 1])
     to_go = trains.route_length_m[j] - distance
-    if phase[j] != PHASE_BRAKE and (
-            to_go <= 0.0 or v * v >= 2.0 * to_go * driver.brake_fraction[j] * trains.max_decel_mps2[j]):
+    # Braking to the stop at brake_fraction of b_max, less what the steepest
+    # descent on the way to it takes away.
+    steepest = steepest_descent(x, trains.direction[j], to_go, line)
+    decel = (driver.brake_fraction[j] * trains.max_decel_mps2[j]
+             + GRAVITY_MPS2 * steepest * trains.mass_kg[j] / mass_eff)
+    if phase[j] != PHASE_BRAKE and (to_go <= 0.0 or v * v >= 2.0 * to_go * max(decel, 0.1)):
         phase[j] = PHASE_BRAKE
     if phase[j] == PHASE_BRAKE:
-        if v <= 0.0 or to_go <= 0.0:
+        if to_go <= 0.0:
             return -1.0
+        if v <= 0.0:
+            if to_go <= STOP_CREEP_M:
+                return -1.0
+            phase[j] = PHASE_POWER  # stopped short on a climb: creep on
+            return 1.0
         # Constant deceleration v^2 / 2d lands exactly on the stop: the step is exact for it.
         return force_to_control(opposing - mass_eff * v * v / (2.0 * to_go), traction_max, brake_max)
     if phase[j] == PHASE_POWER and reached[j] and distance >= driver.coast_start_m[j]:
@@ -97,7 +126,7 @@ def driver_control(j, phase, reached, distance, v, x, e_prev, trains, line, driv
     return u
 
 
-@kernel
+@leaf_kernel
 def circuit_acceptable(status, voltage, n_sub, min_voltage):
     if status != CIRCUIT_OK:
         return False
@@ -116,24 +145,40 @@ def simulate(trains, feeding, line, numerics, driver, traj):
     n_trains = trains.mass_kg.shape[0]
     n_sub = feeding.substation_emf_V.shape[0]
     n = n_trains + n_sub
+    scratch = np.empty((SIMULATE_ROWS, n_trains))
+    return simulate_into(trains, feeding, line, numerics, driver, traj,
+                         np.full(n, feeding.substation_emf_V.max()), np.arange(n),
+                         np.empty((CIRCUIT_WORK_ROWS, n)), scratch, np.empty(n_sub),
+                         np.zeros(n_trains, dtype=np.int64), np.zeros(n_trains, dtype=np.bool_),
+                         np.zeros(n_trains, dtype=np.bool_))
+
+
+# Rows of simulate_into's per-train scratch.
+SIMULATE_ROWS = 7
+
+
+@leaf_kernel
+def simulate_into(trains, feeding, line, numerics, driver, traj, voltage, order, work, scratch,
+                  sub_current, phase, reached, train_active):
+    """simulate() on work space the caller allocated (no allocation here, so
+    it compiles without reference counting: see kernels._jit)."""
+    n_trains = trains.mass_kg.shape[0]
+    n_sub = feeding.substation_emf_V.shape[0]
     n_steps = traj.traction_command.shape[1]
     dt = numerics.dt_s
     no_load_voltage = feeding.substation_emf_V.max()
-
-    voltage = np.full(n, no_load_voltage)
-    order = np.arange(n)
-    work = np.empty((CIRCUIT_WORK_ROWS, n))
-    train_x = np.empty(n_trains)
-    train_a = np.zeros(n_trains)
-    train_b = np.zeros(n_trains)
-    train_v = np.empty(n_trains)
-    train_active = np.zeros(n_trains, dtype=np.bool_)
-    train_current = np.empty(n_trains)
-    sub_current = np.empty(n_sub)
-    phase = np.zeros(n_trains, dtype=np.int64)
-    reached = np.zeros(n_trains, dtype=np.bool_)
-    e_prev = np.full(n_trains, no_load_voltage)
-
+    train_x = scratch[0]
+    train_a = scratch[1]
+    train_b = scratch[2]
+    train_v = scratch[3]
+    train_current = scratch[4]
+    e_prev = scratch[5]
+    for j in range(n_trains):
+        e_prev[j] = no_load_voltage
+        train_a[j] = 0.0
+        train_b[j] = 0.0
+        phase[j] = PHASE_POWER
+        reached[j] = False
     traj.distance_m[:, 0] = 0.0
     traj.speed_mps[:, 0] = 0.0
     flagged = 0

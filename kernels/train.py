@@ -14,7 +14,7 @@ energy, so an optimum never does.
 import math
 from collections import namedtuple
 
-from kernels._jit import inline_kernel, kernel
+from kernels._jit import inline_kernel, kernel, leaf_kernel
 from kernels.layout import GRAVITY_MPS2
 
 # What step_train returns: values, then partials of v_next, ds and P by the
@@ -144,7 +144,7 @@ def segment_end(x, i, direction, breaks):
     return x - breaks[i]
 
 
-@inline_kernel
+@leaf_kernel
 def advance_on_line(v, x, force, j, trains, line, dt):
     """Move train j from line position x at speed v under a force held over
     the step (traction minus brake and running resistance) and gravity.
@@ -226,7 +226,7 @@ def advance_on_line(v, x, force, j, trains, line, dt):
         start = end
 
 
-@inline_kernel
+@leaf_kernel
 def step_train(a, b, v, e, x, traction_scale, j, trains, line, dt):
     """Train j over one step at traction command a, brake command b, speed v,
     pantograph voltage e and line position x, with the partials the

@@ -110,16 +110,22 @@ def is_numeric_parameter(column: pd.Series) -> bool:
     return pd.api.types.is_numeric_dtype(column) and not pd.api.types.is_bool_dtype(column)
 
 
+LABEL_CHARACTERS = 40  # a swept block (a whole line, as JSON) is cut to this in labels
+
+
 def format_value(value) -> str:
-    """A parameter value as text: floats without trailing zeros."""
+    """A parameter value as text: floats without trailing zeros, long text cut short."""
     if isinstance(value, float | np.floating):
         return f"{value:g}"
-    return str(value)
+    text = str(value)
+    return text if len(text) <= LABEL_CHARACTERS else text[:LABEL_CHARACTERS - 3] + "..."
 
 
 def scenario_labels(summary: pd.DataFrame, parameters: Sequence[str]) -> list[str]:
-    """One short label per row: its parameter values, or its scenario id."""
-    if not parameters:
+    """One short label per row: its parameter values, or its scenario id
+    (also where a whole block is swept, stored as JSON text)."""
+    blocks = any(summary[p].astype(str).str.startswith(("[", "{")).any() for p in parameters)
+    if not parameters or blocks:
         return [str(s) for s in summary["scenario_id"]]
     return [", ".join(format_value(v) for v in row)
             for row in summary[list(parameters)].itertuples(index=False)]
@@ -509,6 +515,10 @@ def report_text(study: str, summary: pd.DataFrame, parameters: Sequence[str],
     return "\n".join(lines).rstrip("\n") + "\n"
 
 
+def _table_or_empty(path: Path, columns: list[str]) -> pd.DataFrame:
+    return pd.read_parquet(path) if path.exists() else pd.DataFrame(columns=columns)
+
+
 def write_report(study_dir: str | Path, *, max_run_curve_figures: int | None = None) -> Path:
     """Figures under ``study_dir/figures`` and ``study_dir/report.md`` for one study.
 
@@ -530,8 +540,9 @@ def write_report(study_dir: str | Path, *, max_run_curve_figures: int | None = N
     summary_path = study_dir / "summary.parquet"
     metadata = read_study_metadata(summary_path)
     summary = pd.read_parquet(summary_path)
-    trains = pd.read_parquet(study_dir / "trains.parquet")
-    substations = pd.read_parquet(study_dir / "substations.parquet")
+    # A study whose every scenario failed or was infeasible has no run tables.
+    trains = _table_or_empty(study_dir / "trains.parquet", ["scenario_id", "train", "t_s"])
+    substations = _table_or_empty(study_dir / "substations.parquet", ["scenario_id", "voltage_V"])
     parameters = parameter_columns(summary, metadata.get("parameters"))
     study = str(metadata.get("study") or study_dir.name)
     figures = write_figures(study_dir, summary, trains, parameters, max_run_curve_figures)

@@ -7,8 +7,9 @@ it, and 1-6 trains in both directions between its ends and its middle, each
 with a schedule of 3-40 % slack over its minimum running time. The minimum
 running time is the baseline driver's flat-out run (full traction up to the
 limits, braking at brake_fraction of b_max for the stop) with all the
-scenario's trains on the circuit, so every schedule can be kept; the slack
-is then rounded up to the control interval. The file is committed: the
+scenario's trains on the circuit; the slack is then rounded up to the
+control interval. A draw whose baseline driver cannot keep the timetable
+(a feeding too weak for it) is drawn again, and counted in the description. The file is committed: the
 study is declared in YAML like any other, and reruns are reproducible.
 """
 from __future__ import annotations
@@ -19,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from pipeline import config, model, simulation
+from pipeline import baseline, config, model, simulation
 from kernels import layout
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -101,14 +102,24 @@ def build(count: int, seed: int) -> dict:
     base = config.read_study(base_path)
     rng = np.random.default_rng(seed)
     lines, feedings, trains = [], [], []
+    rejected = 0
     while len(lines) < count:
         line, substations, scenario_trains = scenario(rng, base)
+        resolved = config.apply_train_defaults(config.deep_merge(
+            base, {"line": line, "feeding": {"substations": substations}, "trains": scenario_trains,
+                   "numerics": {"time_step_s": TIME_STEP_S}}))
+        if baseline.tune(model.case_model(config.validate_scenario(resolved))).status != "converged":
+            # Mostly a feeding too weak for the timetable (traction cut to hold
+            # min_voltage_V): a line the optimiser cannot be asked to improve.
+            rejected += 1
+            continue
         lines.append(line)
         feedings.append(substations)
         trains.append(scenario_trains)
     return {
         "name": "robustness",
-        "description": f"{count} random lines (seed {seed}, pipeline/robustness.py): grades to +-35 "
+        "description": f"{count} random lines (seed {seed}, pipeline/robustness.py, {rejected} draws "
+                       "rejected where the baseline driver could not keep the timetable): grades to +-35 "
                        "permille, speed-limit steps, 1-4 substations anywhere, 1-6 trains both ways, "
                        "3-40 % slack over the minimum running time. Every scenario should converge, "
                        "meet the terminal tolerances and draw less than the baseline driver.",

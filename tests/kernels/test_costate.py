@@ -1,6 +1,8 @@
 """Gradients: Taylor tests of the exact adjoint and of the paper's frozen-voltage
 costates, single components by finite differences, J' continuous across the
 breaks of the grade and speed-limit profiles, and the current price."""
+import os
+
 import numpy as np
 import pytest
 
@@ -137,6 +139,9 @@ def test_single_components_match_central_differences(problem, index):
     assert grad[index] == pytest.approx(numeric, rel=1e-4)
 
 
+@pytest.mark.skipif(os.environ.get("NUMBA_DISABLE_JIT") == "1",
+                    reason="800 simulations and gradients take many minutes as plain Python; "
+                    "the jitted run checks the same code")
 def test_j_prime_has_no_jumps_along_a_line_in_the_controls(problem):
     """J' sampled 400 times along a direction in the commands: each change
     between neighbours is what the gradients at both ends predict (trapezoid
