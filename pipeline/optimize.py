@@ -171,23 +171,34 @@ def stationarity(x: np.ndarray, g: np.ndarray, value: float) -> float:
     return float(np.max(np.abs(step), initial=0.0))
 
 
-def stationary_up_to_kinks(problem, x, terminal, value, grad, settings, probes=16, step=1e-3) -> bool:
-    """Whether the commands the projected gradient says to move do not, in
-    fact, lower J': each of the ``probes`` largest is moved by ``step`` in
-    its descent direction, and J' must fall by less than stationarity_rtol
-    of itself per unit of the command. Optima sit on kinks of J' (a
-    substation's current just at zero with another train taking all of the
-    regeneration, a train just at the squeezing band), where the gradient
-    from one side is not the slope the other side sees."""
+def stationary_up_to_kinks(problem, x, terminal, value, grad, settings, probes=16,
+                           steps=(1e-2, 1e-3, 1e-4)) -> bool:
+    """Whether J' is stationary where its gradient says it is not: neither
+    the projected steepest-descent direction (moving the largest command by
+    each of ``steps``) nor each of the ``probes`` commands with the largest
+    projected gradient (moved by 1e-3) lowers J' by more than
+    stationarity_rtol of itself per unit of command moved. Optima sit on
+    kinks of J' (a substation's current just at zero while another train
+    takes all of the regeneration, a train just at the squeezing band), where
+    the gradient from one side is not the slope the other side sees. This is
+    local: other runs can end at other such points."""
     tolerance = settings.stationarity_rtol * abs(value)
+
+    def lowers(trial):
+        moved = float(np.max(np.abs(trial - x)))
+        return moved > 0.0 and value - problem.objective(problem.run(trial), terminal) > tolerance * moved
+
+    descent = -projected_gradient(x, grad)
+    largest = float(np.max(np.abs(descent), initial=0.0))
+    if largest > 0.0 and any(lowers(np.clip(x + step * descent / largest, 0.0, 1.0)) for step in steps):
+        return False
     measure = np.abs(np.clip(x - grad / max(abs(value), 1e-300), 0.0, 1.0) - x)
     for i in np.argsort(-measure)[:probes]:
         if measure[i] <= settings.stationarity_rtol:
             break
         trial = x.copy()
-        trial[i] = np.clip(x[i] - step * np.sign(grad[i]), 0.0, 1.0)
-        moved = abs(trial[i] - x[i])
-        if moved > 0.0 and value - problem.objective(problem.run(trial), terminal) > tolerance * moved:
+        trial[i] = np.clip(x[i] - 1e-3 * np.sign(grad[i]), 0.0, 1.0)
+        if lowers(trial):
             return False
     return True
 
