@@ -32,6 +32,21 @@ Motion = namedtuple("Motion", ["v_next", "ds", "rise",
 
 
 @inline_kernel
+def bracket(sorted_x, lo, hi, w):
+    """The index a in [lo, hi - 1) with sorted_x[a] <= w < sorted_x[a + 1],
+    by bisection; lo or hi - 2 at the ends (sorted_x increasing)."""
+    a = lo
+    b = hi - 1
+    while b - a > 1:
+        m = (a + b) // 2
+        if sorted_x[m] <= w:
+            a = m
+        else:
+            b = m
+    return a
+
+
+@inline_kernel
 def interpolate_table(w, knots_x, knots_y, lo, hi):
     """Piecewise-linear table knots_*[lo:hi] at w, with its slope.
 
@@ -42,14 +57,8 @@ def interpolate_table(w, knots_x, knots_y, lo, hi):
         return knots_y[lo], 0.0
     if w >= knots_x[hi - 1]:
         return knots_y[hi - 1], 0.0
-    a = lo
-    b = hi - 1
-    while b - a > 1:
-        m = (a + b) // 2
-        if knots_x[m] <= w:
-            a = m
-        else:
-            b = m
+    a = bracket(knots_x, lo, hi, w)
+    b = a + 1
     slope = (knots_y[b] - knots_y[a]) / (knots_x[b] - knots_x[a])
     return knots_y[a] + slope * (w - knots_x[a]), slope
 
@@ -110,15 +119,7 @@ def profile_index(x, breaks, direction):
     """Segment i of a piecewise profile (breaks (P + 1,), the ends +-inf)
     that a train at x moving in ``direction`` runs on next: the value on
     [breaks[i], breaks[i + 1]) forwards, on (breaks[i], breaks[i + 1]] backwards."""
-    n = breaks.shape[0] - 1
-    a = 0
-    b = n
-    while b - a > 1:
-        m = (a + b) // 2
-        if breaks[m] <= x:
-            a = m
-        else:
-            b = m
+    a = bracket(breaks, 0, breaks.shape[0], x)
     if direction < 0.0 and a > 0 and x == breaks[a]:
         a -= 1
     return a
