@@ -5,8 +5,9 @@ description: >
   +10 permille from 2000 m and -5 permille from 3500 m; and four trains (two
   each way, 150 s apart) on that grade with an 80 km/h limit on 2500-4000 m
   and substations at 0, 3000 and 6000 m. Project defaults otherwise
-  (dt 0.1 s, 1 s controls).
-base: base/ko_miyatake_2006.yaml
+  (dt 0.1 s, 1 s controls). Kept in docs/: at the smoke grid (dt 0.5 s) the
+  baseline driver misses the stop on it by 0.07 m/s, so it is not a shipped study.
+base: ../studies/base/ko_miyatake_2006.yaml
 
 line:
   grade_permille: [{start_m: 0.0, value: 0.0}, {start_m: 2000.0, value: 10.0}, {start_m: 3500.0, value: -5.0}]
