@@ -6,9 +6,9 @@ import numba
 # of raising, so kernels check their own denominators.
 kernel = numba.njit(cache=True, nogil=True, error_model="numpy")
 
-# The one exception: small per-node functions called inside the time loops
-# take the named tuples of arrays; a real call would incref/decref every
-# array in them (about 300 ns per call), so numba inlines them instead.
+# Small helpers of a few lines (a table lookup, a profile's segment, the
+# diode) are inlined into their callers, which compile them with their own
+# flags (a leaf kernel's: no reference counting).
 inline_kernel = numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
 
 # Leaf kernels: functions that take the named tuples of arrays, only read
@@ -20,5 +20,8 @@ inline_kernel = numba.njit(cache=True, nogil=True, error_model="numpy", inline="
 # refcount pruning only removes pairs in one basic block or simple
 # diamonds/fan-outs). Without the NRT the function emits none and LLVM can
 # still inline the helpers it calls. It cannot allocate arrays (compilation
-# fails loudly if it tries).
+# fails loudly if it tries). `_nrt` is numba's own, undocumented option: a
+# numba release without it fails at the first call, and tests/kernels call
+# every leaf.
+# Passing its ~30 arrays by value still costs ~50 ns a call.
 leaf_kernel = numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)

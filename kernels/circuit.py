@@ -14,7 +14,7 @@ when two nodes coincide (R = 0), as a train at a substation's station does.
 """
 import numpy as np
 
-from kernels._jit import inline_kernel, kernel, leaf_kernel
+from kernels._jit import inline_kernel, leaf_kernel
 from kernels.train import step_train
 
 CIRCUIT_OK = 0

@@ -9,7 +9,7 @@ the run can be replayed (and optimised) later.
 """
 import numpy as np
 
-from kernels._jit import inline_kernel, kernel, leaf_kernel
+from kernels._jit import kernel, leaf_kernel
 from kernels.circuit import CIRCUIT_OK, CIRCUIT_WORK_ROWS, solve_circuit
 from kernels.train import (profile_index, profile_value, running_resistance, step_train,
                            voltage_scaled_force)
@@ -154,7 +154,7 @@ def simulate(trains, feeding, line, numerics, driver, traj):
 
 
 # Rows of simulate_into's per-train scratch.
-SIMULATE_ROWS = 7
+SIMULATE_ROWS = 6
 
 
 @leaf_kernel

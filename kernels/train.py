@@ -14,7 +14,7 @@ energy, so an optimum never does.
 import math
 from collections import namedtuple
 
-from kernels._jit import inline_kernel, kernel, leaf_kernel
+from kernels._jit import inline_kernel, leaf_kernel
 from kernels.layout import GRAVITY_MPS2
 
 # What step_train returns: values, then partials of v_next, ds and P by the

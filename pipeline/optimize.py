@@ -77,16 +77,15 @@ class OptimizationResult:
 
 class Problem:
     """J' of a case as a function of interval commands x = (a, b), and its
-    gradients, counting evaluations. ``interval_s`` overrides the
-    settings' control interval."""
+    gradients, counting evaluations."""
 
-    def __init__(self, case: CaseModel, settings: Optimizer, interval_s: float | None = None):
+    def __init__(self, case: CaseModel, settings: Optimizer):
         self.case = case
         self.settings = settings
         k = case.kernels
         self.trains, self.feeding, self.line, self.numerics = k.trains, k.feeding, k.line, k.numerics
         n = len(case.trains)
-        per_interval = max(1, case.step_of(interval_s or settings.control_interval_s))
+        per_interval = max(1, case.step_of(settings.control_interval_s))
         starts, owner, lengths = [], [], []
         self.train_slices = []
         for j, train in enumerate(case.trains):
