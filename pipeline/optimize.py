@@ -161,13 +161,17 @@ def projected_gradient(x: np.ndarray, g: np.ndarray, low: float = 0.0, high: flo
     return np.where(((x <= low + _AT_BOUND) & (g > 0.0)) | ((x >= high - _AT_BOUND) & (g < 0.0)), 0.0, g)
 
 
+def projected_steps(x: np.ndarray, g: np.ndarray, value: float) -> np.ndarray:
+    """|clip(x - g / |J'|, 0, 1) - x| per command: the projected gradient of
+    J' relative to |J'| (L-BFGS-B's own measure). Commands a hair off a
+    bound count by that hair. [-]"""
+    return np.abs(np.clip(x - g / max(abs(value), 1e-300), 0.0, 1.0) - x)
+
+
 def stationarity(x: np.ndarray, g: np.ndarray, value: float) -> float:
-    """max |clip(x - g / |J'|, 0, 1) - x|: the projected gradient of J'
-    relative to |J'| (L-BFGS-B's own measure), per unit of a command: no
-    command moved within its range could lower J' by more than this share,
-    to first order. Commands a hair off a bound count by that hair. [-]"""
-    step = np.clip(x - g / max(abs(value), 1e-300), 0.0, 1.0) - x
-    return float(np.max(np.abs(step), initial=0.0))
+    """The largest projected step: no command moved within its range could
+    lower J' by more than this share of J', to first order. [-]"""
+    return float(np.max(projected_steps(x, g, value), initial=0.0))
 
 
 def stationary_up_to_kinks(problem, x, terminal, value, grad, settings, probes=16,
@@ -191,7 +195,7 @@ def stationary_up_to_kinks(problem, x, terminal, value, grad, settings, probes=1
     largest = float(np.max(np.abs(descent), initial=0.0))
     if largest > 0.0 and any(lowers(np.clip(x + step * descent / largest, 0.0, 1.0)) for step in steps):
         return False
-    measure = np.abs(np.clip(x - grad / max(abs(value), 1e-300), 0.0, 1.0) - x)
+    measure = projected_steps(x, grad, value)
     for i in np.argsort(-measure)[:probes]:
         if measure[i] <= settings.stationarity_rtol:
             break
