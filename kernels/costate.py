@@ -19,10 +19,13 @@ from kernels._jit import inline_kernel, kernel
 from kernels.circuit import CIRCUIT_WORK_ROWS, place_nodes, solve_path_network, substation_current
 from kernels.train import profile_index, segment_end, step_train
 
-# Per-train scratch of the adjoint's circuit pass: the node's conductance
-# and its right-hand side.
+# Per-train scratch of the adjoint, filled by one step_train call per step:
+# the node's conductance and right-hand side for the circuit pass, then for
+# each of dJ'/da, dJ'/db and the new costates of s and v the part that does
+# not depend on pi, and the power partial that pi prices.
 _CONDUCTANCE, _RHS = 0, 1
-_SCRATCH = 2
+_GRAD_A, _DP_DA, _GRAD_B, _DP_DB, _LAM_S, _DP_DS, _LAM_V, _DP_DV = 2, 3, 4, 5, 6, 7, 8, 9
+_SCRATCH = 10
 
 
 @inline_kernel
@@ -146,11 +149,20 @@ def sweep_adjoint(trains, feeding, line, numerics, traj, terminal, speed_penalty
                 res = step_train(traj.traction_command[j, k], traj.brake_command[j, k],
                                  traj.speed_mps[j, k], e, train_x[j], traj.traction_scale[k],
                                  j, trains, line, dt)
-                _, _, _, os_ds = overspeed_mean(traj.speed_mps[j, k], train_x[j], res.ds,
-                                                trains.direction[j], line)
+                _, os_v, os_s, os_ds = overspeed_mean(traj.speed_mps[j, k], train_x[j], res.ds,
+                                                      trains.direction[j], line)
+                weight = speed_penalty * dt
+                lam_ds = lam_s[j] + weight * os_ds  # what one more metre in this step costs
                 scratch[j, _CONDUCTANCE] = (res.dp_de * e - res.power) / (e * e)
-                scratch[j, _RHS] = (lam_s[j] + speed_penalty * dt * os_ds) * res.dds_de \
-                    + lam_v[j] * res.dvn_de
+                scratch[j, _RHS] = lam_ds * res.dds_de + lam_v[j] * res.dvn_de
+                scratch[j, _GRAD_A] = lam_ds * res.dds_da + lam_v[j] * res.dvn_da
+                scratch[j, _DP_DA] = res.dp_da
+                scratch[j, _GRAD_B] = lam_ds * res.dds_db + lam_v[j] * res.dvn_db
+                scratch[j, _DP_DB] = res.dp_db
+                scratch[j, _LAM_S] = lam_ds * res.dds_ds + lam_v[j] * res.dvn_ds + weight * os_s
+                scratch[j, _DP_DS] = res.dp_ds
+                scratch[j, _LAM_V] = lam_ds * res.dds_dv + lam_v[j] * res.dvn_dv + weight * os_v
+                scratch[j, _DP_DV] = res.dp_dv
             else:
                 scratch[j, _CONDUCTANCE] = -trains.aux_power_W[j] / (e * e)
                 scratch[j, _RHS] = 0.0
@@ -206,20 +218,13 @@ def sweep_adjoint(trains, feeding, line, numerics, traj, terminal, speed_penalty
                 dline_dx -= adjoint_branch[p] * branch[p]
             new_lam_s = lam_s[j] + trains.direction[j] * r_line * dline_dx
             if trains.departure_step[j] <= k < trains.arrival_step[j]:
-                v = traj.speed_mps[j, k]
-                e = traj.voltage_V[j, k]
-                price = pi[p] / e  # -pi dF/dtheta = pi dh/dtheta, h = -P / e
+                price = pi[p] / traj.voltage_V[j, k]  # -pi dF/dtheta = pi dh/dtheta, h = -P / e
                 brake_price = 0.0 if floating else price
-                res = step_train(traj.traction_command[j, k], traj.brake_command[j, k], v, e,
-                                 train_x[j], traj.traction_scale[k], j, trains, line, dt)
-                _, os_v, os_s, os_ds = overspeed_mean(v, train_x[j], res.ds, trains.direction[j], line)
-                weight = speed_penalty * dt
-                lam_ds = lam_s[j] + weight * os_ds  # what one more metre in this step costs
-                out_grad_traction[j, k] = lam_ds * res.dds_da + lam_v[j] * res.dvn_da - price * res.dp_da
-                out_grad_brake[j, k] = lam_ds * res.dds_db + lam_v[j] * res.dvn_db - brake_price * res.dp_db
-                new_lam_s += (lam_ds * res.dds_ds + lam_v[j] * res.dvn_ds - price * res.dp_ds
-                              + weight * os_s)
-                lam_v[j] = lam_ds * res.dds_dv + lam_v[j] * res.dvn_dv - price * res.dp_dv + weight * os_v
+                row = scratch[j]
+                out_grad_traction[j, k] = row[_GRAD_A] - price * row[_DP_DA]
+                out_grad_brake[j, k] = row[_GRAD_B] - brake_price * row[_DP_DB]
+                new_lam_s += row[_LAM_S] - price * row[_DP_DS]
+                lam_v[j] = row[_LAM_V] - price * row[_DP_DV]
             lam_s[j] = new_lam_s
     return singular_steps
 
