@@ -364,7 +364,7 @@ def algorithm3(case: CaseModel, start: tuple[np.ndarray, np.ndarray], settings: 
 
 def _split(u: np.ndarray) -> np.ndarray:
     """Interval u in [-1, 1] -> interval commands x = (a, b)."""
-    return np.concatenate([np.maximum(u, 0.0), np.maximum(-u, 0.0)])
+    return np.concatenate(simulation.split_control(u))
 
 
 def descent_gradient(plus, minus, u):
@@ -479,7 +479,6 @@ def _exact(case, start, settings, method, inner):
     status, reason = "max_iterations", "max_iterations"
     previous = None
     terminal = problem.penalty
-    grad, value = problem.gradient(traj, terminal), problem.objective(traj, terminal)
     for _ in range(settings.max_outer_iterations):
         remaining = settings.max_iterations - iterations
         if remaining <= 0:
