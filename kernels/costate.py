@@ -134,10 +134,11 @@ def sweep_adjoint(trains, feeding, line, numerics, traj, terminal, speed_penalty
     n_active = n_sub
     train_x = np.empty(n_trains)
     scratch = np.zeros((n_trains, _SCRATCH))
-    work = np.empty((CIRCUIT_WORK_ROWS + 1, n))
+    work = np.empty((CIRCUIT_WORK_ROWS + 3, n))
     # Rows by index, not by unpacking: unpacked rows lose their contiguous layout.
     position, node_g, node_j, seg_r = work[0], work[1], work[2], work[3]
     seg_g, seg_j, pi, adjoint_branch, branch = work[4], work[5], work[6], work[7], work[8]
+    brake_pi, brake_branch = work[9], work[10]
     out_grad_traction[:, :] = 0.0
     out_grad_brake[:, :] = 0.0
     singular_steps = 0
@@ -213,6 +214,25 @@ def sweep_adjoint(trains, feeding, line, numerics, traj, terminal, speed_penalty
                 adjoint_branch[:] = 0.0
             floating = True
 
+        # A substation just at E carrying nothing (a network at rest) is
+        # conducting for more consumption but blocked for more regeneration:
+        # braking is priced with those diodes blocked.
+        # (Newton leaves such a node within its tolerance of E, either side.)
+        corner = False
+        for m in range(n_sub):
+            gap = feeding.substation_emf_V[m] - traj.substation_voltage_V[m, k]
+            if 0.0 <= gap <= numerics.newton_tolerance_V:
+                corner = True
+        if corner and not floating:
+            for p in range(n_active):
+                node = order[p]
+                if node < n_sub and (feeding.substation_emf_V[node] - traj.substation_voltage_V[node, k]
+                                     <= numerics.newton_tolerance_V):
+                    node_g[p] = 0.0
+                    node_j[p] = 0.0
+            if not solve_path_network(node_g, node_j, seg_r, seg_g, seg_j, brake_pi, brake_branch, True,
+                                      n_active):
+                floating = True
         # Branch currents of the forward solution, by KCL from the left.
         flow = 0.0
         for p in range(n_active - 1):
@@ -237,7 +257,7 @@ def sweep_adjoint(trains, feeding, line, numerics, traj, terminal, speed_penalty
             new_lam_s = lam_s[j] + trains.direction[j] * r_line * dline_dx
             if states[j] == RUNNING:
                 price = pi[p] / traj.voltage_V[j, k]  # -pi dF/dtheta = pi dh/dtheta, h = -P / e
-                brake_price = 0.0 if floating else price
+                brake_price = 0.0 if floating else (brake_pi[p] / traj.voltage_V[j, k] if corner else price)
                 row = scratch[j]
                 out_grad_traction[j, k] = row[_GRAD_A] - price * row[_DP_DA]
                 out_grad_brake[j, k] = row[_GRAD_B] - brake_price * row[_DP_DB]

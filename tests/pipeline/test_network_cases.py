@@ -69,3 +69,32 @@ def test_exact_gradient_matches_central_differences(perturbed):
     difference = (problem.objective(problem.run(x + h * direction), terminal)
                   - problem.objective(problem.run(x - h * direction), terminal)) / (2 * h)
     assert gradient @ direction == pytest.approx(difference, rel=1e-4)
+
+
+def test_braking_from_coasting_at_rest_is_priced_as_squeezed(tmp_path):
+    """A lone train coasting with no auxiliary load leaves the line at rest,
+    its substation just at E carrying nothing. More brake there regenerates
+    into a line that cannot take it (squeezed, J unchanged), so dJ'/db at
+    b = 0 is the one-sided slope into b > 0, not the conducting-diode
+    slope: the adjoint must match the forward difference into the bound."""
+    path = tmp_path / "one.yaml"
+    path.write_text(HEAD + "trains:\n  - {name: a, origin_m: 0.0, destination_m: 2180.0, departure_s: 0.0}\n")
+    case = study.load(path).scenarios[0].case
+    problem = optimize.Problem(case)
+    tuned = baseline.tune(case).trajectory
+    x = np.clip(problem.average(tuned.traction_command, tuned.brake_command), 0, 1)
+    traj = problem.run(x)
+    terminal = problem.penalty
+    gradient = problem.gradient(traj, terminal)
+    a, b = problem.expand(x)
+    at_rest = (a == 0) & (b == 0) & (np.abs(traj.current_A) == 0)
+    coasting = [i for i in range(problem.size) if x[i] == 0 and x[problem.size + i] == 0
+                and at_rest[problem.expand(np.eye(x.size)[problem.size + i])[1] > 0].all()]
+    assert len(coasting) >= 3
+    h = 1e-7
+    value = problem.objective(traj, terminal)
+    for i in coasting[:3]:
+        step = np.zeros(x.size)
+        step[problem.size + i] = h
+        one_sided = (problem.objective(problem.run(x + step), terminal) - value) / h
+        assert gradient[problem.size + i] == pytest.approx(one_sided, rel=1e-4)
