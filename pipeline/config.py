@@ -313,6 +313,7 @@ class Scenario(Strict):
         names = [t.name for t in self.trains]
         problems += [f"trains[{j}].name: {name!r} is also trains[{names.index(name)}]'s; names must be unique"
                      for j, name in enumerate(names) if names.index(name) != j]
+        problems += substation_problems(self)
         if problems:
             raise ValueError("; ".join(problems))
         return self
@@ -345,6 +346,26 @@ def sections(train: Train, stations: list[Station]) -> list[Section]:
     arrival = train.departure_s + train.run_time_s
     result.append(Section(origin, train.destination_m, departure, arrival - departure, 0.0))
     return result
+
+
+def substation_problems(scenario: Scenario) -> list[str]:
+    """Substations off the line (the span of its routes, stations and
+    profile points) or
+    too weak to hold any train at the minimum voltage."""
+    places = [x for t in scenario.trains for x in (t.origin_m, t.destination_m)]
+    places += [s.position_m for s in scenario.line.stations]
+    places += [p.start_m for p in (*scenario.line.grade_permille, *scenario.line.speed_limit_kmh)]
+    low, high = min(places), max(places)
+    feeding = scenario.feeding
+    problems = []
+    for m, substation in enumerate(feeding.substations):
+        if not low <= substation.position_m <= high:
+            problems.append(f"feeding.substations[{m}].position_m: {substation.position_m} m is off the line, "
+                            f"which runs from {low} to {high} m (its routes, stations and profiles)")
+        if substation.emf_V <= feeding.min_voltage_V:
+            problems.append(f"feeding.substations[{m}].emf_V: {substation.emf_V} V is not above "
+                            f"feeding.min_voltage_V ({feeding.min_voltage_V} V): it could feed no train")
+    return problems
 
 
 def route_problems(train: Train, stations: list[Station]) -> list[str]:

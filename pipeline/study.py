@@ -1,6 +1,7 @@
 """A study file in, validated scenarios out: every problem found before compute."""
 from __future__ import annotations
 
+import collections.abc
 import dataclasses
 import re
 from dataclasses import dataclass
@@ -36,14 +37,29 @@ class Study:
         return [tables.parameter_column(p) for p in self.scenarios[0].parameters] if self.scenarios else []
 
 
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """YAML as the safe loader reads it, but a key given twice in one
+    mapping is an error: plain YAML keeps the last silently."""
+
+    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict:
+        seen = set()
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=True)
+            if isinstance(key, collections.abc.Hashable) and key in seen:
+                raise yaml.constructor.ConstructorError(
+                    None, None, f"key {key!r} is given twice in one mapping", key_node.start_mark)
+            seen.add(key)
+        return super().construct_mapping(node, deep)
+
+
 def _read_with_bases(path: Path, reading: tuple[Path, ...] = ()) -> dict:
     """``reading``: the files that include this one, to catch cycles."""
     try:
-        raw = yaml.safe_load(path.read_text())
+        raw = yaml.load(path.read_text(), Loader=_UniqueKeyLoader)  # noqa: S506 (a safe loader)
     except FileNotFoundError:
         raise config.StudyError([f"{path}: no such study file"]) from None
     except yaml.YAMLError as error:
-        raise config.StudyError([f"{path}: not valid YAML: {error}"]) from None
+        raise config.StudyError([f"{path}: not valid YAML: {_yaml_problem(error)}"]) from None
     except (OSError, UnicodeDecodeError) as error:
         raise config.StudyError([f"{path}: cannot read the study file ({error})"]) from None
     if not isinstance(raw, dict):
@@ -57,8 +73,19 @@ def _read_with_bases(path: Path, reading: tuple[Path, ...] = ()) -> dict:
         if (path.parent / base).resolve() in reading:
             cycle = " -> ".join(p.name for p in reading)
             raise config.StudyError([f"{path}: base: {base!r} makes a cycle of base files ({cycle} -> {base})"])
+        if not (path.parent / base).is_file():
+            what = "is not a file" if (path.parent / base).exists() else "no such file"
+            raise config.StudyError([f"{path}: base: {what}: {base!r} (looked for {path.parent / base})"])
         raw = config.deep_merge(_read_with_bases(path.parent / base, reading), raw)
     return raw
+
+
+def _yaml_problem(error: yaml.YAMLError) -> str:
+    """A YAML error on one line: where, and what the parser expected."""
+    mark = getattr(error, "problem_mark", None)
+    where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark is not None else ""
+    what = " ".join(str(part) for part in (getattr(error, "context", None), getattr(error, "problem", None)) if part)
+    return where + (what or str(error).replace("\n", " "))
 
 
 def read_study(path: str | Path) -> dict:

@@ -150,6 +150,8 @@ def expand(raw: dict, source: str) -> list[tuple[dict, dict]]:
                 axes[(kind, path)] = axis_values(spec)
             except ValueError as error:
                 problems.append(f"{source}: sweep.{kind}.{path}: {error}")
+    problems += [f"{source}: sweep: {path} is swept more than once (in grid and in zip)"
+                 for kind, path in axes if kind == "grid" and ("zip", path) in axes]
     zipped = [(path, values) for (kind, path), values in axes.items() if kind == "zip"]
     if len({len(v) for _, v in zipped}) > 1:
         problems.append(f"{source}: sweep.zip: axes must have equal lengths "

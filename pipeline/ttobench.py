@@ -524,6 +524,10 @@ def apply_open_data(raw: dict, study_path: Path | str) -> dict:
         if not isinstance(resolved.get(key, {}), dict):
             raise config.StudyError([f"{study_path}: {key}: must be a mapping (got {resolved[key]!r})"])
     folder = Path(study_path).parent
+    for key, name in block.items():
+        if not (folder / name).is_file():
+            what = "is not a file" if (folder / name).exists() else "no such file"
+            raise config.StudyError([f"{study_path}: open_data.{key}: {what}: {name!r} (looked for {folder / name})"])
     track = track_to_line(folder / block["track"]) if "track" in block else None
     if track is not None:
         resolved["line"] = config.deep_merge(track.line, resolved.get("line", {}))

@@ -37,7 +37,14 @@ def write(tmp_path):
 
 
 def two_trains(extra_1: str = "", extra_2: str = "") -> str:
-    return f"trains:\n  - {TRAIN_1}{extra_1}}}\n  - {TRAIN_2}{extra_2}}}\n"
+    return f"trains:\n  - {overridden(TRAIN_1, extra_1)}\n  - {overridden(TRAIN_2, extra_2)}\n"
+
+
+def overridden(train: str, extra: str) -> str:
+    """A train's flow mapping (open, as TRAIN_1 is) with the keys of ``extra``
+    (", key: value, ...") set in it: a key given twice is an error of its own."""
+    keys = yaml.safe_load(train + "}") | (yaml.safe_load("{" + extra.lstrip(", ") + "}") or {})
+    return yaml.safe_dump(keys, default_flow_style=True, sort_keys=False).strip()
 
 
 def self_contained(tmp_path: Path, mutate) -> Path:
@@ -325,8 +332,8 @@ def test_missing_file(tmp_path):
 def test_missing_base_file(write, tmp_path):
     path = write(two_trains(), base=False)
     path.write_text("base: base/nope.yaml\n" + path.read_text())
-    missing = tmp_path / "base" / "nope.yaml"
-    assert problems_of(path, "no such study file") == [f"{missing}: no such study file"]
+    assert problems_of(path, "no such file") == [
+        f"{path}: base: no such file: 'base/nope.yaml' (looked for {path.parent / 'base' / 'nope.yaml'})"]
 
 
 def test_invalid_yaml(write):
@@ -533,8 +540,8 @@ def test_a_sweep_of_too_many_scenarios_is_refused_before_it_is_built(write):
 
 
 def test_a_base_that_is_a_directory_is_refused(write, tmp_path):
-    problems = problems_of(write("base: .\n" + two_trains(), base=False), "cannot read the study file")
-    assert problems and "Is a directory" in problems[0], problems
+    problems = problems_of(write("base: .\n" + two_trains(), base=False), "base: is not a file: '.'")
+    assert len(problems) == 1, problems
 
 
 def test_a_service_of_absurd_count_is_refused(write):

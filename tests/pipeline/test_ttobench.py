@@ -214,7 +214,7 @@ def test_bad_open_data_block(tmp_path):
     with pytest.raises(config.StudyError, match=r"s\.yaml: open_data: must be a mapping of track and/or train"):
         study.read_study(path)
     path.write_text("open_data: {track: missing.json}\n")
-    with pytest.raises(config.StudyError, match=r"missing\.json: no such TTOBench file"):
+    with pytest.raises(config.StudyError, match=r"open_data.track: no such file: .missing\.json."):
         study.read_study(path)
 
 
