@@ -141,3 +141,6 @@ def main(argv: list[str] | None = None) -> int:
         for problem in error.problems:
             print(problem, file=sys.stderr)
         return 2
+    except runner.Interrupted as interrupted:
+        print(interrupted, file=sys.stderr)
+        return 130

@@ -12,9 +12,11 @@ from __future__ import annotations
 import concurrent.futures
 import contextlib
 import dataclasses
+import fcntl
 import json
 import logging
 import multiprocessing
+import os
 import time
 import traceback
 from collections.abc import Callable, Iterator
@@ -203,30 +205,112 @@ def part_done(study_dir: Path, spec: ScenarioSpec) -> bool:
     return True
 
 
+class Interrupted(KeyboardInterrupt):
+    """A run stopped by Ctrl-C (SIGINT) after storing what had finished."""
+
+    def __init__(self, stored: int, pending: int, study_dir: Path):
+        super().__init__(f"interrupted: {stored} of {pending} scenario(s) to run are stored under {study_dir}; "
+                         f"run the same command again to go on")
+
+
+LOCK = ".lock"  # held (flock) by the one run writing a results folder
+
+
+@contextlib.contextmanager
+def exclusive(study_dir: Path) -> Iterator[None]:
+    """Hold ``study_dir`` for this run alone; a second run of the same study
+    is refused while the first one runs. The operating system drops the
+    lock of a killed process, so a crash never leaves the folder locked."""
+    try:
+        study_dir.mkdir(parents=True, exist_ok=True)
+        handle = open(study_dir / LOCK, "a+")  # noqa: SIM115 (held open for the whole run)
+    except OSError as error:
+        raise config.StudyError([f"{study_dir}: cannot write the results folder ({error.strerror})"]) from None
+    with handle:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            handle.seek(0)
+            holder = handle.read().strip() or "unknown"
+            raise config.StudyError([f"{study_dir}: another run of this study is writing it (pid {holder}); "
+                                     f"wait for it to end or stop it"]) from None
+        handle.seek(0)
+        handle.truncate()
+        handle.write(f"{os.getpid()}\n")
+        handle.flush()
+        for stale in study_dir.rglob(".*.tmp"):  # what a killed run was writing (io._atomic)
+            stale.unlink(missing_ok=True)
+        yield
+
+
+def _outcome(future: concurrent.futures.Future, spec: ScenarioSpec) -> tuple[dict, dict]:
+    try:
+        return future.result()
+    except Exception as error:  # the worker itself died
+        return _failure(spec, "error", repr(error), time.perf_counter()), {}
+
+
+def _finished(executor: concurrent.futures.Executor, specs: list[ScenarioSpec],
+              futures: dict) -> Iterator[tuple[ScenarioSpec, tuple[dict, dict]]]:
+    """(spec, (row, frames)) of each scenario as it ends. The serial executor
+    runs them one at a time here, so each is stored before the next starts;
+    the others run what was submitted into ``futures`` (future -> spec)."""
+    if isinstance(executor, SerialExecutor):
+        for spec in specs:
+            yield spec, run_scenario(spec)
+        return
+    futures.update({executor.submit(run_scenario, spec): spec for spec in specs})
+    for future in concurrent.futures.as_completed(futures):
+        yield futures[future], _outcome(future, futures[future])
+
+
+def _drain(futures: dict) -> Iterator[tuple[ScenarioSpec, tuple[dict, dict]]]:
+    """After Ctrl-C: cancel the scenarios not started, wait for those running
+    (Ctrl-C again drops them) and give those that ended by themselves; one
+    that the interruption ended is left out, so a rerun computes it."""
+    running = [f for f in futures if not f.cancel() and not f.done()]
+    finished = [f for f in futures if f.done() and not f.cancelled()]
+    if running:
+        log.warning("interrupted: storing the %d scenario(s) still running (Ctrl-C again to drop them)",
+                    len(running))
+    for future in [*finished, *concurrent.futures.as_completed(running)]:
+        if future.exception() is None:
+            yield futures[future], future.result()
+
+
 def run_study(loaded: study.Study, study_dir: Path, executor: concurrent.futures.Executor,
               force: bool = False, progress: bool = True) -> pd.DataFrame:
     """Run every scenario without a stored result (all with ``force``), then
-    assemble the study's tables. Returns the summary table."""
+    assemble the study's tables. Returns the summary table. Raises
+    Interrupted on Ctrl-C, with every finished scenario stored."""
     study_dir = Path(study_dir)
     claim(study_dir, loaded)
-    pending = [s for s in loaded.scenarios if force or not part_done(study_dir, s)]
-    log.info("%s: %d scenario(s), %d to run", loaded.name, len(loaded.scenarios), len(pending))
-    if pending:
-        warm_up(pending)
-        futures = {executor.submit(run_scenario, spec): spec for spec in pending}
-        failed = 0
-        with tqdm(total=len(pending), desc=loaded.name, unit="scenario", disable=not progress) as bar:
-            for future in concurrent.futures.as_completed(futures):
-                spec = futures[future]
-                try:
-                    row, frames = future.result()
-                except Exception as error:  # the worker itself died
-                    row, frames = _failure(spec, "error", repr(error), time.perf_counter()), {}
-                failed += row["status"] == "error"
-                _write_parts(study_dir, loaded, spec, row, frames)
-                bar.set_postfix(failed=failed)
-                bar.update()
-    return assemble(loaded, study_dir)
+    with exclusive(study_dir):
+        pending = [s for s in loaded.scenarios if force or not part_done(study_dir, s)]
+        log.info("%s: %d scenario(s), %d to run", loaded.name, len(loaded.scenarios), len(pending))
+        if pending:
+            stored: set[str] = set()
+
+            def store(spec: ScenarioSpec, row: dict, frames: dict) -> None:
+                if spec.scenario_id not in stored:
+                    _write_parts(study_dir, loaded, spec, row, frames)
+                    stored.add(spec.scenario_id)
+
+            futures: dict = {}
+            try:
+                warm_up(pending)
+                failed = 0
+                with tqdm(total=len(pending), desc=loaded.name, unit="scenario", disable=not progress) as bar:
+                    for spec, (row, frames) in _finished(executor, pending, futures):
+                        failed += row["status"] == "error"
+                        store(spec, row, frames)
+                        bar.set_postfix(failed=failed)
+                        bar.update()
+            except KeyboardInterrupt:
+                for spec, (row, frames) in _drain(futures):
+                    store(spec, row, frames)
+                raise Interrupted(len(stored), len(pending), study_dir) from None
+        return assemble(loaded, study_dir)
 
 
 def assemble(loaded: study.Study, study_dir: Path) -> pd.DataFrame:

@@ -1,6 +1,7 @@
 """The runner: tables, provenance, executors, failures as rows, resuming."""
 import json
 import os
+import random
 import shutil
 import signal
 import subprocess
@@ -117,25 +118,6 @@ def test_a_rerun_computes_nothing_and_force_recomputes(serial_run):
     assert_same_tables(expected, tables(tmp / "out"))
 
 
-def test_a_study_killed_half_way_resumes_to_the_same_tables(serial_run, tmp_path):
-    _, loaded, expected = serial_run
-    path = small_study(tmp_path)
-    command = [sys.executable, "-m", "pipeline", "run", str(path), "--executor", "serial",
-               "--results-dir", str(tmp_path / "results")]
-    parts = tmp_path / "results" / "small" / runner.PARTS
-    process = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and len(list(parts.glob("*/summary.parquet"))) < 2:
-        time.sleep(0.01)
-    os.kill(process.pid, signal.SIGKILL)
-    process.wait()
-    done = len(list(parts.glob("*/summary.parquet")))
-    assert 2 <= done < len(loaded.scenarios), "the kill must land mid-study"
-    assert not (tmp_path / "results" / "small" / SUMMARY.file).exists()
-    assert subprocess.run(command, cwd=ROOT, capture_output=True).returncode == 0
-    assert_same_tables(expected, tables(tmp_path / "results" / "small"))
-
-
 def test_a_failing_scenario_is_a_row_not_a_crash(tmp_path, monkeypatch):
     loaded = study.load(small_study(tmp_path))
     original = runner.optimize.optimize
@@ -194,3 +176,104 @@ def test_a_damaged_or_foreign_part_is_computed_again(serial_run, tmp_path, damag
         runner.run_study(loaded, out, executor, progress=False)
     assert (second / SUMMARY.file).stat().st_mtime_ns == mark  # the sound part was kept
     assert_same_tables(expected, tables(out))
+
+
+# --- interruption, concurrency, unwritable folders ------------------------------
+
+def _run_command(path: Path, results: Path) -> list[str]:
+    return [sys.executable, "-m", "pipeline", "run", str(path), "--executor", "serial",
+            "--results-dir", str(results)]
+
+
+def _wait_for_parts(parts: Path, count: int, process: subprocess.Popen, timeout_s: float = 120.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while len(list(parts.glob("*/summary.parquet"))) < count:
+        assert process.poll() is None, "the run ended before the point of the test"
+        assert time.monotonic() < deadline
+        time.sleep(0.01)
+
+
+def test_sigkill_at_ten_random_points_then_a_rerun_gives_the_same_tables(tmp_path):
+    """Ten runs in a row of a 24-scenario study, each killed (SIGKILL) at a
+    random moment: three in start-up (imports, claim, lock, compiling), the
+    others at a random time after their next scenario is stored, so within
+    a scenario's compute or write. Each resumes what the last left; then a
+    rerun. Its tables are those of a run never interrupted, and no
+    half-written file is left."""
+    path = small_study(tmp_path)
+    path.write_text(path.read_text().replace("[90.0, 80.0, 70.0, 60.0, 50.0, 40.0]",
+                                             "{start: 32.5, stop: 90.0, step: 2.5}"))
+    loaded = study.load(path)
+    assert len(loaded.scenarios) == 24
+    with runner.make_executor("serial", 1) as executor:
+        runner.run_study(loaded, tmp_path / "uninterrupted", executor, progress=False)
+    expected = tables(tmp_path / "uninterrupted")
+    folder = tmp_path / "results" / "small"
+    rng = random.Random(2026)
+    landed = []
+    for kill in range(10):
+        process = subprocess.Popen(_run_command(path, tmp_path / "results"), cwd=ROOT,
+                                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        if kill % 3 == 0:
+            time.sleep(rng.uniform(0.0, 2.0))
+        else:
+            _wait_for_parts(folder / runner.PARTS, landed[-1] + 1 if landed else 1, process)
+            time.sleep(rng.uniform(0.0, 0.3))
+        process.send_signal(signal.SIGKILL)
+        process.wait()
+        landed.append(len(list((folder / runner.PARTS).glob("*/summary.parquet"))))
+    print(f"parts stored at each kill: {landed}")
+    assert landed[-1] < len(loaded.scenarios), f"the kills must land mid-study (parts at each kill: {landed})"
+    assert subprocess.run(_run_command(path, tmp_path / "results"), cwd=ROOT, capture_output=True).returncode == 0
+    assert_same_tables(expected, tables(folder))
+    assert not list(folder.rglob("*.tmp"))
+
+
+def test_sigint_stops_cleanly_with_the_finished_scenarios_stored(serial_run, tmp_path):
+    _, loaded, expected = serial_run
+    path = small_study(tmp_path)
+    folder = tmp_path / "results" / "small"
+    process = subprocess.Popen(_run_command(path, tmp_path / "results"), cwd=ROOT,
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    _wait_for_parts(folder / runner.PARTS, 2, process)
+    process.send_signal(signal.SIGINT)
+    _, err = process.communicate(timeout=120)
+    assert process.returncode == 130, err
+    assert "Traceback" not in err
+    stored = [s for s in loaded.scenarios if runner.part_done(folder, s)]
+    assert 2 <= len(stored) < len(loaded.scenarios)
+    assert f"interrupted: {len(stored)} of {len(loaded.scenarios)} scenario(s) to run are stored" in err
+    assert not (folder / SUMMARY.file).exists()
+    assert subprocess.run(_run_command(path, tmp_path / "results"), cwd=ROOT, capture_output=True).returncode == 0
+    assert_same_tables(expected, tables(folder))
+
+
+def test_a_second_run_of_a_study_being_run_is_refused_and_nothing_is_lost(serial_run, tmp_path, capsys):
+    """While one run holds a study's folder (here this test, as a run would:
+    runner.exclusive), another run of it is refused before it touches a
+    file; once the first is done, runs go on as usual."""
+    tmp, loaded, expected = serial_run
+    path = small_study(tmp_path)
+    folder = tmp_path / "results" / "small"
+    shutil.copytree(tmp / "out", folder)
+    shutil.rmtree(runner.scenario_dir(folder, loaded.scenarios[-1].scenario_id))  # one still to run
+    (folder / runner.OWNER).write_text(json.dumps({"study": "small", "source": str(path.resolve())}))
+    before = {p: p.read_bytes() for p in folder.rglob("*") if p.is_file() and p.name != runner.LOCK}
+    with runner.exclusive(folder):
+        assert cli.main(["run", str(path), "--executor", "serial", "--results-dir", str(tmp_path / "results")]) == 2
+        assert capsys.readouterr().err.strip() == (
+            f"{folder}: another run of this study is writing it (pid {os.getpid()}); wait for it to end or stop it")
+        assert {p: p.read_bytes() for p in folder.rglob("*") if p.is_file() and p.name != runner.LOCK} == before
+    assert cli.main(["run", str(path), "--executor", "serial", "--results-dir", str(tmp_path / "results")]) == 0
+    assert_same_tables(expected, tables(folder))
+
+
+def test_a_results_folder_that_cannot_be_written_is_refused_before_compute(tmp_path, capsys, monkeypatch):
+    path = small_study(tmp_path)
+    (tmp_path / "not_a_folder").write_text("a file where the results folder should be\n")
+    computed = []
+    monkeypatch.setattr(runner, "warm_up", lambda specs: computed.append(specs))
+    assert cli.main(["run", str(path), "--executor", "serial",
+                     "--results-dir", str(tmp_path / "not_a_folder")]) == 2
+    assert capsys.readouterr().err.startswith(f"{tmp_path / 'not_a_folder' / 'small'}: cannot write the results folder")
+    assert computed == []
