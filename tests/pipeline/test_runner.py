@@ -13,7 +13,7 @@ import pandas as pd
 import pytest
 
 from pipeline import calibrate, cli, io, runner, study
-from pipeline.tables import SUBSTATIONS, SUMMARY, TRAINS
+from pipeline.tables import STEP_TABLES, SUBSTATIONS, SUMMARY, TRAINS
 
 ROOT = Path(__file__).resolve().parents[2]
 STUDIES = sorted((ROOT / "studies").glob("*.yaml"))
@@ -42,12 +42,15 @@ def small_study(tmp_path: Path) -> Path:
 
 
 def tables(folder: Path) -> dict:
-    """The study's tables without the wall-clock column, which no two runs share."""
-    return {table.file: pd.read_parquet(folder / table.file).drop(columns=["wall_s"], errors="ignore")
-            for table in (SUMMARY, TRAINS, SUBSTATIONS)}
+    """Every table of the study, whole, but for the wall-clock column, which no two runs share."""
+    found = {table.file: pd.read_parquet(folder / table.file).drop(columns=["wall_s"], errors="ignore")
+             for table in (SUMMARY, *STEP_TABLES) if table.exists(folder)}
+    assert set(found) >= {SUMMARY.file, TRAINS.file, SUBSTATIONS.file}
+    return found
 
 
 def assert_same_tables(a: dict, b: dict) -> None:
+    assert set(a) == set(b)
     for name in a:
         pd.testing.assert_frame_equal(a[name], b[name], check_exact=True)
 
