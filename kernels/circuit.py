@@ -2,7 +2,9 @@
 
 One conductor along the line coordinate; nodes are the substations and the
 trains, sorted by position, neighbours joined by r |dx|. Substations are a
-source E behind R with a diode (never absorbs current); trains are
+source E behind R with a diode (never absorbs current), optionally with an
+inverter that takes current above its start voltage (a droop line up to a
+cap) and returns its efficiency of that power to the grid; trains are
 voltage-dependent loads i = P(e) / e (sources when regenerating).
 
 Newton linearises every node into a Norton equivalent (current J into the
@@ -12,7 +14,6 @@ folding the left part of the line into one equivalent and passing it through
 a segment of resistance R maps (G, J) to (G, J) / (1 + G R), which stays exact
 when two nodes coincide (R = 0), as a train at a substation's station does.
 """
-import numpy as np
 
 from kernels._jit import inline_kernel, leaf_kernel
 from kernels.train import step_train
@@ -53,14 +54,46 @@ def place_nodes(feeding, train_x, position, order, seg_r, n):
 
 
 @inline_kernel
-def substation_current(e, emf, resistance):
-    """Current a substation delivers at its node voltage e [A], and dI/de
-    [A/V]: a source E behind R with a diode rectifier, which never absorbs
-    current. At e = E exactly it is taken as conducting (the side where more
-    consumption leaves it)."""
-    if e > emf:
+def substation_current(e, m, feeding):
+    """Current substation m sends into the line at its node voltage e [A],
+    and dI/de [A/V]. Below E, a source E behind R through a diode rectifier;
+    at E exactly it is taken as conducting (the side where more consumption
+    leaves it). Up to the inverter's start voltage, nothing. Above it, the
+    inverter takes current (I < 0) by its droop line, (e - start) / R_droop,
+    up to its current cap."""
+    emf = feeding.substation_emf_V[m]
+    if e <= emf:
+        resistance = feeding.substation_resistance_ohm[m]
+        return (emf - e) / resistance, -1.0 / resistance
+    start = feeding.inverter_start_V[m]
+    if e <= start:
         return 0.0, 0.0
-    return (emf - e) / resistance, -1.0 / resistance
+    droop = feeding.inverter_droop_ohm[m]
+    taken = (e - start) / droop
+    if taken >= feeding.inverter_max_current_A[m]:
+        return -feeding.inverter_max_current_A[m], 0.0
+    return -taken, -1.0 / droop
+
+
+@inline_kernel
+def substation_price(current, e, m, feeding):
+    """dJ/dI of substation m's current at fixed node voltage e [V]: its EMF
+    while it draws; while its inverter takes current, the credited share of
+    the e I it returns to the grid."""
+    if current >= 0.0:
+        return feeding.substation_emf_V[m]
+    return feeding.inverter_credit[m] * feeding.inverter_efficiency[m] * e
+
+
+@inline_kernel
+def substation_cost(e, current, slope, m, feeding):
+    """Substation m's term of J per second, price x I [W], and its
+    derivative by the node voltage e along I(e) (slope = dI/de) [A]."""
+    price = substation_price(current, e, m, feeding)
+    if current >= 0.0:
+        return price * current, price * slope
+    share = feeding.inverter_credit[m] * feeding.inverter_efficiency[m]
+    return price * current, share * (current + e * slope)
 
 
 @leaf_kernel
@@ -224,12 +257,13 @@ def solve_circuit(train_x, train_traction, train_brake, train_v, train_state, tr
                 node = order[p]
                 e = voltage[node]
                 if node < n_sub:
-                    resistance = feeding.substation_resistance_ohm[node]
-                    emf = feeding.substation_emf_V[node]
-                    current, slope = substation_current(-np.inf if force_conducting else e, emf,
-                                                        resistance)
-                    node_g[p] = -slope
-                    node_j[p] = emf / resistance if force_conducting else current - slope * e
+                    if force_conducting:
+                        node_g[p] = 1.0 / feeding.substation_resistance_ohm[node]
+                        node_j[p] = feeding.substation_emf_V[node] * node_g[p]
+                    else:
+                        current, slope = substation_current(e, node, feeding)
+                        node_g[p] = -slope
+                        node_j[p] = current - slope * e
                 else:
                     j = node - n_sub
                     h, dh = train_injection(j, e, train_traction[j], train_brake[j], train_v[j],
@@ -276,9 +310,8 @@ def solve_circuit(train_x, train_traction, train_brake, train_v, train_state, tr
         node = order[p]
         e = voltage[node]
         if node < n_sub:
-            current, _ = substation_current(e, feeding.substation_emf_V[node],
-                                            feeding.substation_resistance_ohm[node])
-            out_substation_current[node] = max(current, 0.0)
+            current, _ = substation_current(e, node, feeding)
+            out_substation_current[node] = current
             branch += current
         else:
             j = node - n_sub

@@ -3,13 +3,16 @@ per-train costates with the circuit multipliers neglected (Algorithm III).
 
 Both differentiate the same discrete objective the forward sweep evaluates:
 
-    J' = dt sum_k sum_m E_m I_m,k                                  (eqn 1)
+    J' = dt sum_k sum_m c_m(I_m,k) I_m,k                           (eqn 1)
        + terminal terms (kernels.layout.Terminal)                  (eqn 11)
        + speed_penalty dt sum_k mean over step k of
              max(0, v_k - v_max(x))^2                              (eqn 7)
 
-The overspeed term averages over the route the step covers, so it moves
-continuously when a step's end crosses a speed-limit change. The controls
+with c_m = E_m while substation m draws and, where its inverter takes
+current (I < 0), the credited share of the e_m I it returns to the grid
+(kernels.circuit.substation_price). The overspeed term averages over the
+route the step covers, so it moves continuously when a step's end crosses a
+speed-limit change. The controls
 are the traction and brake commands (kernels.train), and each sweep writes
 dJ'/da and dJ'/db.
 """
@@ -24,7 +27,9 @@ from kernels.circuit import (
     place_nodes,
     solve_path_network,
     standing_power,
+    substation_cost,
     substation_current,
+    substation_price,
 )
 from kernels.train import profile_index, segment_end, step_train
 
@@ -195,14 +200,15 @@ def sweep_adjoint(trains, feeding, line, numerics, traj, terminal, speed_penalty
             for p in range(n_active):
                 node = order[p]
                 if node < n_sub:
-                    emf = feeding.substation_emf_V[node]
-                    resistance = feeding.substation_resistance_ohm[node]
                     if force_conducting:
-                        slope = -1.0 / resistance
+                        slope = -1.0 / feeding.substation_resistance_ohm[node]
+                        dcost_de = feeding.substation_emf_V[node] * slope
                     else:
-                        _, slope = substation_current(traj.substation_voltage_V[node, k], emf, resistance)
+                        e = traj.substation_voltage_V[node, k]
+                        current, slope = substation_current(e, node, feeding)
+                        _, dcost_de = substation_cost(e, current, slope, node, feeding)
                     node_g[p] = -slope
-                    node_j[p] = dt * emf * slope
+                    node_j[p] = dt * dcost_de
                 else:
                     node_g[p] = scratch[node - n_sub, _CONDUCTANCE]
                     node_j[p] = scratch[node - n_sub, _RHS]
@@ -216,20 +222,30 @@ def sweep_adjoint(trains, feeding, line, numerics, traj, terminal, speed_penalty
 
         # A substation just at E carrying nothing (a network at rest) is
         # conducting for more consumption but blocked for more regeneration:
-        # braking is priced with those diodes blocked.
-        # (Newton leaves such a node within its tolerance of E, either side.)
+        # braking is priced with those diodes blocked, and with the inverters
+        # that the rising voltage reaches first (before any train's squeezing)
+        # taking it. (Newton leaves such a node within its tolerance of E.)
         corner = False
         for m in range(n_sub):
             gap = feeding.substation_emf_V[m] - traj.substation_voltage_V[m, k]
             if 0.0 <= gap <= numerics.newton_tolerance_V:
                 corner = True
+        # The line the regeneration meets: at E, or lifted to that inverter's start.
+        rest_voltage = 0.0
         if corner and not floating:
+            first_inverter = min(feeding.inverter_start_V.min(), trains.squeeze_start_V.min())
             for p in range(n_active):
                 node = order[p]
                 if node < n_sub and (feeding.substation_emf_V[node] - traj.substation_voltage_V[node, k]
                                      <= numerics.newton_tolerance_V):
                     node_g[p] = 0.0
                     node_j[p] = 0.0
+                    if feeding.inverter_start_V[node] == first_inverter:
+                        # its first ampere: substation_cost as I -> 0-, at e = start
+                        node_g[p] = 1.0 / feeding.inverter_droop_ohm[node]
+                        share = feeding.inverter_credit[node] * feeding.inverter_efficiency[node]
+                        node_j[p] = -dt * share * first_inverter * node_g[p]
+                        rest_voltage = first_inverter
             if not solve_path_network(node_g, node_j, seg_r, seg_g, seg_j, brake_pi, brake_branch, True,
                                       n_active):
                 floating = True
@@ -257,10 +273,22 @@ def sweep_adjoint(trains, feeding, line, numerics, traj, terminal, speed_penalty
             new_lam_s = lam_s[j] + trains.direction[j] * r_line * dline_dx
             if states[j] == RUNNING:
                 price = pi[p] / traj.voltage_V[j, k]  # -pi dF/dtheta = pi dh/dtheta, h = -P / e
-                brake_price = 0.0 if floating else (brake_pi[p] / traj.voltage_V[j, k] if corner else price)
                 row = scratch[j]
+                dp_db = row[_DP_DB]
+                if floating:
+                    brake_price = 0.0
+                elif rest_voltage > 0.0:
+                    # the train's regeneration as it is at the line voltage it lifts
+                    dp_db = step_train(traj.traction_command[j, k], traj.brake_command[j, k],
+                                       traj.speed_mps[j, k], rest_voltage, train_x[j], traj.traction_scale[k],
+                                       j, trains, line, dt).dp_db
+                    brake_price = brake_pi[p] / rest_voltage
+                elif corner:
+                    brake_price = brake_pi[p] / traj.voltage_V[j, k]
+                else:
+                    brake_price = price
                 out_grad_traction[j, k] = row[_GRAD_A] - price * row[_DP_DA]
-                out_grad_brake[j, k] = row[_GRAD_B] - brake_price * row[_DP_DB]
+                out_grad_brake[j, k] = row[_GRAD_B] - brake_price * dp_db
                 new_lam_s += row[_LAM_S] - price * row[_DP_DS]
                 lam_v[j] = row[_LAM_V] - price * row[_DP_DV]
             lam_s[j] = new_lam_s
@@ -269,8 +297,9 @@ def sweep_adjoint(trains, feeding, line, numerics, traj, terminal, speed_penalty
 
 @kernel
 def price_current(trains, feeding, traj, out_price):
-    """The price alpha_j = sum_m E_m dI_m/di_j of each train's current at
-    every step (eqns 17-18), at the diode states of the forward solution.
+    """The price alpha_j = sum_m c_m dI_m/di_j of each train's current at
+    every step (eqns 17-18), at the diode states of the forward solution
+    (c_m: E_m, or an inverter's credit per ampere while it returns).
 
     With the trains as current sources, alpha_j is the voltage the conducting
     substations alone would hold at train j's node: E with one conducting
@@ -300,12 +329,11 @@ def price_current(trains, feeding, traj, out_price):
             node_g[p] = 0.0
             node_j[p] = 0.0
             if node < n_sub:
-                _, slope = substation_current(traj.substation_voltage_V[node, k],
-                                              feeding.substation_emf_V[node],
-                                              feeding.substation_resistance_ohm[node])
+                e = traj.substation_voltage_V[node, k]
+                current, slope = substation_current(e, node, feeding)
                 if slope < 0.0:
                     node_g[p] = -slope
-                    node_j[p] = feeding.substation_emf_V[node] * node_g[p]
+                    node_j[p] = substation_price(current, e, node, feeding) * node_g[p]
                     conducting += 1
         if conducting == 0 or not solve_path_network(node_g, node_j, seg_r, seg_g, seg_j, voltage, branch, False,
                                                      n_active):
@@ -377,7 +405,9 @@ def objective_value(trains, feeding, line, numerics, traj, terminal, speed_penal
     dt = numerics.dt_s
     total = 0.0
     for m in range(feeding.substation_emf_V.shape[0]):
-        total += dt * feeding.substation_emf_V[m] * traj.substation_current_A[m].sum()
+        for k in range(traj.substation_current_A.shape[1]):
+            current = traj.substation_current_A[m, k]
+            total += dt * substation_price(current, traj.substation_voltage_V[m, k], m, feeding) * current
     for j in range(trains.mass_kg.shape[0]):
         for k in range(trains.departure_step[j], trains.arrival_step[j]):
             s = traj.distance_m[j, k]

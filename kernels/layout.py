@@ -55,8 +55,24 @@ Feeding = namedtuple(
         "substation_resistance_ohm",  # (M,) internal resistance R_m [ohm]
         "line_resistance_ohm_per_m",  # loop resistance, feeder plus rail [ohm/m]
         "min_voltage_V",           # traction is cut to keep trains above this [V]
+        "inverter_start_V",        # (M,) the inverters (see Inverters below), flat for the kernels
+        "inverter_droop_ohm",
+        "inverter_max_current_A",
+        "inverter_efficiency",
+        "inverter_credit",
     ],
 )
+
+# Each substation's inverter (reversible substation), (M,) each: above
+# start_V it takes current (e - start_V) / resistance_ohm from the line (its
+# droop line), up to max_current_A, and returns efficiency of the power e I
+# it takes to the grid, credited to J at credit (a share of the tariff). A
+# substation without one has start_V = inf and the rest zero.
+Inverters = namedtuple("Inverters", ["start_V", "droop_ohm", "max_current_A", "efficiency", "credit"])
+
+
+def no_inverters(n: int) -> Inverters:
+    return Inverters(np.full(n, np.inf), np.ones(n), np.zeros(n), np.zeros(n), np.zeros(n))
 
 # Piecewise-constant profiles in line coordinates: value[i] holds on
 # [breaks[i], breaks[i + 1]), breaks[0] = -inf and breaks[-1] = +inf. The

@@ -170,12 +170,36 @@ class Train(Strict):
         return self
 
 
+class Inverter(Strict):
+    """A reversible substation's inverter (MODEL.md sec. 6): above start_V it
+    takes current (e - start_V) / droop_ohm from the line, up to a cap, and
+    returns ``efficiency`` of the power e I it takes to the grid."""
+    start_V: Positive = Field(description="Line voltage above which the inverter takes current, > the EMF [V].")
+    droop_ohm: Positive = Field(description="Slope of its droop line: 1 A more per droop_ohm volts more [ohm].")
+    efficiency: Share = Field(description="Share of the power it takes from the line that reaches the grid [-].")
+    max_power_W: Positive = Field(description=(
+        "Its rating: the current is capped at max_power_W / start_V [W]."))
+    # The tariff of returned energy against drawn energy: 1 credits it in
+    # full, 0 counts it in the report but not in J.
+    credit: Annotated[float, Field(ge=0, le=1)] = Field(1.0, description=(
+        "Share of the returned energy's value credited to J, against drawn energy [-]."))
+
+
 class Substation(Strict):
     """A rectifier substation: an EMF behind an internal resistance, with a
-    diode, so it never absorbs current."""
+    diode, so it never absorbs current; optionally an inverter beside it."""
     position_m: float = Field(description="Line position of the substation [m].")
     emf_V: Positive = Field(description="No-load voltage E_m of the source [V].")
     resistance_ohm: Positive = Field(description="Internal resistance R_m of the source [ohm].")
+    inverter: Inverter | None = Field(None, description=(
+        "An inverter returning regeneration to the grid (a reversible substation); none by default."))
+
+    @model_validator(mode="after")
+    def _inverter_above_emf(self):
+        if self.inverter is not None and self.inverter.start_V <= self.emf_V:
+            raise ValueError(f"inverter.start_V must be > emf_V, or the rectifier feeds the inverter "
+                             f"(got {self.inverter.start_V} <= {self.emf_V})")
+        return self
 
 
 class Feeding(Strict):

@@ -15,8 +15,35 @@ MJ = 1e-6
 
 
 def substation_energy_MJ(case: CaseModel, traj: layout.Trajectory) -> float:
-    """J of eqn (1): energy drawn at the substation sources [MJ]."""
-    return MJ * case.dt_s * float(np.sum(case.substation_emf_V[:, None] * traj.substation_current_A))
+    """J of eqn (1): energy drawn at the substation sources, less the credit
+    for what their inverters return to the grid [MJ]."""
+    return drawn_MJ(case, traj) - credited_MJ(case, traj)
+
+
+def drawn_MJ(case: CaseModel, traj: layout.Trajectory) -> float:
+    """Energy the substations' sources deliver [MJ]."""
+    current = np.maximum(traj.substation_current_A, 0.0)
+    return MJ * case.dt_s * float(np.sum(case.substation_emf_V[:, None] * current))
+
+
+def inverter_power_W(traj: layout.Trajectory) -> np.ndarray:
+    """Power each substation's inverter takes from the line, e |I| where I < 0 (M, K). [W]"""
+    return traj.substation_voltage_V * np.maximum(-traj.substation_current_A, 0.0)
+
+
+def _inverter_MJ(case: CaseModel, traj: layout.Trajectory, share: np.ndarray) -> float:
+    """``share`` (M,) of the energy the inverters take from the line [MJ]."""
+    return MJ * case.dt_s * float(np.sum(share[:, None] * inverter_power_W(traj)))
+
+
+def returned_MJ(case: CaseModel, traj: layout.Trajectory) -> float:
+    """Energy the inverters return to the grid: their efficiency of what they take [MJ]."""
+    return _inverter_MJ(case, traj, case.inverters.efficiency)
+
+
+def credited_MJ(case: CaseModel, traj: layout.Trajectory) -> float:
+    """The returned energy at its credit in J [MJ]."""
+    return _inverter_MJ(case, traj, case.inverters.credit * case.inverters.efficiency)
 
 
 def present_steps(case: CaseModel, train: TrainModel) -> int:
@@ -55,9 +82,13 @@ def totals(case: CaseModel, traj: layout.Trajectory) -> dict:
     """Network terms and the sum of the train terms [MJ]."""
     dt = case.dt_s
     current = traj.substation_current_A
+    drawing = np.maximum(current, 0.0)
     result = {
         "energy_MJ": substation_energy_MJ(case, traj),
-        "substation_loss_MJ": MJ * dt * np.sum(case.substation_resistance_ohm[:, None] * current ** 2),
+        "drawn_MJ": drawn_MJ(case, traj),
+        "returned_to_grid_MJ": returned_MJ(case, traj),
+        "inverter_loss_MJ": _inverter_MJ(case, traj, 1.0 - case.inverters.efficiency),
+        "substation_loss_MJ": MJ * dt * np.sum(case.substation_resistance_ohm[:, None] * drawing ** 2),
         "line_loss_MJ": MJ * dt * np.sum(traj.line_loss_W),
     }
     for row in train_energies(case, traj):

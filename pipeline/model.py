@@ -83,6 +83,7 @@ class CaseModel:
     substation_position_m: np.ndarray
     substation_emf_V: np.ndarray
     substation_resistance_ohm: np.ndarray
+    inverters: layout.Inverters
     line_resistance_ohm_per_m: float
     min_voltage_V: float
     grade_breaks_m: np.ndarray
@@ -155,7 +156,7 @@ class CaseModel:
     def kernel_feeding(self) -> layout.Feeding:
         return layout.Feeding(self.substation_position_m, self.substation_emf_V,
                               self.substation_resistance_ohm, float(self.line_resistance_ohm_per_m),
-                              float(self.min_voltage_V))
+                              float(self.min_voltage_V), *self.inverters)
 
     def kernel_line(self) -> layout.Line:
         return layout.make_line(self.grade_breaks_m, self.grade_sin,
@@ -364,6 +365,19 @@ def _profile(points: list[config.ProfilePoint], scale: float) -> tuple[np.ndarra
     return breaks, np.array([p.value * scale for p in points])
 
 
+def inverters(substations: list[config.Substation]) -> layout.Inverters:
+    """Each substation's inverter in kernel form; its current cap is its power cap at start_V."""
+    table = layout.no_inverters(len(substations))
+    for m, substation in enumerate(substations):
+        inverter = substation.inverter
+        if inverter is not None:
+            values = (inverter.start_V, inverter.droop_ohm, inverter.max_power_W / inverter.start_V,
+                      inverter.efficiency, inverter.credit)
+            for column, value in zip(table, values):
+                column[m] = value
+    return table
+
+
 def case_model(scenario: config.Scenario) -> CaseModel:
     """The SI model of a validated scenario."""
     grade_breaks, grade_permille = _profile(scenario.line.grade_permille, 1.0)
@@ -378,6 +392,7 @@ def case_model(scenario: config.Scenario) -> CaseModel:
         substation_position_m=np.array([s.position_m for s in feeding.substations]),
         substation_emf_V=np.array([s.emf_V for s in feeding.substations]),
         substation_resistance_ohm=np.array([s.resistance_ohm for s in feeding.substations]),
+        inverters=inverters(feeding.substations),
         line_resistance_ohm_per_m=feeding.line_resistance_ohm_per_m,
         min_voltage_V=feeding.min_voltage_V,
         grade_breaks_m=grade_breaks, grade_sin=np.sin(np.arctan(grade_permille / 1000.0)),

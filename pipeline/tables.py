@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
+import numpy as np
 import pandas as pd
 
 from kernels import layout
@@ -109,14 +110,15 @@ def _train_rows(case: CaseModel, traj: layout.Trajectory) -> pd.DataFrame:
 
 
 def _substation_rows(case: CaseModel, traj: layout.Trajectory) -> pd.DataFrame:
-    """Per substation and step: its bus voltage and source current."""
+    """Per substation and step: its bus voltage, current into the line and power."""
     return SUBSTATIONS.frame(pd.concat([pd.DataFrame({
         "substation": m,
         "time_s": case.time_s,
         "position_m": case.substation_position_m[m],
         "voltage_V": traj.substation_voltage_V[m],
         "current_A": traj.substation_current_A[m],
-        "power_W": case.substation_emf_V[m] * traj.substation_current_A[m],
+        "power_W": case.substation_emf_V[m] * np.maximum(traj.substation_current_A[m], 0.0)
+        - energy.inverter_power_W(traj)[m],
     }) for m in range(len(case.substation_emf_V))], ignore_index=True))
 
 
@@ -129,7 +131,9 @@ def _section_rows(case: CaseModel, traj: layout.Trajectory) -> pd.DataFrame:
     return SECTIONS.frame(rows)
 
 
-ENERGY_COLUMNS = ("energy_MJ", "substation_loss_MJ", "line_loss_MJ", "traction_energy_MJ", "aux_energy_MJ",
+# energy_MJ is J: drawn_MJ less the credit for returned_to_grid_MJ.
+ENERGY_COLUMNS = ("energy_MJ", "drawn_MJ", "returned_to_grid_MJ", "inverter_loss_MJ", "substation_loss_MJ",
+                  "line_loss_MJ", "traction_energy_MJ", "aux_energy_MJ",
                   "regen_delivered_MJ", "regen_squeezed_MJ", "mechanical_brake_MJ", "traction_work_MJ",
                   "brake_work_MJ", "resistance_work_MJ", "grade_work_MJ", "kinetic_energy_change_MJ")
 
@@ -158,7 +162,9 @@ TRAINS = Table("trains", {
 }, _train_rows)
 SUBSTATIONS = Table("substations", {
     "scenario_id": TEXT, "substation": INT, "time_s": FLOAT, "position_m": FLOAT, "voltage_V": FLOAT,
-    "current_A": FLOAT, "power_W": FLOAT,  # power_W: drawn from the source, E_m I_m
+    # current_A < 0 and power_W < 0 where an inverter takes current: power_W is
+    # E_m I_m drawn from the source, or minus the power e_m |I_m| the inverter takes.
+    "current_A": FLOAT, "power_W": FLOAT,
 }, _substation_rows)
 SECTIONS = Table("sections", {
     "scenario_id": TEXT, "train": TEXT, "section": INT, "origin_m": FLOAT, "destination_m": FLOAT,

@@ -48,9 +48,11 @@ def make_trains(n=1, **overrides):
     )
 
 
-def make_feeding(positions=(0.0,), emf=(1500.0,), resistance=(0.05,), line=4e-5, min_voltage=900.0):
+def make_feeding(positions=(0.0,), emf=(1500.0,), resistance=(0.05,), line=4e-5, min_voltage=900.0,
+                 inverters=None):
+    inverters = layout.no_inverters(len(positions)) if inverters is None else inverters
     return layout.Feeding(np.array(positions, float), np.array(emf, float),
-                          np.array(resistance, float), float(line), float(min_voltage))
+                          np.array(resistance, float), float(line), float(min_voltage), *inverters)
 
 
 NUMERICS = layout.Numerics(dt_s=0.1, newton_tolerance_V=1e-9, newton_max_iterations=80,

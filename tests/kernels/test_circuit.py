@@ -2,6 +2,7 @@
 import numpy as np
 import pytest
 
+from kernels import layout
 from kernels.circuit import CIRCUIT_OK
 
 from .conftest import NUMERICS, circuit_at, make_feeding, make_trains
@@ -128,3 +129,39 @@ def test_power_balance_identity_on_random_networks(case):
     floor = NUMERICS.newton_tolerance_V * feeding.substation_emf_V.max() / feeding.substation_resistance_ohm.min()
     assert supplied - internal - line_loss - at_trains == pytest.approx(0.0, abs=REL * scale + floor)
     assert np.all(sub_current >= 0.0)
+
+
+def reversible(start_V=1650.0, droop_ohm=0.04, max_current_A=3000.0, efficiency=0.9, credit=1.0):
+    """A substation at 0 m with an inverter beside its rectifier."""
+    return make_feeding(inverters=layout.Inverters(*(np.array([value], float) for value in (
+        start_V, droop_ohm, max_current_A, efficiency, credit))))
+
+
+def constant_power_source(power_W):
+    """A standing train with a negative auxiliary load: a constant-power source."""
+    return make_trains(1, aux_power_W=[-power_W])
+
+
+@pytest.mark.parametrize("x_m", [0.0, 1500.0])
+@pytest.mark.parametrize("power_W", [0.3e6, 1.5e6])
+def test_a_lone_source_feeds_the_inverter_as_the_closed_form_says(x_m, power_W):
+    """Rectifier blocked, inverter taking i: (R_inv + r d) i^2 + E_inv i - P = 0."""
+    status, voltage, sub_current, train_current, line_loss = circuit_at(
+        constant_power_source(power_W), reversible(), [x_m], [0.0], [0.0], [False])
+    assert status == CIRCUIT_OK
+    loop = 0.04 + 4e-5 * x_m
+    taken = (-1650.0 + np.sqrt(1650.0**2 + 4 * loop * power_W)) / (2 * loop)
+    assert sub_current[0] == pytest.approx(-taken, rel=REL)
+    assert voltage[0] == pytest.approx(1650.0 + 0.04 * taken, rel=REL)
+    assert voltage[1] == pytest.approx(power_W / taken, rel=REL)
+    assert line_loss == pytest.approx(4e-5 * x_m * taken**2, rel=REL, abs=1e-9)
+
+
+def test_an_inverter_at_its_cap_takes_its_cap_and_the_line_rises():
+    power_W, cap_A = 1.5e6, 400.0
+    status, voltage, sub_current, _, _ = circuit_at(
+        constant_power_source(power_W), reversible(max_current_A=cap_A), [1500.0], [0.0], [0.0], [False])
+    assert status == CIRCUIT_OK
+    assert sub_current[0] == pytest.approx(-cap_A, rel=REL)
+    assert voltage[1] == pytest.approx(power_W / cap_A, rel=REL)
+    assert voltage[0] == pytest.approx(power_W / cap_A - 4e-5 * 1500.0 * cap_A, rel=REL)

@@ -2,7 +2,8 @@
 layouts, positions, loads, grades and commands.
 
 Circuit: KCL and the power identity hold, node voltages stay within what the
-sources and squeezing allow, diodes never conduct backwards, and a braking
+sources and squeezing allow, diodes never conduct backwards (only an
+inverter takes current, above its start, up to its cap), and a braking
 train never draws traction power. Simulator: speed never negative, position
 monotone along the route, the power identity on every step and the
 work-energy balance of every train's step.
@@ -29,8 +30,16 @@ def networks(draw):
     n_sub = draw(st.integers(1, 4))
     n_trains = draw(st.integers(1, 6))
     floats = lambda lo, hi, n: draw(st.lists(st.floats(lo, hi), min_size=n, max_size=n))  # noqa: E731
-    feeding = make_feeding(positions=np.sort(floats(0.0, LINE_M, n_sub)), emf=floats(1450.0, 1650.0, n_sub),
-                           resistance=floats(0.01, 0.15, n_sub), line=draw(st.floats(1e-5, 1e-4)))
+    emf = np.array(floats(1450.0, 1650.0, n_sub))
+    # Some substations reversible: an inverter from 20-300 V above the EMF.
+    reversible = np.array(draw(st.lists(st.booleans(), min_size=n_sub, max_size=n_sub)))
+    inverters = layout.Inverters(
+        np.where(reversible, emf + np.array(floats(20.0, 300.0, n_sub)), np.inf),
+        np.array(floats(0.01, 0.2, n_sub)), np.where(reversible, floats(100.0, 4000.0, n_sub), 0.0),
+        np.where(reversible, floats(0.8, 1.0, n_sub), 0.0), np.where(reversible, floats(0.0, 1.0, n_sub), 0.0))
+    feeding = make_feeding(positions=np.sort(floats(0.0, LINE_M, n_sub)), emf=emf,
+                           resistance=floats(0.01, 0.15, n_sub), line=draw(st.floats(1e-5, 1e-4)),
+                           inverters=inverters)
     trains = make_trains(n_trains, aux_power_W=floats(0.0, 3e5, n_trains))
     x = np.array(floats(0.0, LINE_M, n_trains))
     u = np.array(floats(-1.0, 1.0, n_trains))
@@ -38,15 +47,18 @@ def networks(draw):
     return feeding, trains, x, u, v
 
 
-def power_residual(feeding, sub_current, voltage_trains, train_current, line_loss):
-    """sum E I - sum R I^2 - line loss - sum e i [W], and the scale to judge it by."""
-    supplied = np.sum(feeding.substation_emf_V * sub_current)
-    internal = np.sum(feeding.substation_resistance_ohm * sub_current ** 2)
+def power_residual(feeding, sub_current, sub_voltage, voltage_trains, train_current, line_loss):
+    """sum E I - sum R I^2 (rectifiers) - sum e |I| (inverters) - line loss
+    - sum e i (trains) [W], and the scale to judge it by."""
+    drawing = np.maximum(sub_current, 0.0)
+    supplied = np.sum(feeding.substation_emf_V * drawing)
+    internal = np.sum(feeding.substation_resistance_ohm * drawing ** 2)
+    inverted = np.sum(sub_voltage * np.maximum(-sub_current, 0.0))
     at_trains = np.sum(voltage_trains * train_current)
-    scale = supplied + internal + line_loss + np.sum(np.abs(voltage_trains * train_current))
+    scale = supplied + internal + inverted + line_loss + np.sum(np.abs(voltage_trains * train_current))
     # One Newton tolerance of voltage error drives this much power through a substation.
     floor = NUMERICS.newton_tolerance_V * feeding.substation_emf_V.max() / feeding.substation_resistance_ohm.min()
-    return supplied - internal - line_loss - at_trains, 1e-9 * scale + floor
+    return supplied - internal - inverted - line_loss - at_trains, 1e-9 * scale + floor
 
 
 @PROPERTY
@@ -60,12 +72,16 @@ def test_circuit_keeps_kcl_power_balance_voltage_bounds_and_diodes(network):
     # KCL over the whole line: what the substations send is what the trains take.
     total = np.sum(np.abs(sub_current)) + np.sum(np.abs(train_current))
     assert abs(np.sum(sub_current) - np.sum(train_current)) <= 1e-6 * (1.0 + total)
-    residual, tolerance = power_residual(feeding, sub_current, voltage[n_sub:], train_current, line_loss)
+    residual, tolerance = power_residual(feeding, sub_current, voltage[:n_sub], voltage[n_sub:], train_current,
+                                         line_loss)
     assert abs(residual) <= tolerance
-    # Diodes: never absorb; a conducting substation sits below its EMF.
-    assert np.all(sub_current >= 0.0)
-    conducting = sub_current > 0.0
-    assert np.all(voltage[:n_sub][conducting] <= feeding.substation_emf_V[conducting] + 1e-9)
+    # Diodes: a rectifier never absorbs and draws only below its EMF; only an
+    # inverter takes current, only above its start voltage, at most its cap.
+    drawing = sub_current > 0.0
+    assert np.all(voltage[:n_sub][drawing] <= feeding.substation_emf_V[drawing] + 1e-9)
+    taking = sub_current < 0.0
+    assert np.all(voltage[:n_sub][taking] >= feeding.inverter_start_V[taking] - 1e-9)
+    assert np.all(-sub_current <= feeding.inverter_max_current_A * (1 + 1e-12))
     # Voltages: no train above the squeeze end (regeneration is cut to nothing there) or
     # the highest EMF, none below zero; every node within the sources' reach of each other.
     ceiling = max(feeding.substation_emf_V.max(), trains.squeeze_end_V.max()) + 1e-6
@@ -79,7 +95,8 @@ def test_circuit_keeps_kcl_power_balance_voltage_bounds_and_diodes(network):
 @st.composite
 def lines_and_runs(draw):
     """One or two trains on a random graded line with speed-limit steps,
-    random piecewise-constant commands (held 5 s), and 1-3 substations."""
+    random piecewise-constant commands (held 5 s), and 1-3 substations,
+    some of them reversible."""
     n_grades = draw(st.integers(1, 6))
     breaks = np.sort(draw(st.lists(st.floats(100.0, 1900.0), min_size=n_grades - 1, max_size=n_grades - 1,
                                    unique=True)))
@@ -92,9 +109,13 @@ def lines_and_runs(draw):
                             np.concatenate([[-np.inf], limit_breaks, [np.inf]]), limits)
     n_trains = draw(st.integers(1, 2))
     n_sub = draw(st.integers(1, 3))
+    reversible = np.array(draw(st.lists(st.booleans(), min_size=n_sub, max_size=n_sub)))
+    inverters = layout.Inverters(np.where(reversible, 1650.0, np.inf), np.full(n_sub, 0.05),
+                                 np.where(reversible, 1500.0, 0.0), np.where(reversible, 0.9, 0.0),
+                                 np.where(reversible, 1.0, 0.0))
     feeding = make_feeding(positions=np.sort(draw(st.lists(st.floats(0.0, 2000.0), min_size=n_sub,
                                                            max_size=n_sub))),
-                           emf=[1500.0] * n_sub, resistance=[0.05] * n_sub)
+                           emf=[1500.0] * n_sub, resistance=[0.05] * n_sub, inverters=inverters)
     trains = make_trains(n_trains, origin_m=[0.0, 2000.0][:n_trains], direction=[1.0, -1.0][:n_trains],
                          aux_power_W=draw(st.lists(st.floats(0.0, 2e5), min_size=n_trains, max_size=n_trains)))
     n_steps = 600
@@ -116,7 +137,8 @@ def test_simulator_speed_position_and_energy_per_step(run):
     assert np.all(traj.speed_mps >= 0.0)
     assert np.all(np.diff(traj.distance_m, axis=1) >= 0.0)
     for k in range(n_steps):
-        residual, tolerance = power_residual(feeding, traj.substation_current_A[:, k], traj.voltage_V[:, k],
+        residual, tolerance = power_residual(feeding, traj.substation_current_A[:, k],
+                                             traj.substation_voltage_V[:, k], traj.voltage_V[:, k],
                                              traj.current_A[:, k], traj.line_loss_W[k])
         assert abs(residual) <= tolerance, k
     # Work-energy per train and step: the held force over the step's distance

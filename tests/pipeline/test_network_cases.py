@@ -1,5 +1,6 @@
-"""Forward physics and gradient on small lines with three trains, stops and
-blocked diodes: cases the paper's two trains never reach.
+"""Forward physics and gradient on small lines with three trains, stops,
+blocked diodes and a reversible substation: cases the paper's two trains
+never reach.
 
 Each case perturbs the baseline driver's commands so that every command is
 inside (0, 1), then checks the energy identity at every step and the exact
@@ -12,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline import baseline, optimize, study
+from pipeline import baseline, energy, optimize, study
 
 BASE = Path(__file__).resolve().parents[2] / "studies" / "base" / "ko_miyatake_2006.yaml"
 HEAD = f"base: {BASE}\nnumerics: {{time_step_s: 0.5}}\noptimizer: {{control_interval_s: 2.0}}\n"
@@ -25,6 +26,17 @@ trains:
   - {name: a, origin_m: 0.0, destination_m: 1200.0, departure_s: 0.0, run_time_s: 90.0}
   - {name: b, origin_m: 1300.0, destination_m: 2180.0, departure_s: 90.0, run_time_s: 110.0}
   - {name: c, origin_m: 2180.0, destination_m: 0.0, departure_s: 60.0}
+""",
+    # Train 1 brakes while train 2 is still far: its surplus lifts the line to
+    # the inverter at 0 m, which returns it to the grid (credited at 0.8).
+    "a reversible substation": """
+feeding:
+  substations:
+    - {position_m: 0.0, emf_V: 1500.0, resistance_ohm: 0.05,
+       inverter: {start_V: 1650.0, droop_ohm: 0.05, efficiency: 0.95, max_power_W: 3.0e6, credit: 0.8}}
+trains:
+  - {name: a, origin_m: 0.0, destination_m: 2180.0, departure_s: 0.0}
+  - {name: c, origin_m: 2180.0, destination_m: 0.0, departure_s: 110.0}
 """,
     "a stop and a dwell": """
 line:
@@ -53,12 +65,20 @@ def perturbed(request, tmp_path_factory):
 def test_energy_identity_holds_at_every_step(perturbed):
     case, problem, x, _ = perturbed
     traj = problem.run(x)
-    drawn = (case.substation_emf_V[:, None] * traj.substation_current_A).sum(axis=0)
+    drawing = np.maximum(traj.substation_current_A, 0.0)
+    drawn = (case.substation_emf_V[:, None] * drawing).sum(axis=0)
+    inverted = energy.inverter_power_W(traj).sum(axis=0)
     trains = (traj.voltage_V * traj.current_A).sum(axis=0)
-    losses = (case.substation_resistance_ohm[:, None] * traj.substation_current_A ** 2).sum(axis=0) \
-        + traj.line_loss_W
-    assert np.abs(drawn - trains - losses).max() <= 1e-6 * np.abs(traj.power_W).max()
+    losses = (case.substation_resistance_ohm[:, None] * drawing ** 2).sum(axis=0) + traj.line_loss_W
+    assert np.abs(drawn - inverted - trains - losses).max() <= 1e-6 * np.abs(traj.power_W).max()
     assert not traj.step_flags.any()
+    # What the inverters take is what they return plus what they lose.
+    totals = energy.totals(case, traj)
+    assert totals["returned_to_grid_MJ"] + totals["inverter_loss_MJ"] == pytest.approx(
+        1e-6 * case.dt_s * inverted.sum(), rel=1e-12, abs=1e-12)
+    if np.isfinite(case.inverters.start_V).any():
+        assert totals["returned_to_grid_MJ"] > 1.0  # the case exercises the inverter
+        assert totals["energy_MJ"] == pytest.approx(totals["drawn_MJ"] - 0.8 * totals["returned_to_grid_MJ"])
 
 
 def test_exact_gradient_matches_central_differences(perturbed):
@@ -71,14 +91,25 @@ def test_exact_gradient_matches_central_differences(perturbed):
     assert gradient @ direction == pytest.approx(difference, rel=1e-4)
 
 
-def test_braking_from_coasting_at_rest_is_priced_as_squeezed(tmp_path):
+REVERSIBLE = """feeding:
+  substations:
+    - {position_m: 0.0, emf_V: 1500.0, resistance_ohm: 0.05,
+       inverter: {start_V: 1650.0, droop_ohm: 0.05, efficiency: 0.95, max_power_W: 3.0e6}}
+"""
+
+
+@pytest.mark.parametrize("feeding", ["", REVERSIBLE], ids=["diode", "reversible"])
+def test_braking_from_coasting_at_rest_is_priced_one_sided(tmp_path, feeding):
     """A lone train coasting with no auxiliary load leaves the line at rest,
     its substation just at E carrying nothing. More brake there regenerates
-    into a line that cannot take it (squeezed, J unchanged), so dJ'/db at
-    b = 0 is the one-sided slope into b > 0, not the conducting-diode
-    slope: the adjoint must match the forward difference into the bound."""
+    into a line that cannot take it (squeezed, J unchanged) or, with an
+    inverter, lifts it to the inverter's start (returned, credited), so
+    dJ'/db at b = 0 is the one-sided slope into b > 0, not the
+    conducting-diode slope: the adjoint must match the forward difference
+    into the bound."""
     path = tmp_path / "one.yaml"
-    path.write_text(HEAD + "trains:\n  - {name: a, origin_m: 0.0, destination_m: 2180.0, departure_s: 0.0}\n")
+    path.write_text(HEAD + feeding
+                    + "trains:\n  - {name: a, origin_m: 0.0, destination_m: 2180.0, departure_s: 0.0}\n")
     case = study.load(path).scenarios[0].case
     problem = optimize.Problem(case)
     tuned = baseline.tune(case).trajectory
