@@ -243,8 +243,12 @@ def solve_circuit(train_x, train_traction, train_brake, train_v, train_state, tr
     singular = False
     # Newton's step is scaled to a trust radius, halved whenever a step turns
     # back on the last one: across a kink (a diode switching, squeezing
-    # starting) plain Newton can cycle between the two sides for ever.
+    # starting, an inverter reaching its cap) plain Newton can cycle between
+    # the two sides for ever. The radius grows back after a turn, but never
+    # past half of what it could reach before it, or the cycle only widens
+    # (a 4-step cycle through an inverter's narrow droop band did).
     trust = numerics.newton_max_step_V
+    ceiling = trust
     previous_size = 0.0
     for it in range(numerics.newton_max_iterations):
         iterations = it + 1
@@ -291,8 +295,9 @@ def solve_circuit(train_x, train_traction, train_brake, train_v, train_state, tr
             break
         if it > 0 and turn < 0.0:
             trust = 0.5 * previous_size
+            ceiling *= 0.5
         else:
-            trust = min(numerics.newton_max_step_V, 2.0 * trust)
+            trust = min(ceiling, 2.0 * trust)
         scale = min(1.0, trust / largest)
         for p in range(n):
             node = order[p]

@@ -165,3 +165,18 @@ def test_an_inverter_at_its_cap_takes_its_cap_and_the_line_rises():
     assert sub_current[0] == pytest.approx(-cap_A, rel=REL)
     assert voltage[1] == pytest.approx(power_W / cap_A, rel=REL)
     assert voltage[0] == pytest.approx(power_W / cap_A - 4e-5 * 1500.0 * cap_A, rel=REL)
+
+
+def test_newton_finds_the_narrow_droop_band_of_an_inverter():
+    """A braking train lifts a line starting just below the inverter's start
+    into its droop band (24 V wide, from start to the cap). Newton's steps
+    cross the band from the dead band below to the cap above and back; a
+    trust radius that grows back fully after each turn cycled here for ever
+    (found on the paper line's t_s = 65 s case with an inverter at 1650 V)."""
+    feeding = reversible(start_V=1650.0, droop_ohm=0.02, max_current_A=1212.0)
+    status, voltage, sub_current, train_current, _ = circuit_at(
+        make_trains(1), feeding, [729.4], [-0.1], [23.0], [True], guess=1649.9947)
+    assert status == CIRCUIT_OK
+    assert 1650.0 < voltage[0] < 1650.0 + 0.02 * 1212.0  # on the droop line, below the cap
+    assert sub_current[0] == pytest.approx(-(voltage[0] - 1650.0) / 0.02, rel=REL)
+    assert sub_current[0] == pytest.approx(train_current[0], rel=1e-9)
