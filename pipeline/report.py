@@ -59,6 +59,16 @@ BREAKDOWN_TERMS = (
     ("substation_loss_MJ", "substation loss"),
     ("regen_squeezed_MJ", "squeezed regeneration"),
     ("mechanical_brake_MJ", "mechanical brake"),
+    ("returned_to_grid_MJ", "returned to the grid (inverters)"),
+    ("inverter_loss_MJ", "inverter loss"),
+)
+# Where the regenerated energy went, bottom to top: the electric brake's
+# output split into what reached the line and what squeezing cut.
+REGENERATION_TERMS = (
+    ("to_trains_and_line_MJ", "to other trains and line losses"),
+    ("returned_to_grid_MJ", "returned to the grid (inverters)"),
+    ("inverter_loss_MJ", "inverter loss"),
+    ("regen_squeezed_MJ", "squeezed"),
 )
 
 SUMMARY_COLUMNS = (
@@ -320,36 +330,48 @@ def plot_energy_against(summary: pd.DataFrame, parameter: str, *,
     return figure
 
 
+def _column(summary: pd.DataFrame, column: str) -> np.ndarray:
+    """A summary column [MJ], NaN (failed rows) and absent (older tables) as 0."""
+    values = summary[column] if column in summary else pd.Series(0.0, index=summary.index)
+    return np.nan_to_num(values.to_numpy(dtype=float), nan=0.0)
+
+
 def breakdown_terms(summary: pd.DataFrame) -> dict[str, np.ndarray]:
-    """Stacked-bar heights [MJ] per breakdown label; NaN (failed rows) as 0."""
-    terms = {}
-    for column, label in BREAKDOWN_TERMS:
-        if column is None:
-            values = summary["traction_energy_MJ"] - summary["traction_work_MJ"]
-        else:
-            values = summary[column]
-        terms[label] = np.nan_to_num(values.to_numpy(dtype=float), nan=0.0)
-    return terms
+    """Stacked-bar heights [MJ] per breakdown label."""
+    return {label: (_column(summary, "traction_energy_MJ") - _column(summary, "traction_work_MJ")
+                    if column is None else _column(summary, column))
+            for column, label in BREAKDOWN_TERMS}
 
 
-def plot_energy_breakdown(summary: pd.DataFrame, *,
-                          parameters: Sequence[str] | None = None,
-                          path: str | Path | None = None) -> Figure:
-    """Where each scenario's energy goes: stacked bars, with ``energy_MJ`` marked.
+def regeneration_terms(summary: pd.DataFrame) -> dict[str, np.ndarray]:
+    """Where the regeneration went [MJ]: what the inverters took (returned
+    plus their loss) came from the line, the rest of what reached the line
+    fed other trains or its losses."""
+    inverted = _column(summary, "returned_to_grid_MJ") + _column(summary, "inverter_loss_MJ")
+    delivered = _column(summary, "regen_delivered_MJ")
+    return {label: (delivered - inverted if column == "to_trains_and_line_MJ" else _column(summary, column))
+            for column, label in REGENERATION_TERMS}
 
-    The bars are gross terms (traction work, motor losses, line and
-    substation loss, squeezed regeneration, mechanical braking), so they do
-    not add up to ``energy_MJ``, which is net of regeneration delivered to
-    other trains and includes auxiliary power.
+
+def plot_scenario_bars(summary: pd.DataFrame, terms: dict[str, np.ndarray], *, ylabel: str,
+                       parameters: Sequence[str] | None = None, marks: dict[str, np.ndarray] | None = None,
+                       path: str | Path | None = None) -> Figure:
+    """One stacked bar per scenario of ``terms`` (label -> heights), with
+    ``marks`` (label -> values) as black diamonds; failed rows get empty bars
+    and their status in the tick label.
 
     Parameters
     ----------
     summary : DataFrame
-        The study's summary table, energy columns in [MJ]; failed rows get
-        empty bars and their status in the tick label.
+        The study's summary table.
+    terms : dict of str to ndarray
+        Bar segments, bottom to top [MJ].
+    ylabel : str
     parameters : sequence of str, optional
         Swept columns used for the tick labels; by default those named by a
         dotted path; without any, the scenario ids.
+    marks : dict of str to ndarray, optional
+        Values drawn as markers on each bar [MJ].
     path : str or Path, optional
         Where to save the PNG.
 
@@ -365,24 +387,43 @@ def plot_energy_breakdown(summary: pd.DataFrame, *,
     figure = Figure(figsize=(min(max(7.0, 3.0 + 0.13 * count), 24.0), 6.0), layout="constrained")
     ax = figure.subplots()
     bottom = np.zeros(count)
-    for index, (label, heights) in enumerate(breakdown_terms(summary).items()):
+    for index, (label, heights) in enumerate(terms.items()):
         ax.bar(positions, heights, bottom=bottom, width=0.8, color=f"C{index}", label=label)
         bottom += heights
-    ax.plot(positions, summary["energy_MJ"].to_numpy(dtype=float), "D", color="black",
-            markersize=4, linestyle="none", label="energy at substations (energy_MJ)")
+    for label, values in (marks or {}).items():
+        ax.plot(positions, values, "D", color="black", markersize=4, linestyle="none", label=label)
     labels = [label if status == "converged" else f"{label} [{status}]"
               for label, status in zip(scenario_labels(summary, parameters), summary["status"])]
     step = max(1, math.ceil(count / MAX_TICK_LABELS))
     ax.set_xticks(positions[::step], labels[::step], rotation=90, fontsize="small")
     ax.set_xlim(-0.6, count - 0.4)
     ax.set_xlabel(", ".join(parameters) if parameters else "scenario")
-    ax.set_ylabel("energy [MJ]")
+    ax.set_ylabel(ylabel)
     ax.grid(True, axis="y", alpha=0.3)
     handles, names = ax.get_legend_handles_labels()
     # Reversed, so the legend reads top to bottom like the stack.
     figure.legend(handles[::-1], names[::-1], loc="outside right upper", fontsize="small")
     save_figure(figure, path)
     return figure
+
+
+def plot_energy_breakdown(summary: pd.DataFrame, *, parameters: Sequence[str] | None = None,
+                          path: str | Path | None = None) -> Figure:
+    """Where each scenario's energy goes, with ``energy_MJ`` marked. The bars
+    are gross terms (traction work, motor losses, line and substation loss,
+    squeezed regeneration, mechanical braking, what inverters took), so they
+    do not add up to ``energy_MJ``, which is net of regeneration delivered to
+    other trains and of the inverters' credit, and includes auxiliary power."""
+    return plot_scenario_bars(summary, breakdown_terms(summary), ylabel="energy [MJ]", parameters=parameters,
+                              marks={"energy at substations (energy_MJ)": _column(summary, "energy_MJ")},
+                              path=path)
+
+
+def plot_regeneration(summary: pd.DataFrame, *, parameters: Sequence[str] | None = None,
+                      path: str | Path | None = None) -> Figure:
+    """Where each scenario's regenerated energy went (regeneration_terms)."""
+    return plot_scenario_bars(summary, regeneration_terms(summary), ylabel="regenerated energy [MJ]",
+                              parameters=parameters, path=path)
 
 
 def running_rows(trains: pd.DataFrame) -> pd.DataFrame:
@@ -780,6 +821,9 @@ def write_figures(study_dir: Path, summary: pd.DataFrame, trains: pd.DataFrame,
             written["energy"].append(path)
     path = figures_dir / "energy_breakdown.png"
     plot_energy_breakdown(summary, parameters=parameters, path=path)
+    written["breakdown"].append(path)
+    path = figures_dir / "regeneration.png"
+    plot_regeneration(summary, parameters=parameters, path=path)
     written["breakdown"].append(path)
     if line is not None:
         described = describe_parameters(line.scenario, parameters)

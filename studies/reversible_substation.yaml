@@ -20,6 +20,6 @@ sweep:
   zip:
     feeding.substations[0].inverter:
       - null
-      - {start_V: 1600.0, droop_ohm: 0.02, efficiency: 0.95, max_power_W: 2.0e6, credit: 1.0}
-      - {start_V: 1650.0, droop_ohm: 0.02, efficiency: 0.95, max_power_W: 2.0e6, credit: 1.0}
-      - {start_V: 1700.0, droop_ohm: 0.02, efficiency: 0.95, max_power_W: 2.0e6, credit: 1.0}
+      - {start_V: 1600.0, droop_ohm: 0.02, efficiency: 0.95, max_power_W: 2.0e+6, credit: 1.0}
+      - {start_V: 1650.0, droop_ohm: 0.02, efficiency: 0.95, max_power_W: 2.0e+6, credit: 1.0}
+      - {start_V: 1700.0, droop_ohm: 0.02, efficiency: 0.95, max_power_W: 2.0e+6, credit: 1.0}

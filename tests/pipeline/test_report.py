@@ -237,12 +237,12 @@ def test_plot_energy_against_draws_a_line_per_other_swept_value():
     assert [len(line.get_xdata()) for line in hollow] == [1, 1]
 
 
-def test_plot_energy_breakdown_stacks_six_terms_per_scenario(tmp_path):
+def test_plot_energy_breakdown_stacks_its_terms_per_scenario(tmp_path):
     summary, _, _ = tables()
     figure = report.plot_energy_breakdown(summary, path=tmp_path / "breakdown.png")
 
     (ax,) = figure.axes
-    assert len(ax.containers) == 6
+    assert len(ax.containers) == len(report.BREAKDOWN_TERMS) == 8
     assert all(len(bars) == len(SCENARIOS) for bars in ax.containers)
     labels = [t.get_text() for t in ax.get_xticklabels()]
     assert labels == ["30", "60", "90 [stalled]", "120 [error]"]
@@ -378,3 +378,19 @@ def test_whole_line_falls_back_to_the_lowest_finite_energy_without_a_converged_s
     assert report.whole_line_rows(summary, trains, substations, sections_table().iloc[:0]) is None
     only_worse = sections_table().query("scenario_id == 'worse'")
     assert report.whole_line_rows(summary, trains, substations, only_worse) is None
+
+
+def test_regeneration_splits_what_reached_the_line_by_where_it_went(tmp_path):
+    """Bars: to other trains and the line (delivered less what the inverters
+    took), returned, inverter loss, squeezed; together, all the electric
+    brake made."""
+    summary = pd.DataFrame({"scenario_id": ["a", "b"], "status": ["converged", "converged"],
+                            "regen_delivered_MJ": [50.0, 50.0], "regen_squeezed_MJ": [30.0, 5.0],
+                            "returned_to_grid_MJ": [0.0, 19.0], "inverter_loss_MJ": [0.0, 1.0]})
+    terms = report.regeneration_terms(summary)
+    assert list(terms) == [label for _, label in report.REGENERATION_TERMS]
+    np.testing.assert_allclose(terms["to other trains and line losses"], [50.0, 30.0])
+    np.testing.assert_allclose(sum(terms.values()), [80.0, 55.0])  # delivered + squeezed
+    (ax,) = report.plot_regeneration(summary, path=tmp_path / "regeneration.png").axes
+    assert len(ax.containers) == 4
+    assert_png(tmp_path / "regeneration.png")
