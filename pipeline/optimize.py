@@ -19,10 +19,13 @@ methods, chosen by ``optimizer.method``:
   terminal conditions are the paper's penalty (eqn 11).
 
 The exact methods meet the terminal conditions by an augmented Lagrangian
-around that penalty. A result is ``converged`` only where it is stationary (the
-projected gradient of J' below ``stationarity_rtol`` of J' per unit of a
-command), on target and below its start; a run that stops improving short of
-that is ``stalled``.
+around that penalty. A result is ``converged`` only where it is on target,
+below its start and stationary: its projected gradient below
+``stationarity_rtol`` of J' per unit of a command ("stationary"), or, at a
+kink of J' (diodes, squeezing, the brake blend), no probe step of
+kink_descent lowering J' by that much ("stationary at a kink"; the summary's
+``stationarity`` column then shows the one-sided gradient, which can be
+large there). A run that stops improving short of that is ``stalled``.
 """
 from __future__ import annotations
 
@@ -154,6 +157,12 @@ class Problem:
 
 
 _AT_BOUND = 1e-9  # a command this close to a bound is on it (solvers leave round-off)
+
+# The two ways a run is stationary: its projected gradient is below
+# stationarity_rtol, or it sits at a kink of J' where the gradient from one
+# side promises a decrease that no probe step finds (kink_descent).
+AT_A_KINK = "stationary at a kink (no probe step lowers J')"
+STATIONARY = ("stationary", AT_A_KINK)
 
 
 def projected_gradient(x: np.ndarray, g: np.ndarray, low: float = 0.0, high: float = 1.0) -> np.ndarray:
@@ -428,7 +437,7 @@ def _cg_inner(problem: Problem, x: np.ndarray, terminal: layout.Terminal, settin
             if g_previous is None:
                 better = kink_descent(problem, x, terminal, value, grad, settings)
                 if better is None:
-                    return x, traj, value, grad, iteration, "stationary"
+                    return x, traj, value, grad, iteration, AT_A_KINK
                 x = better  # across the kink, then CG again
                 value, traj = phi(x)
                 grad = problem.gradient(traj, terminal)
@@ -480,7 +489,7 @@ def _lbfgsb_inner(problem: Problem, x: np.ndarray, terminal: layout.Terminal, se
         if before - cache["value"] <= settings.energy_rtol * abs(cache["value"]):
             better = kink_descent(problem, cache["z"], terminal, cache["value"], cache["grad"], settings)
             if better is None:
-                reason = "stationary"
+                reason = AT_A_KINK
                 break
             fun(better)  # across the kink, then L-BFGS-B afresh from there
             used += 1
@@ -523,8 +532,8 @@ def _exact(case: CaseModel, start: tuple[np.ndarray, np.ndarray], method: str,
         violation = max(np.max(np.abs(gap)) / settings.position_tolerance_m,
                         np.max(speed) / settings.speed_tolerance_mps)
         if violation <= 1.0:
-            status = "converged" if reason == "stationary" else "stalled"
-            if reason == "stationary":
+            status = "converged" if reason in STATIONARY else "stalled"
+            if reason in STATIONARY:
                 break
             continue  # on target but not stationary: spend more iterations
         mu_s += rho_s * gap

@@ -151,7 +151,7 @@ SUMMARY = Table("summary", {
     "terminal_position_error_m": FLOAT,
     "terminal_speed_error_mps": FLOAT,
     "max_voltage_change_V": FLOAT,
-    "stationarity": FLOAT,
+    "stationarity": FLOAT,    # max projected |dJ'/dcommand| / J'; large at a kink, where the message says so
     "wall_s": FLOAT,
 })
 TRAINS = Table("trains", {

@@ -37,6 +37,11 @@ def test_one_train_on_a_stiff_supply_has_the_classic_structure(stiff, method):
     # stall on the kink where braking alone lifts the line to squeeze_end_V
     # (no other train takes the regeneration), and is held to the rest.
     assert result.converged or (method == "exact_cg" and result.status == "stalled"), result.stop_reason
+    # Converged says how: a small projected gradient, or a kink no probe crosses downhill.
+    if result.converged and method != "algorithm3":
+        assert result.stop_reason in optimize.STATIONARY
+        if result.stop_reason == "stationary":
+            assert result.stationarity <= settings.stationarity_rtol
     assert result.terminal_position_error_m <= settings.position_tolerance_m
     assert result.terminal_speed_error_mps <= settings.speed_tolerance_mps
     # No worse than the best bang-coast-brake run (0.2 %, the bound).
