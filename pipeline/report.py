@@ -90,6 +90,7 @@ COLUMN_FORMATS = {
     "position_m": ".1f",
     "energy_drawn_MJ": ".3f",
     "peak_power_MW": ".3f",
+    "gap_to_best_percent": ".2f",
 }
 # The per-train energy table's terms, summed over each train's sections [MJ].
 TRAIN_ENERGY_COLUMNS = ("traction_energy_MJ", "aux_energy_MJ", "regen_delivered_MJ", "regen_squeezed_MJ")
@@ -424,6 +425,90 @@ def plot_regeneration(summary: pd.DataFrame, *, parameters: Sequence[str] | None
     """Where each scenario's regenerated energy went (regeneration_terms)."""
     return plot_scenario_bars(summary, regeneration_terms(summary), ylabel="regenerated energy [MJ]",
                               parameters=parameters, path=path)
+
+
+def method_groups(summary: pd.DataFrame, parameters: Sequence[str]) -> list[tuple[tuple, pd.DataFrame]]:
+    """The summary's rows by the swept values other than the method, where
+    the method is swept: each group holds the methods run on one case."""
+    if "method" not in parameters or summary["method"].nunique() < 2:
+        return []
+    others = [p for p in parameters if p != "method"]
+    if not others:
+        return [((), summary)]
+    return [((key,) if not isinstance(key, tuple) else key, rows)
+            for key, rows in summary.groupby(others, sort=False, dropna=False)]
+
+
+def method_gap_table(summary: pd.DataFrame, parameters: Sequence[str]) -> pd.DataFrame:
+    """Per case and method: energy, the gap to the case's lowest energy among
+    converged runs (or among all if none converged), status and wall time."""
+    rows = []
+    others = [p for p in parameters if p != "method"]
+    for key, group in method_groups(summary, parameters):
+        pool = group[group["status"] == "converged"]
+        best = (pool if len(pool) else group)["energy_MJ"].min()
+        for _, row in group.iterrows():
+            rows.append({**dict(zip(others, key)), "method": row["method"], "energy_MJ": row["energy_MJ"],
+                         "gap_to_best_percent": 100.0 * (row["energy_MJ"] / best - 1.0),
+                         "status": row["status"], "iterations": row["iterations"], "wall_s": row["wall_s"]})
+    return pd.DataFrame(rows)
+
+
+def plot_control_difference(summary: pd.DataFrame, trains: pd.DataFrame, parameters: Sequence[str], *,
+                            path: str | Path | None = None) -> Figure | None:
+    """Where the methods' run curves differ: each method's control u minus
+    that of the case's best converged run, per train, against normalised
+    time; one column per case. None when the method is not swept.
+
+    Parameters
+    ----------
+    summary, trains : DataFrame
+        The study's summary and trains tables.
+    parameters : sequence of str
+        The swept columns, ``method`` among them.
+    path : str or Path, optional
+        Where to save the PNG.
+
+    Returns
+    -------
+    Figure or None
+    """
+    groups = method_groups(summary, parameters)
+    if not groups:
+        return None
+    names = list(pd.unique(trains["train"]))
+    figure = Figure(figsize=(4.0 * len(groups) + 1.5, 2.6 * len(names) + 0.8), layout="constrained")
+    axes = figure.subplots(len(names), len(groups), sharex=True, sharey=True, squeeze=False)
+    tau = normalised_time(trains)
+    running = trains[(tau >= -TAU_TOLERANCE) & (tau <= 1 + TAU_TOLERANCE)].assign(tau=tau)
+    for column, (key, group) in enumerate(groups):
+        converged = group[group["status"] == "converged"]
+        best = (converged if len(converged) else group).sort_values("energy_MJ").iloc[0]
+        reference = running[running["scenario_id"] == best["scenario_id"]]
+        for row, name in enumerate(names):
+            ax = axes[row][column]
+            base = reference[reference["train"] == name].sort_values("time_s")
+            for _, other in group.iterrows():
+                if other["scenario_id"] == best["scenario_id"]:
+                    continue
+                rows = running[(running["scenario_id"] == other["scenario_id"]) & (running["train"] == name)]
+                rows = rows.sort_values("time_s")
+                if len(rows) != len(base):
+                    continue  # a failed run has no curves
+                ax.plot(base["tau"], rows["u"].to_numpy() - base["u"].to_numpy(), linewidth=1.0,
+                        label=f"{other['method']} - {best['method']}")
+            ax.axhline(0.0, color="0.5", linewidth=0.8)
+            ax.grid(True, alpha=0.3)
+            if column == 0:
+                ax.set_ylabel(f"{name}: Δu [-]")
+            if row == 0:
+                ax.set_title(", ".join(f"{p} = {format_value(v)}" for p, v in
+                                       zip([p for p in parameters if p != "method"], key)) or "all",
+                             fontsize="small")
+        axes[-1][column].set_xlabel("τ [-]")
+    axes[0][0].legend(fontsize="small", loc="best")
+    save_figure(figure, path)
+    return figure
 
 
 def running_rows(trains: pd.DataFrame) -> pd.DataFrame:
@@ -813,7 +898,8 @@ def write_figures(study_dir: Path, summary: pd.DataFrame, trains: pd.DataFrame,
     """Every figure of a study under ``study_dir/figures``, grouped for the
     report; the whole-line ones where ``line`` is given."""
     figures_dir = study_dir / "figures"
-    written: dict[str, list[Path]] = {"energy": [], "breakdown": [], "whole_line": [], "run_curves": []}
+    written: dict[str, list[Path]] = {"energy": [], "breakdown": [], "methods": [], "whole_line": [],
+                                      "run_curves": []}
     for parameter in parameters:
         if is_numeric_parameter(summary[parameter]):
             path = figures_dir / f"energy_vs_{safe_name(parameter)}.png"
@@ -825,6 +911,9 @@ def write_figures(study_dir: Path, summary: pd.DataFrame, trains: pd.DataFrame,
     path = figures_dir / "regeneration.png"
     plot_regeneration(summary, parameters=parameters, path=path)
     written["breakdown"].append(path)
+    path = figures_dir / "control_difference.png"
+    if plot_control_difference(summary, trains, parameters, path=path) is not None:
+        written["methods"] = [path]
     if line is not None:
         described = describe_parameters(line.scenario, parameters)
         title = f"{line.scenario['scenario_id']}" + (f": {described}" if described else "")
@@ -873,6 +962,10 @@ def report_text(study: str, summary: pd.DataFrame, parameters: Sequence[str],
     failures = failure_lines(summary)
     if failures:
         lines += ["## Scenarios that did not converge", "", *failures, ""]
+    gaps = method_gap_table(summary, parameters)
+    if len(gaps):
+        lines += ["## Methods against the best converged run of each case", "", markdown_table(gaps), ""]
+        lines += [embed(p) + "\n" for p in figures.get("methods", [])]
     lines += figure_section("energy", "## Energy against the swept parameters")
     lines += figure_section("breakdown", "## Energy breakdown")
     if line is not None:

@@ -394,3 +394,34 @@ def test_regeneration_splits_what_reached_the_line_by_where_it_went(tmp_path):
     (ax,) = report.plot_regeneration(summary, path=tmp_path / "regeneration.png").axes
     assert len(ax.containers) == 4
     assert_png(tmp_path / "regeneration.png")
+
+
+def two_methods() -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Two cases (t = 30, 60 s), each run by lbfgsb and by algorithm3, which
+    ends 2 % higher with its control 0.1 above lbfgsb's everywhere."""
+    rows, frames = [], []
+    for departure in (30.0, 60.0):
+        for method, energy, shift in (("lbfgsb", 100.0, 0.0), ("algorithm3", 102.0, 0.1)):
+            scenario = f"{method}_{departure:g}"
+            rows.append({**summary_row(scenario, departure, energy), "method": method,
+                         "status": "converged" if method == "lbfgsb" else "max_iterations"})
+            run = trains_rows(scenario, departure)
+            frames.append(run.assign(u=run["u"] + shift))
+    return pd.DataFrame(rows), pd.concat(frames, ignore_index=True)
+
+
+def test_methods_are_set_against_the_best_converged_run_of_each_case(tmp_path):
+    summary, trains = two_methods()
+    parameters = [PARAMETER, "method"]
+    gaps = report.method_gap_table(summary, parameters)
+    assert list(gaps["method"]) == ["lbfgsb", "algorithm3"] * 2
+    np.testing.assert_allclose(gaps["gap_to_best_percent"], [0.0, 2.0, 0.0, 2.0])
+    figure = report.plot_control_difference(summary, trains, parameters, path=tmp_path / "difference.png")
+    assert len(figure.axes) == 2 * 2  # trains x cases
+    for ax in figure.axes:
+        (line,) = [drawn for drawn in ax.get_lines() if drawn.get_label().startswith("algorithm3")]
+        np.testing.assert_allclose(line.get_ydata(), 0.1, atol=1e-12)
+    assert_png(tmp_path / "difference.png")
+    # Without a swept method there is nothing to compare.
+    assert report.plot_control_difference(summary, trains, [PARAMETER]) is None
+    assert report.method_gap_table(summary, [PARAMETER]).empty
