@@ -511,6 +511,79 @@ def plot_control_difference(summary: pd.DataFrame, trains: pd.DataFrame, paramet
     return figure
 
 
+def squeezing_band_V(resolved: dict, scenario_id: str) -> tuple[float, float] | None:
+    """The first train's squeezing band in a scenario's resolved config [V], if recorded."""
+    trains = resolved.get(scenario_id, {}).get("trains") or [{}]
+    start, end = trains[0].get("squeeze_start_V"), trains[0].get("squeeze_end_V")
+    return (float(start), float(end)) if start is not None and end is not None else None
+
+
+def plot_paper_figure(summary: pd.DataFrame, trains: pd.DataFrame, parameters: Sequence[str],
+                      resolved: dict | None = None, *, path: str | Path | None = None) -> Figure | None:
+    """Ko & Miyatake (2006), Figure 3, as the paper draws it: one column per
+    case, both trains on one axis of tau = t / T (T the whole horizon, so one
+    train's braking and the other's acceleration line up as they happen),
+    speed, control u and pantograph voltage, the squeezing band shaded; the
+    case's best converged run solid, Algorithm III dashed. None when the
+    method is not swept.
+
+    A train out of the circuit is drawn at the substations' no-load voltage,
+    as the tables hold it; so is a line at rest, which the circuit solve
+    settles at the highest EMF (a lone regenerating train whose braking is
+    all squeezed holds its line at the squeeze end).
+
+    Parameters
+    ----------
+    summary, trains : DataFrame
+        The study's summary and trains tables.
+    parameters : sequence of str
+        The swept columns, ``method`` among them.
+    resolved : dict, optional
+        Scenario id -> resolved config (the tables' metadata), for the band.
+    path : str or Path, optional
+        Where to save the PNG.
+
+    Returns
+    -------
+    Figure or None
+    """
+    groups = method_groups(summary, parameters)
+    if not groups:
+        return None
+    figure = Figure(figsize=(4.2 * len(groups) + 1.2, 8.0), layout="constrained")
+    axes = figure.subplots(3, len(groups), sharex=True, sharey="row", squeeze=False)
+    names = list(pd.unique(trains["train"]))
+    others = [p for p in parameters if p != "method"]
+    for column, (key, group) in enumerate(groups):
+        converged = group[group["status"] == "converged"]
+        best = (converged if len(converged) else group).sort_values("energy_MJ").iloc[0]
+        drawn = [(best, "-")] + [(row, "--") for _, row in group.iterrows() if row["method"] == "algorithm3"
+                                 and row["scenario_id"] != best["scenario_id"]]
+        for run, style in drawn:
+            rows = trains[trains["scenario_id"] == run["scenario_id"]]
+            horizon = rows["time_s"].max() + time_step_s(rows["time_s"])
+            for index, name in enumerate(names):
+                own = rows[rows["train"] == name].sort_values("time_s")
+                tau = own["time_s"] / horizon
+                for ax, values in zip(axes[:, column], (own["speed_mps"] * MPS_TO_KMH, own["u"], own["voltage_V"])):
+                    ax.plot(tau, values, style, color=f"C{index}", linewidth=1.1,
+                            label=f"{name}, {run['method']}")
+        band = squeezing_band_V(resolved or {}, best["scenario_id"])
+        if band is not None:
+            axes[2, column].axhspan(*band, color="0.85", label="squeezing band")
+        axes[0, column].set_title(", ".join(f"{p} = {format_value(v)}" for p, v in zip(others, key)) or "all",
+                                  fontsize="small")
+        axes[2, column].set_xlabel("τ = t / T [-]")
+        axes[1, column].set_ylim(-1.1, 1.1)
+    for ax, label in zip(axes[:, 0], ("speed [km/h]", "control u [-]", "pantograph voltage [V]")):
+        ax.set_ylabel(label)
+    for ax in axes.flat:
+        ax.grid(True, alpha=0.3)
+    axes[2, -1].legend(fontsize="x-small", loc="best")
+    save_figure(figure, path)
+    return figure
+
+
 def running_rows(trains: pd.DataFrame) -> pd.DataFrame:
     """Each train's rows from its first departure to its last arrival, dwells
     included, in time order.
@@ -894,7 +967,7 @@ def whole_line_lines(line: WholeLine, parameters: Sequence[str], figures: Sequen
 
 def write_figures(study_dir: Path, summary: pd.DataFrame, trains: pd.DataFrame,
                   parameters: Sequence[str], max_run_curve_figures: int | None,
-                  line: WholeLine | None = None) -> dict[str, list[Path]]:
+                  line: WholeLine | None = None, resolved: dict | None = None) -> dict[str, list[Path]]:
     """Every figure of a study under ``study_dir/figures``, grouped for the
     report; the whole-line ones where ``line`` is given."""
     figures_dir = study_dir / "figures"
@@ -914,6 +987,9 @@ def write_figures(study_dir: Path, summary: pd.DataFrame, trains: pd.DataFrame,
     path = figures_dir / "control_difference.png"
     if plot_control_difference(summary, trains, parameters, path=path) is not None:
         written["methods"] = [path]
+        path = figures_dir / "paper_figure_3.png"
+        plot_paper_figure(summary, trains, parameters, resolved, path=path)
+        written["methods"].insert(0, path)
     if line is not None:
         described = describe_parameters(line.scenario, parameters)
         title = f"{line.scenario['scenario_id']}" + (f": {described}" if described else "")
@@ -1002,7 +1078,8 @@ def write_report(study_dir: str | Path, *, max_run_curve_figures: int | None = N
     line = whole_line_rows(summary, trains, substations, tables.SECTIONS.read(study_dir))
     parameters = parameter_columns(summary, metadata.get("parameters"))
     study = str(metadata.get("study") or study_dir.name)
-    figures = write_figures(study_dir, summary, trains, parameters, max_run_curve_figures, line)
+    figures = write_figures(study_dir, summary, trains, parameters, max_run_curve_figures, line,
+                            metadata.get("resolved", {}))
     report_path = study_dir / "report.md"
     io.write_text(report_path, report_text(study, summary, parameters, substations, figures,
                                                study_dir, reference_lines(metadata, summary, trains), line))

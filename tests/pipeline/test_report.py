@@ -425,3 +425,22 @@ def test_methods_are_set_against_the_best_converged_run_of_each_case(tmp_path):
     # Without a swept method there is nothing to compare.
     assert report.plot_control_difference(summary, trains, [PARAMETER]) is None
     assert report.method_gap_table(summary, [PARAMETER]).empty
+
+
+def test_the_paper_figure_sets_the_best_run_solid_and_algorithm_iii_dashed_with_the_band(tmp_path):
+    summary, trains = two_methods()
+    resolved = {sid: {"trains": [{"squeeze_start_V": 1750.0, "squeeze_end_V": 1850.0}]}
+                for sid in summary["scenario_id"]}
+    figure = report.plot_paper_figure(summary, trains, [PARAMETER, "method"], resolved,
+                                      path=tmp_path / "figure_3.png")
+    axes = figure.axes
+    assert len(axes) == 3 * 2  # speed, control, voltage x the two cases
+    for ax in axes:
+        styles = sorted(line.get_linestyle() for line in ax.get_lines())
+        assert styles == ["-", "-", "--", "--"]  # two trains, best solid, Algorithm III dashed
+    # Tau is over the whole horizon: every curve spans [0, 1) of it.
+    assert max(max(line.get_xdata()) for line in axes[0].get_lines()) < 1.0
+    voltage_axes = [ax for ax in axes if ax.get_ylabel().startswith("pantograph") or ax.patches]
+    assert any(p.get_label() == "squeezing band" for ax in voltage_axes for p in ax.patches)
+    assert_png(tmp_path / "figure_3.png")
+    assert report.plot_paper_figure(summary, trains, [PARAMETER]) is None
