@@ -21,7 +21,12 @@ from kernels.train import step_train
 CIRCUIT_OK = 0
 CIRCUIT_NOT_CONVERGED = 1
 CIRCUIT_SINGULAR = 2
-CIRCUIT_WORK_ROWS = 9
+# Rows of the work array (M + N columns, by node) that hold, after a solve,
+# each running train's step at the final voltage, so that the forward sweep
+# moves the trains without stepping them once more.
+MOTION_V_NEXT, MOTION_DS, MOTION_TRACTIVE, MOTION_BRAKE, MOTION_ELECTRIC = 9, 10, 11, 12, 13
+MOTION_CAPACITY, MOTION_RESISTANCE, MOTION_GRADE, MOTION_POWER = 14, 15, 16, 17
+CIRCUIT_WORK_ROWS = 18
 
 
 @leaf_kernel
@@ -209,7 +214,8 @@ def solve_circuit(train_x, train_traction, train_brake, train_v, train_state, tr
         n_active are the nodes in the circuit (kernels.circuit.gather_nodes).
     n_active : int
     work : (CIRCUIT_WORK_ROWS, M + N) float array
-        Work space.
+        Work space; out: rows MOTION_* hold each running train's step at
+        the final voltage, by node.
     out_substation_current : (M,) float array
         Current delivered by each substation. [A]
     out_train_current : (N,) float array
@@ -320,10 +326,23 @@ def solve_circuit(train_x, train_traction, train_brake, train_v, train_state, tr
             branch += current
         else:
             j = node - n_sub
-            h, _ = train_injection(j, e, train_traction[j], train_brake[j], train_v[j], train_x[j],
-                                   train_state[j], traction_scale, trains, line, dt)
-            out_train_current[j] = -h
-            branch += h
+            if train_state[j] == RUNNING:
+                r = step_train(train_traction[j], train_brake[j], train_v[j], e, train_x[j], traction_scale, j,
+                               trains, line, dt)
+                power = r.power
+                work[MOTION_V_NEXT, node] = r.v_next
+                work[MOTION_DS, node] = r.ds
+                work[MOTION_TRACTIVE, node] = r.tractive
+                work[MOTION_BRAKE, node] = r.brake
+                work[MOTION_ELECTRIC, node] = r.electric
+                work[MOTION_CAPACITY, node] = r.capacity
+                work[MOTION_RESISTANCE, node] = r.resistance
+                work[MOTION_GRADE, node] = r.grade_force
+                work[MOTION_POWER, node] = power
+            else:
+                power = standing_power(train_state[j], j, trains)
+            out_train_current[j] = power / e
+            branch -= power / e
         if p < n - 1:
             line_loss += seg_r[p] * branch * branch
         largest_current = max(largest_current, abs(branch))

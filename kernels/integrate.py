@@ -14,6 +14,15 @@ from kernels.circuit import (
     ABSENT,
     CIRCUIT_OK,
     CIRCUIT_WORK_ROWS,
+    MOTION_BRAKE,
+    MOTION_CAPACITY,
+    MOTION_DS,
+    MOTION_ELECTRIC,
+    MOTION_GRADE,
+    MOTION_POWER,
+    MOTION_RESISTANCE,
+    MOTION_TRACTIVE,
+    MOTION_V_NEXT,
     RUNNING,
     gather_nodes,
     solve_circuit,
@@ -21,7 +30,7 @@ from kernels.circuit import (
     train_state,
 )
 from kernels.layout import GRAVITY_MPS2
-from kernels.train import profile_index, profile_value, running_resistance, step_train, voltage_scaled_force
+from kernels.train import profile_index, profile_value, running_resistance, voltage_scaled_force
 
 # Bits of Trajectory.step_flags.
 STEP_TRACTION_LIMITED = 1  # no solution at full demand: traction cut to hold min voltage
@@ -283,18 +292,18 @@ def simulate_into(trains, feeding, line, numerics, driver, traj, voltage, order,
             traj.current_A[j, k] = train_current[j]
             if state[j] == RUNNING:
                 e_prev[j] = e
-                r = step_train(train_a[j], train_b[j], train_v[j], e, train_x[j], scale, j, trains,
-                               line, dt)
-                traj.speed_mps[j, k + 1] = r.v_next
-                traj.distance_m[j, k + 1] = traj.distance_m[j, k] + r.ds
-                traj.mean_speed_mps[j, k] = r.ds / dt
-                traj.power_W[j, k] = r.power
-                traj.tractive_force_N[j, k] = r.tractive
-                traj.brake_force_N[j, k] = r.brake
-                traj.electric_brake_force_N[j, k] = r.electric
-                traj.electric_brake_capacity_N[j, k] = r.capacity
-                traj.resistance_force_N[j, k] = r.resistance
-                traj.grade_force_N[j, k] = r.grade_force
+                node = n_sub + j  # its step at e, as the circuit's last solve took it
+                ds = work[MOTION_DS, node]
+                traj.speed_mps[j, k + 1] = work[MOTION_V_NEXT, node]
+                traj.distance_m[j, k + 1] = traj.distance_m[j, k] + ds
+                traj.mean_speed_mps[j, k] = ds / dt
+                traj.power_W[j, k] = work[MOTION_POWER, node]
+                traj.tractive_force_N[j, k] = work[MOTION_TRACTIVE, node]
+                traj.brake_force_N[j, k] = work[MOTION_BRAKE, node]
+                traj.electric_brake_force_N[j, k] = work[MOTION_ELECTRIC, node]
+                traj.electric_brake_capacity_N[j, k] = work[MOTION_CAPACITY, node]
+                traj.resistance_force_N[j, k] = work[MOTION_RESISTANCE, node]
+                traj.grade_force_N[j, k] = work[MOTION_GRADE, node]
             else:
                 hold(traj, j, k, standing_power(state[j], j, trains))
     fill_absent(trains, traj, no_load_voltage)
