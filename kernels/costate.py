@@ -12,9 +12,8 @@ with c_m = E_m while substation m draws and, where its inverter takes
 current (I < 0), the credited share of the e_m I it returns to the grid
 (kernels.circuit.substation_price). The overspeed term averages over the
 route the step covers, so it moves continuously when a step's end crosses a
-speed-limit change. The controls
-are the traction and brake commands (kernels.train), and each sweep writes
-dJ'/da and dJ'/db.
+speed-limit change. The controls are the traction and brake commands
+(kernels.train), and each sweep writes dJ'/da and dJ'/db.
 """
 import numpy as np
 
