@@ -374,8 +374,7 @@ def sections(train: Train, stations: list[Station]) -> list[Section]:
 
 def substation_problems(scenario: Scenario) -> list[str]:
     """Substations off the line (the span of its routes, stations and
-    profile points) or
-    too weak to hold any train at the minimum voltage."""
+    profile points) or too weak to hold any train at the minimum voltage."""
     places = [x for t in scenario.trains for x in (t.origin_m, t.destination_m)]
     places += [s.position_m for s in scenario.line.stations]
     places += [p.start_m for p in (*scenario.line.grade_permille, *scenario.line.speed_limit_kmh)]
