@@ -429,14 +429,15 @@ def plot_regeneration(summary: pd.DataFrame, *, parameters: Sequence[str] | None
 
 def method_groups(summary: pd.DataFrame, parameters: Sequence[str]) -> list[tuple[tuple, pd.DataFrame]]:
     """The summary's rows by the swept values other than the method, where
-    the method is swept: each group holds the methods run on one case."""
+    the method is swept: each group holds the methods run on one case (only
+    cases run by two methods or more: a smoke run may hold one each)."""
     if "method" not in parameters or summary["method"].nunique() < 2:
         return []
     others = [p for p in parameters if p != "method"]
-    if not others:
-        return [((), summary)]
-    return [((key,) if not isinstance(key, tuple) else key, rows)
-            for key, rows in summary.groupby(others, sort=False, dropna=False)]
+    groups = [((), summary)] if not others else [
+        ((key,) if not isinstance(key, tuple) else key, rows)
+        for key, rows in summary.groupby(others, sort=False, dropna=False)]
+    return [(key, rows) for key, rows in groups if rows["method"].nunique() > 1]
 
 
 def method_gap_table(summary: pd.DataFrame, parameters: Sequence[str]) -> pd.DataFrame:

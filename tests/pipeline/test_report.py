@@ -422,9 +422,12 @@ def test_methods_are_set_against_the_best_converged_run_of_each_case(tmp_path):
         (line,) = [drawn for drawn in ax.get_lines() if drawn.get_label().startswith("algorithm3")]
         np.testing.assert_allclose(line.get_ydata(), 0.1, atol=1e-12)
     assert_png(tmp_path / "difference.png")
-    # Without a swept method there is nothing to compare.
+    # Without a swept method, or with one method per case (a smoke run), there is nothing to compare.
     assert report.plot_control_difference(summary, trains, [PARAMETER]) is None
     assert report.method_gap_table(summary, [PARAMETER]).empty
+    one_each = summary.iloc[[0, 3]]  # lbfgsb at 30 s, algorithm3 at 60 s
+    assert report.plot_control_difference(one_each, trains, parameters) is None
+    assert report.method_gap_table(one_each, parameters).empty
 
 
 def test_the_paper_figure_sets_the_best_run_solid_and_algorithm_iii_dashed_with_the_band(tmp_path):
