@@ -440,14 +440,19 @@ def method_groups(summary: pd.DataFrame, parameters: Sequence[str]) -> list[tupl
     return [(key, rows) for key, rows in groups if rows["method"].nunique() > 1]
 
 
+def best_run(group: pd.DataFrame) -> pd.Series:
+    """The lowest-energy converged row of a case's runs, or the lowest of all if none converged."""
+    converged = group[group["status"] == "converged"]
+    return (converged if len(converged) else group).sort_values("energy_MJ").iloc[0]
+
+
 def method_gap_table(summary: pd.DataFrame, parameters: Sequence[str]) -> pd.DataFrame:
     """Per case and method: energy, the gap to the case's lowest energy among
     converged runs (or among all if none converged), status and wall time."""
     rows = []
     others = [p for p in parameters if p != "method"]
     for key, group in method_groups(summary, parameters):
-        pool = group[group["status"] == "converged"]
-        best = (pool if len(pool) else group)["energy_MJ"].min()
+        best = best_run(group)["energy_MJ"]
         for _, row in group.iterrows():
             rows.append({**dict(zip(others, key)), "method": row["method"], "energy_MJ": row["energy_MJ"],
                          "gap_to_best_percent": 100.0 * (row["energy_MJ"] / best - 1.0),
@@ -483,8 +488,7 @@ def plot_control_difference(summary: pd.DataFrame, trains: pd.DataFrame, paramet
     tau = normalised_time(trains)
     running = trains[(tau >= -TAU_TOLERANCE) & (tau <= 1 + TAU_TOLERANCE)].assign(tau=tau)
     for column, (key, group) in enumerate(groups):
-        converged = group[group["status"] == "converged"]
-        best = (converged if len(converged) else group).sort_values("energy_MJ").iloc[0]
+        best = best_run(group)
         reference = running[running["scenario_id"] == best["scenario_id"]]
         for row, name in enumerate(names):
             ax = axes[row][column]
@@ -556,8 +560,7 @@ def plot_paper_figure(summary: pd.DataFrame, trains: pd.DataFrame, parameters: S
     names = list(pd.unique(trains["train"]))
     others = [p for p in parameters if p != "method"]
     for column, (key, group) in enumerate(groups):
-        converged = group[group["status"] == "converged"]
-        best = (converged if len(converged) else group).sort_values("energy_MJ").iloc[0]
+        best = best_run(group)
         drawn = [(best, "-")] + [(row, "--") for _, row in group.iterrows() if row["method"] == "algorithm3"
                                  and row["scenario_id"] != best["scenario_id"]]
         for run, style in drawn:
