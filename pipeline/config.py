@@ -545,8 +545,11 @@ def study_json_schema() -> dict:
         "train_defaults": {"$ref": "#/$defs/Train",
                            "description": "Train keys merged under every train; each train's own keys win."},
         "sweep": {"type": "object", "additionalProperties": False, "properties": {
-            kind: {"type": "object", "additionalProperties": axis, "description": text}
-            for kind, text in sweep_kinds.items()},
+            **{kind: {"type": "object", "additionalProperties": axis, "description": text}
+               for kind, text in sweep_kinds.items()},
+            "warm_start": {"type": "string", "description": (
+                "A swept numeric path: scenarios differing only in it run in chains ordered by it "
+                "(16 each), each optimised from the optimum of the one before.")}},
             "description": "Values to vary over the study's scenarios (grid and zip combine as a product)."},
         "calibration": {"$ref": "#/$defs/Calibration",
                         "description": "Fit one parameter so that a case's optimal energy matches its target."},

@@ -16,6 +16,7 @@ from functools import lru_cache
 from importlib import metadata
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
@@ -81,6 +82,14 @@ def read_record(path: Path) -> dict:
     """The ``runcurve`` metadata record of a Parquet file."""
     meta = pq.read_schema(path).metadata or {}
     return json.loads(meta.get(METADATA_KEY, b"{}"))
+
+
+def write_arrays(path: Path, **arrays: np.ndarray) -> None:
+    """Named arrays as one .npz file, written whole or not at all."""
+    def write(temporary: str) -> None:
+        with open(temporary, "wb") as handle:  # a handle, so numpy does not add ".npz" to the name
+            np.savez(handle, **arrays)
+    _atomic(Path(path), write)
 
 
 def write_text(path: Path, text: str) -> None:

@@ -66,7 +66,13 @@ class OptimizationResult:
     max_voltage_change_V: float       # between the last two iterates
     wall_s: float
     terminal: layout.Terminal         # the terminal terms of J' at the end (multipliers, weights)
+    commands: np.ndarray              # the interval commands x = (a, b) the run ended at [-]
+    intervals_per_train: tuple        # how many control intervals each train has
     history_MJ: tuple = field(default_factory=tuple)  # J per iteration
+
+    def warm_start(self) -> WarmStart:
+        """The optimum as the start of a neighbouring scenario's run."""
+        return WarmStart(self.commands.copy(), self.intervals_per_train, self.terminal)
 
     @property
     def converged(self) -> bool:
@@ -76,6 +82,20 @@ class OptimizationResult:
     def u(self) -> np.ndarray:
         """The paper's control u = a - b, (N, K). [-]"""
         return self.traction - self.brake
+
+
+@dataclass(frozen=True)
+class WarmStart:
+    """A neighbouring scenario's optimum to start from: its interval commands
+    (each train's counted from its own departure, so a shifted departure
+    keeps them) and its terminal terms. The multipliers are what pays: the
+    commands alone start the first subproblem at multipliers 0, whose optimum
+    is far from feasible, and L-BFGS-B walks away from them (phase_sweep,
+    t = 61 s from 60 s: 1279 iterations with the commands alone, 382 with the
+    multipliers too, 1521 cold)."""
+    commands: np.ndarray
+    intervals_per_train: tuple
+    terminal: layout.Terminal
 
 
 class Problem:
@@ -100,6 +120,7 @@ class Problem:
                 lengths.append(min(per_interval, last - k0))
             self.train_slices.append(slice(begin, len(starts)))
         self.size = len(starts)  # intervals; x holds a then b for each
+        self.intervals_per_train = tuple(part.stop - part.start for part in self.train_slices)
         self.interval_train = np.array(owner)
         self.interval_length = np.array(lengths)
         self._rows = np.repeat(self.interval_train, self.interval_length)
@@ -303,12 +324,12 @@ def _result(problem: Problem, method: str, x: np.ndarray, traj: layout.Trajector
         terminal_position_error_m=float(np.max(np.abs(gap))),
         terminal_speed_error_mps=float(np.max(speed)), stationarity=stationary,
         max_voltage_change_V=dv, wall_s=time.perf_counter() - started, terminal=terminal,
-        history_MJ=tuple(history))
+        commands=x.copy(), intervals_per_train=problem.intervals_per_train, history_MJ=tuple(history))
 
 
 # ---------------------------------------------------------------- Algorithm III
 
-def algorithm3(case: CaseModel, start: tuple[np.ndarray, np.ndarray]) -> OptimizationResult:
+def algorithm3(case: CaseModel, start: WarmStart) -> OptimizationResult:
     """The paper's Algorithm III (see the module docstring): one CG step per
     train at the frozen voltages and prices, then the circuit, until the
     voltages, J' and the terminal errors settle (MODEL.md sec. 4)."""
@@ -318,8 +339,7 @@ def algorithm3(case: CaseModel, start: tuple[np.ndarray, np.ndarray]) -> Optimiz
     terminal = problem.penalty
     penalty = settings.overspeed_penalty_J_per_mps2_s
     n, steps = problem.shape
-    ab = problem.average(*start)
-    u = ab[:problem.size] - ab[problem.size:]
+    u = start.commands[:problem.size] - start.commands[problem.size:]  # the paper's penalty, not start's terms
     traj = problem.run(_split(u))
     start_energy = energy_MJ(problem, traj)
     history = [start_energy]
@@ -497,19 +517,19 @@ def _lbfgsb_inner(problem: Problem, x: np.ndarray, terminal: layout.Terminal, se
     return cache["z"], cache["traj"], cache["value"], cache["grad"], used, reason
 
 
-def _exact(case: CaseModel, start: tuple[np.ndarray, np.ndarray], method: str,
-           inner: _InnerSolver) -> OptimizationResult:
+def _exact(case: CaseModel, start: WarmStart, method: str, inner: _InnerSolver) -> OptimizationResult:
     """An augmented Lagrangian around the inner solver: multipliers on
-    s(t_f) - L and v(t_f), the penalty raised when the terminal errors do not
-    shrink fast enough. Each subproblem gets half of the iterations left."""
+    s(t_f) - L and v(t_f) (from ``start``'s terminal terms), the penalty
+    raised when the terminal errors do not shrink fast enough. Each
+    subproblem gets half of the iterations left."""
     started = time.perf_counter()
     problem = Problem(case)
     settings = problem.settings
-    n = len(case.trains)
-    mu_s, mu_v = np.zeros(n), np.zeros(n)
-    rho_s = problem.penalty.position_weight_J_per_m2.copy()
-    rho_v = problem.penalty.speed_weight_J_per_mps2.copy()
-    x = np.clip(problem.average(*start), 0.0, 1.0)
+    mu_s = start.terminal.position_multiplier_J_per_m.copy()
+    mu_v = start.terminal.speed_multiplier_J_per_mps.copy()
+    rho_s = start.terminal.position_weight_J_per_m2.copy()
+    rho_v = start.terminal.speed_weight_J_per_mps2.copy()
+    x = np.clip(start.commands, 0.0, 1.0)
     traj = problem.run(x)
     start_energy = energy_MJ(problem, traj)
     history = [start_energy]
@@ -549,20 +569,37 @@ def _exact(case: CaseModel, start: tuple[np.ndarray, np.ndarray], method: str,
                    stationary=stationarity(x, grad, value))
 
 
-def exact_cg(case: CaseModel, start: tuple[np.ndarray, np.ndarray]) -> OptimizationResult:
+def exact_cg(case: CaseModel, start: WarmStart) -> OptimizationResult:
     return _exact(case, start, "exact_cg", _cg_inner)
 
 
-def lbfgsb(case: CaseModel, start: tuple[np.ndarray, np.ndarray]) -> OptimizationResult:
+def lbfgsb(case: CaseModel, start: WarmStart) -> OptimizationResult:
     return _exact(case, start, "lbfgsb", _lbfgsb_inner)
 
 
 METHODS = {"lbfgsb": lbfgsb, "exact_cg": exact_cg, "algorithm3": algorithm3}
 
 
-def optimize(case: CaseModel, start: layout.Trajectory | None = None) -> OptimizationResult:
-    """Optimise by ``case.optimizer`` from the commands of ``start``, by
-    default the tuned baseline driver's."""
-    if start is None:
-        start = baseline.tune(case).trajectory
-    return METHODS[case.optimizer.method](case, (start.traction_command, start.brake_command))
+def optimize(case: CaseModel, start: layout.Trajectory | None = None,
+             warm: WarmStart | None = None) -> OptimizationResult:
+    """Optimise by ``case.optimizer`` from ``warm`` (a neighbour's optimum,
+    which must fit: warm_start_fits), else from the commands of ``start`` (by
+    default the tuned baseline driver's) with the paper's penalty and no
+    multipliers."""
+    problem = Problem(case)
+    if warm is not None and warm.intervals_per_train != problem.intervals_per_train:
+        raise ValueError(f"the warm start does not fit: its trains have {warm.intervals_per_train} control "
+                         f"intervals, this case's {problem.intervals_per_train}")
+    if warm is None:
+        if start is None:
+            start = baseline.tune(case).trajectory
+        warm = WarmStart(problem.average(start.traction_command, start.brake_command),
+                         problem.intervals_per_train, problem.penalty)
+    return METHODS[case.optimizer.method](case, warm)
+
+
+def warm_start_fits(case: CaseModel, warm: WarmStart) -> bool:
+    """Whether ``warm``'s commands can start ``case``: each train has as many
+    control intervals (a chain along a time step or a control interval
+    starts cold)."""
+    return warm.intervals_per_train == Problem(case).intervals_per_train

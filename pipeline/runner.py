@@ -1,7 +1,8 @@
 """Run a study's scenarios on any ``concurrent.futures.Executor``.
 
-One task per scenario (:func:`run_scenario`, a top-level function so it
-pickles to processes and Dask workers). A failing scenario becomes a row with
+One task per scenario (:func:`run_warm`, a top-level function so it
+pickles to processes and Dask workers); a study with ``sweep.warm_start``
+runs its chains of scenarios in order, each from its neighbour's optimum. A failing scenario becomes a row with
 status ``error`` and its message, never a crashed study. Each finished
 scenario is written at once under ``<study dir>/scenarios/<id>/`` (its
 summary last, as the completion mark), so a study killed half-way and run
@@ -56,10 +57,23 @@ def first_nonfinite(traj: layout.Trajectory, dt_s: float) -> str | None:
     return None
 
 
+# A neighbour's optimum to start from: (its scenario id, its optimum).
+_Warm = tuple[str, optimize.WarmStart] | None
+_Outcome = tuple[dict, dict[str, pd.DataFrame], optimize.WarmStart | None]
+
+
 def run_scenario(spec: ScenarioSpec) -> tuple[dict, dict[str, pd.DataFrame]]:
     """Baseline driver, then the optimiser from it. Returns the summary row
     and the per-step tables of the optimal run by name (none for a scenario
     that failed or has no feasible schedule)."""
+    row, frames, _ = run_warm(spec, None)
+    return row, frames
+
+
+def run_warm(spec: ScenarioSpec, warm: _Warm) -> _Outcome:
+    """run_scenario, the optimiser started from ``warm`` where it fits (the
+    baseline driver is still run: it is the summary's reference); also
+    returns the optimum, the start of the next scenario of the chain."""
     started = time.perf_counter()
     try:
         case = spec.case
@@ -67,8 +81,10 @@ def run_scenario(spec: ScenarioSpec) -> tuple[dict, dict[str, pd.DataFrame]]:
         start = energy.totals(case, tuned.trajectory)
         if tuned.status != "converged":
             return _failure(spec, "infeasible", tuned.message, started,
-                            baseline_energy_MJ=start["energy_MJ"]), {}
-        result = optimize.optimize(case, start=tuned.trajectory)
+                            baseline_energy_MJ=start["energy_MJ"]), {}, None
+        if warm is not None and not optimize.warm_start_fits(case, warm[1]):
+            warm = None
+        result = optimize.optimize(case, start=tuned.trajectory, warm=warm[1] if warm else None)
         traj = result.trajectory
         status = result.status
         message = result.stop_reason
@@ -76,7 +92,7 @@ def run_scenario(spec: ScenarioSpec) -> tuple[dict, dict[str, pd.DataFrame]]:
             status, message = "infeasible", "the circuit has no solution at some steps even without traction"
         bad = first_nonfinite(traj, case.dt_s)
         if bad:
-            return _failure(spec, "error", bad, started, baseline_energy_MJ=start["energy_MJ"]), {}
+            return _failure(spec, "error", bad, started, baseline_energy_MJ=start["energy_MJ"]), {}, None
         row = tables.summary_row(
             spec, status, message, method=result.method, **energy.totals(case, traj),
             baseline_energy_MJ=start["energy_MJ"], iterations=result.iterations,
@@ -85,10 +101,10 @@ def run_scenario(spec: ScenarioSpec) -> tuple[dict, dict[str, pd.DataFrame]]:
             terminal_position_error_m=result.terminal_position_error_m,
             terminal_speed_error_mps=result.terminal_speed_error_mps,
             max_voltage_change_V=result.max_voltage_change_V, stationarity=result.stationarity,
-            wall_s=time.perf_counter() - started)
-        return row, tables.step_frames(case, traj, spec.scenario_id)
+            warm_start_from=warm[0] if warm else "", wall_s=time.perf_counter() - started)
+        return row, tables.step_frames(case, traj, spec.scenario_id), result.warm_start()
     except Exception as error:  # a failed scenario is a row, not a crashed study
-        return _failure(spec, "error", "".join(traceback.format_exception_only(error)).strip(), started), {}
+        return _failure(spec, "error", "".join(traceback.format_exception_only(error)).strip(), started), {}, None
 
 
 class SerialExecutor(concurrent.futures.Executor):
@@ -147,14 +163,33 @@ def scenario_dir(study_dir: Path, scenario_id: str) -> Path:
     return study_dir / PARTS / scenario_id
 
 
-def _write_parts(study_dir: Path, loaded: study.Study, spec: ScenarioSpec, row: dict,
-                 frames: dict[str, pd.DataFrame]) -> None:
+OPTIMUM = "optimum.npz"  # a part's interval commands and terminal terms: the next scenario of its chain starts there
+
+
+def _write_parts(study_dir: Path, loaded: study.Study, spec: ScenarioSpec, outcome: _Outcome) -> None:
+    row, frames, optimum = outcome
     folder = scenario_dir(study_dir, spec.scenario_id)
     record = io.provenance(loaded.name, {spec.scenario_id: spec.resolved}, parameters=loaded.parameters)
     for table in tables.STEP_TABLES:
         if table.name in frames:
             table.write(frames[table.name], folder, record)
+    if optimum is not None:
+        io.write_arrays(folder / OPTIMUM, commands=optimum.commands,
+                        intervals_per_train=np.array(optimum.intervals_per_train),
+                        **optimum.terminal._asdict())
     tables.SUMMARY.write(tables.summary_frame([row], list(spec.parameters)), folder, record)  # last: marks it done
+
+
+def stored_optimum(study_dir: Path, scenario_id: str) -> optimize.WarmStart | None:
+    """A stored scenario's optimum, or None if it has none (it failed) or it
+    cannot be read: the next scenario then starts cold."""
+    try:
+        with np.load(scenario_dir(study_dir, scenario_id) / OPTIMUM) as stored:
+            terminal = layout.Terminal(*(stored[name] for name in layout.Terminal._fields))
+            return optimize.WarmStart(stored["commands"], tuple(int(i) for i in stored["intervals_per_train"]),
+                                      terminal)
+    except (OSError, KeyError, ValueError):
+        return None
 
 
 OWNER = "study.json"  # which study file a results folder belongs to
@@ -243,28 +278,63 @@ def exclusive(study_dir: Path) -> Iterator[None]:
         yield
 
 
-def _outcome(future: concurrent.futures.Future, spec: ScenarioSpec) -> tuple[dict, dict]:
+def _outcome(future: concurrent.futures.Future, spec: ScenarioSpec) -> _Outcome:
     try:
         return future.result()
     except Exception as error:  # the worker itself died
-        return _failure(spec, "error", repr(error), time.perf_counter()), {}
+        return _failure(spec, "error", repr(error), time.perf_counter()), {}, None
 
 
-def _finished(executor: concurrent.futures.Executor, specs: list[ScenarioSpec],
-              futures: dict) -> Iterator[tuple[ScenarioSpec, tuple[dict, dict]]]:
-    """(spec, (row, frames)) of each scenario as it ends. The serial executor
-    runs them one at a time here, so each is stored before the next starts;
-    the others run what was submitted into ``futures`` (future -> spec)."""
+def _finished(executor: concurrent.futures.Executor, loaded: study.Study, pending: list[ScenarioSpec],
+              study_dir: Path, futures: dict) -> Iterator[tuple[ScenarioSpec, _Outcome]]:
+    """(spec, outcome) of each pending scenario as it ends. Each chain of the
+    study runs in order, a scenario submitted once the one it starts from
+    has ended (its optimum read back from its part if that ended in an
+    earlier run); the chains run side by side. The serial executor runs them
+    one at a time here, so each is stored before the next starts; the others
+    run what was submitted into ``futures`` (future -> spec)."""
+    by_id = {spec.scenario_id: spec for spec in pending}
+    warm_from = loaded.warm_from()
+    optima: dict[str, optimize.WarmStart | None] = {}  # of the scenarios run here
+
+    def start_of(spec: ScenarioSpec) -> _Warm:
+        earlier = warm_from.get(spec.scenario_id)
+        if earlier is None:
+            return None
+        optimum = optima[earlier] if earlier in optima else stored_optimum(study_dir, earlier)
+        return (earlier, optimum) if optimum is not None else None
+
+    queues = [[by_id[i] for i in chain if i in by_id] for chain in loaded.chains]
+    queues = [queue for queue in queues if queue]
     if isinstance(executor, SerialExecutor):
-        for spec in specs:
-            yield spec, run_scenario(spec)
+        for queue in queues:
+            for spec in queue:
+                outcome = run_warm(spec, start_of(spec))
+                optima[spec.scenario_id] = outcome[2]
+                yield spec, outcome
         return
-    futures.update({executor.submit(run_scenario, spec): spec for spec in specs})
-    for future in concurrent.futures.as_completed(futures):
-        yield futures[future], _outcome(future, futures[future])
+    rest: dict = {}  # future -> what is left of its chain
+
+    def submit(queue: list[ScenarioSpec]) -> concurrent.futures.Future:
+        spec = queue[0]
+        future = executor.submit(run_warm, spec, start_of(spec))
+        futures[future] = spec
+        rest[future] = queue[1:]
+        return future
+
+    waiting = {submit(queue) for queue in queues}
+    while waiting:
+        done, waiting = concurrent.futures.wait(waiting, return_when=concurrent.futures.FIRST_COMPLETED)
+        for future in done:
+            spec = futures[future]
+            outcome = _outcome(future, spec)
+            optima[spec.scenario_id] = outcome[2]
+            yield spec, outcome
+            if rest[future]:
+                waiting.add(submit(rest[future]))
 
 
-def _drain(futures: dict) -> Iterator[tuple[ScenarioSpec, tuple[dict, dict]]]:
+def _drain(futures: dict) -> Iterator[tuple[ScenarioSpec, _Outcome]]:
     """After Ctrl-C: cancel the scenarios not started, wait for those running
     (Ctrl-C again drops them) and give those that ended by themselves; one
     that the interruption ended is left out, so a rerun computes it."""
@@ -291,9 +361,9 @@ def run_study(loaded: study.Study, study_dir: Path, executor: concurrent.futures
         if pending:
             stored: set[str] = set()
 
-            def store(spec: ScenarioSpec, row: dict, frames: dict) -> None:
+            def store(spec: ScenarioSpec, outcome: _Outcome) -> None:
                 if spec.scenario_id not in stored:
-                    _write_parts(study_dir, loaded, spec, row, frames)
+                    _write_parts(study_dir, loaded, spec, outcome)
                     stored.add(spec.scenario_id)
 
             futures: dict = {}
@@ -301,14 +371,14 @@ def run_study(loaded: study.Study, study_dir: Path, executor: concurrent.futures
                 warm_up(pending)
                 failed = 0
                 with tqdm(total=len(pending), desc=loaded.name, unit="scenario", disable=not progress) as bar:
-                    for spec, (row, frames) in _finished(executor, pending, futures):
-                        failed += row["status"] == "error"
-                        store(spec, row, frames)
+                    for spec, outcome in _finished(executor, loaded, pending, study_dir, futures):
+                        failed += outcome[0]["status"] == "error"
+                        store(spec, outcome)
                         bar.set_postfix(failed=failed)
                         bar.update()
             except KeyboardInterrupt:
-                for spec, (row, frames) in _drain(futures):
-                    store(spec, row, frames)
+                for spec, outcome in _drain(futures):
+                    store(spec, outcome)
                 raise Interrupted(len(stored), len(pending), study_dir) from None
         return assemble(loaded, study_dir)
 

@@ -30,6 +30,13 @@ class Study:
     source: str
     scenarios: tuple[sweep.ScenarioSpec, ...]
     reference: config.Reference | None = None
+    # Scenario ids in the order they run, each chain warm-started along
+    # ``sweep.warm_start`` (sweep.warm_chains); one chain per scenario without it.
+    chains: tuple[tuple[str, ...], ...] = ()
+
+    def warm_from(self) -> dict[str, str]:
+        """The scenario each warm-started scenario starts from, by id."""
+        return {later: earlier for chain in self.chains for earlier, later in zip(chain, chain[1:])}
 
     @property
     def parameters(self) -> list[str]:
@@ -146,7 +153,10 @@ def load(path: str | Path, smoke: bool = False) -> Study:
             problems += [f"{source}: reference.{line}" for line in config.describe_errors(error, config.Reference)]
     if problems:
         raise config.StudyError(problems)
-    return Study(name, source, tuple(specs), reference)
+    along = (raw.get("sweep") or {}).get("warm_start")
+    chains = tuple(tuple(specs[i].scenario_id for i in chain)
+                   for chain in sweep.warm_chains([p for p, _ in expanded], along))
+    return Study(name, source, tuple(specs), reference, chains)
 
 
 def spec_of(study_name: str, parameters: dict, swept: dict) -> sweep.ScenarioSpec:

@@ -128,8 +128,8 @@ def expand(raw: dict, source: str) -> list[tuple[dict, dict]]:
     base.pop("calibration", None)
     base.pop("reference", None)
     problems = []
-    if not isinstance(sweep, dict) or set(sweep) - {"grid", "zip"}:
-        raise StudyError([f"{source}: sweep: allowed keys are grid and zip (got {sweep!r})"])
+    if not isinstance(sweep, dict) or set(sweep) - {"grid", "zip", "warm_start"}:
+        raise StudyError([f"{source}: sweep: allowed keys are grid, zip and warm_start (got {sweep!r})"])
     axes: dict[str, list] = {}
     for kind in ("grid", "zip"):
         entries = sweep.get(kind)
@@ -163,6 +163,17 @@ def expand(raw: dict, source: str) -> list[tuple[dict, dict]]:
                         f"split it into several studies")
     if problems:
         raise StudyError(problems)
+    along = sweep.get("warm_start")
+    if along is not None:
+        numeric = {path: all(_is_number(v) for v in values) for (_, path), values in axes.items()}
+        if not isinstance(along, str) or along not in numeric:
+            problems.append(f"{source}: sweep.warm_start: must be one of the swept paths "
+                            f"({', '.join(sorted(numeric)) or 'none'}) (got {along!r})")
+        elif not numeric[along]:
+            problems.append(f"{source}: sweep.warm_start: {along} must sweep numbers, so that its "
+                            f"scenarios have neighbours")
+    if problems:
+        raise StudyError(problems)
     zip_rows = list(zip(*[values for _, values in zipped])) if zipped else [()]
     grid_rows = itertools.product(*[values for _, values in grid])
     scenarios = []
@@ -178,3 +189,24 @@ def expand(raw: dict, source: str) -> list[tuple[dict, dict]]:
     if problems:
         raise StudyError(sorted(set(problems)))
     return scenarios
+
+
+CHAIN_LENGTH = 16  # scenarios per warm-start chain: a constant, so results never depend on the worker count
+
+
+def warm_chains(parameters: list[dict], along: str | None) -> list[list[int]]:
+    """The scenarios (by index) cut into chains that run in order, each
+    scenario warm-started from the optimum of the one before it: scenarios
+    that differ only in ``along`` form a line ordered by its value, cut into
+    pieces of CHAIN_LENGTH. Without ``along`` every scenario is a chain of its own."""
+    if along is None:
+        return [[i] for i in range(len(parameters))]
+    lines: dict[str, list[int]] = {}
+    for i, values in enumerate(parameters):
+        others = json.dumps({k: v for k, v in values.items() if k != along}, sort_keys=True, default=str)
+        lines.setdefault(others, []).append(i)
+    chains = []
+    for members in lines.values():
+        members.sort(key=lambda i: parameters[i][along])
+        chains += [members[i:i + CHAIN_LENGTH] for i in range(0, len(members), CHAIN_LENGTH)]
+    return chains

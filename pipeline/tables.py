@@ -152,6 +152,7 @@ SUMMARY = Table("summary", {
     "terminal_speed_error_mps": FLOAT,
     "max_voltage_change_V": FLOAT,
     "stationarity": FLOAT,    # max projected |dJ'/dcommand| / J'; large at a kink, where the message says so
+    "warm_start_from": TEXT,  # the scenario whose optimum this run started from (sweep.warm_start), "" if cold
     "wall_s": FLOAT,
 })
 TRAINS = Table("trains", {

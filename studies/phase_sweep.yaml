@@ -20,3 +20,5 @@ optimizer:
 sweep:
   grid:
     trains[1].departure_s: {start: 0.0, stop: 130.0, step: 1.0}
+  # Each departure starts from the optimum of the one before (chains of 16).
+  warm_start: trains[1].departure_s

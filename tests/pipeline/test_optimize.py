@@ -80,3 +80,23 @@ def test_every_method_lowers_the_paper_case_energy_from_the_baseline():
 def test_every_method_the_schema_allows_is_implemented():
     allowed = typing.get_args(config.Optimizer.model_fields["method"].annotation)
     assert len(allowed) >= 3 and set(allowed) == set(optimize.METHODS)
+
+
+def test_a_warm_start_at_the_optimum_stays_there_and_one_that_does_not_fit_is_refused():
+    """Started from its own converged optimum and multipliers, L-BFGS-B
+    ends converged at once, no higher; a warm start whose control intervals
+    do not fit the case is refused (the runner starts such a scenario cold)."""
+    spec = study.load(HERE.parent.parent / "studies" / "paper_cases.yaml").scenarios[0]
+    resolved = dict(spec.resolved, numerics={"time_step_s": 0.5})
+    case = model.case_model(config.validate_scenario(resolved)).with_optimizer(method="lbfgsb", control_interval_s=4.0)
+    cold = optimize.optimize(case)
+    assert cold.converged
+    warm = optimize.optimize(case, warm=cold.warm_start())
+    assert warm.converged
+    assert warm.iterations <= 0.2 * cold.iterations
+    assert warm.energy_MJ <= cold.energy_MJ * (1 + 1e-6)
+    finer = optimize.Problem(case.with_optimizer(control_interval_s=2.0))
+    misfit = optimize.WarmStart(np.zeros(2 * finer.size), finer.intervals_per_train, cold.terminal)
+    assert not optimize.warm_start_fits(case, misfit)
+    with pytest.raises(ValueError, match="does not fit"):
+        optimize.optimize(case, warm=misfit)

@@ -125,10 +125,10 @@ def test_a_failing_scenario_is_a_row_not_a_crash(tmp_path, monkeypatch):
     loaded = study.load(small_study(tmp_path))
     original = runner.optimize.optimize
 
-    def broken(case, start=None):
+    def broken(case, start=None, warm=None):
         if case.trains[1].departure_s == 70.0:
             raise RuntimeError("injected failure")
-        return original(case, start=start)
+        return original(case, start=start, warm=warm)
 
     monkeypatch.setattr(runner.optimize, "optimize", broken)
     with runner.make_executor("serial", 1) as executor:
@@ -147,8 +147,8 @@ def test_a_non_finite_value_stops_the_scenario_with_its_step(tmp_path, monkeypat
     loaded = study.load(small_study(tmp_path))
     original = runner.optimize.optimize
 
-    def poisoned(case, start=None):
-        result = original(case, start=start)
+    def poisoned(case, start=None, warm=None):
+        result = original(case, start=start, warm=warm)
         result.trajectory.voltage_V[1, 37] = float("nan")
         return result
 
@@ -280,3 +280,44 @@ def test_a_results_folder_that_cannot_be_written_is_refused_before_compute(tmp_p
                      "--results-dir", str(tmp_path / "not_a_folder")]) == 2
     assert capsys.readouterr().err.startswith(f"{tmp_path / 'not_a_folder' / 'small'}: cannot write the results folder")
     assert computed == []
+
+
+WARM_SMALL = SMALL + "  warm_start: trains[1].departure_s\n"
+
+
+@pytest.fixture(scope="module")
+def warm_run(tmp_path_factory):
+    """The small study with each departure started from the optimum of the
+    one before it (sorted by departure: 40, 50, ..., 90 s), run serially."""
+    tmp = tmp_path_factory.mktemp("warm")
+    path = tmp / "small.yaml"
+    path.write_text(WARM_SMALL.format(base=ROOT / "studies" / "base" / "ko_miyatake_2006.yaml"))
+    loaded = study.load(path)
+    with runner.make_executor("serial", 1) as executor:
+        summary = runner.run_study(loaded, tmp / "out", executor, progress=False)
+    return tmp, loaded, summary
+
+
+def test_a_warm_chain_starts_each_scenario_from_its_neighbour(warm_run):
+    _, loaded, summary = warm_run
+    ordered = summary.sort_values("trains[1].departure_s")
+    assert ordered["warm_start_from"].tolist() == ["", *ordered["scenario_id"].iloc[:-1]]
+    assert (summary["status"] != "error").all()
+    assert loaded.chains == (tuple(ordered["scenario_id"]),)
+
+
+def test_a_warm_chain_gives_the_same_tables_on_processes_and_after_a_resume(warm_run):
+    """Which optimum a scenario starts from depends on the study alone: two
+    worker processes give the serial run's tables, and so does a rerun after
+    the middle of the chain was lost (it starts from the stored optimum)."""
+    tmp, loaded, _ = warm_run
+    expected = tables(tmp / "out")
+    with runner.make_executor("processes", 2) as executor:
+        runner.run_study(loaded, tmp / "parallel", executor, progress=False)
+    assert_same_tables(expected, tables(tmp / "parallel"))
+    middle = [s for s in loaded.scenarios if s.parameters["trains[1].departure_s"] in (60.0, 70.0)]
+    for spec in middle:
+        shutil.rmtree(runner.scenario_dir(tmp / "out", spec.scenario_id))
+    with runner.make_executor("serial", 1) as executor:
+        runner.run_study(loaded, tmp / "out", executor, progress=False)
+    assert_same_tables(expected, tables(tmp / "out"))

@@ -328,3 +328,28 @@ def test_set_path_problem_is_reported_once_for_many_scenarios():
     with pytest.raises(StudyError) as info:
         expand(raw_study(grid={"trains[5].departure_s": [1.0, 2.0, 3.0]}))
     assert len(info.value.problems) == 1
+
+
+def test_warm_chains_follow_one_axis_within_each_line_of_the_others(monkeypatch):
+    """Scenarios equal but for the warm-start axis form a line ordered by
+    it, cut into chains of CHAIN_LENGTH; without the axis each is alone."""
+    monkeypatch.setattr(sweep, "CHAIN_LENGTH", 2)
+    parameters = [{"d": d, "r": r} for r in (1.0, 2.0) for d in (30.0, 10.0, 20.0)]
+    assert sweep.warm_chains(parameters, "d") == [[1, 2], [0], [4, 5], [3]]
+    assert sweep.warm_chains(parameters, None) == [[i] for i in range(6)]
+
+
+@pytest.mark.parametrize(("warm_start", "message"), [
+    ("numerics.time_step_s", "sweep.warm_start: must be one of the swept paths (trains[1].departure_s)"),
+    (["trains[1].departure_s"], "sweep.warm_start: must be one of the swept paths"),
+])
+def test_warm_start_must_name_a_swept_path(warm_start, message):
+    with pytest.raises(StudyError) as caught:
+        sweep.expand(raw_study(grid={"trains[1].departure_s": [90.0, 40.0]}, warm_start=warm_start), SOURCE)
+    assert message in caught.value.problems[0]
+
+
+def test_warm_start_needs_a_numeric_axis():
+    with pytest.raises(StudyError, match="must sweep numbers"):
+        sweep.expand(raw_study(grid={"optimizer.method": ["lbfgsb", "algorithm3"]},
+                               warm_start="optimizer.method"), SOURCE)
