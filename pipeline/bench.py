@@ -85,7 +85,21 @@ def paper_cases(records: list, repeats: int) -> None:
                         "converged": row["status"] == "converged", "status": row["status"]})
 
 
-def whole_study(records: list, path: Path, name: str) -> None:
+NEIGHBOUR_RTOL = 0.002  # issue 8: no offset more than 0.2 % above the line through its two neighbours
+
+
+def above_neighbours(energy_MJ: np.ndarray, rtol: float = NEIGHBOUR_RTOL) -> np.ndarray:
+    """Indices of the interior points of a sweep (in axis order) whose energy
+    lies more than ``rtol`` above the mean of its two neighbours': an
+    optimum a neighbour's run shows to be beatable nearby."""
+    energy_MJ = np.asarray(energy_MJ, dtype=float)
+    line = 0.5 * (energy_MJ[:-2] + energy_MJ[2:])
+    return np.flatnonzero(energy_MJ[1:-1] > line * (1.0 + rtol)) + 1
+
+
+def whole_study(records: list, path: Path, name: str, along: str | None = None) -> None:
+    """A whole study end to end on two workers; with ``along`` (a 1-D
+    sweep's axis) also the points above the line through their neighbours."""
     loaded = study.load(path)
     with tempfile.TemporaryDirectory() as folder, runner.make_executor("processes", 2) as executor:
         stats, summary = timed(lambda: runner.run_study(loaded, Path(folder), executor, progress=False), 1)
@@ -97,6 +111,13 @@ def whole_study(records: list, path: Path, name: str) -> None:
                     "iterations": int(summary["iterations"].sum()),
                     "evaluations": int(summary["function_evaluations"].sum()),
                     "energy_MJ": float(summary["energy_MJ"].sum()), "converged": bool(converged.all())})
+    if along is not None:
+        ordered = summary.sort_values(along)
+        rising = above_neighbours(ordered["energy_MJ"].to_numpy())
+        records[-1]["above_neighbour_line_count"] = len(rising)
+        for i in rising:
+            print(f"  {name}: {along} = {ordered[along].iloc[i]:g}: {ordered['energy_MJ'].iloc[i]:.3f} MJ, more than "
+                  f"{100 * NEIGHBOUR_RTOL:g} % above its neighbours' mean")
     failures = summary[~(converged & below)]
     for _, row in failures.iterrows():
         print(f"  {name}: {row['scenario_id']} {row['status']} ({row['message']}): "
@@ -156,7 +177,7 @@ def main(argv: list[str] | None = None) -> None:
     if args.robustness:
         whole_study(records, ROOT / "studies" / "robustness.yaml", "robustness study")
     if args.phase_sweep:
-        whole_study(records, phase_sweep_paper_grade(), "phase_sweep, paper grade")
+        whole_study(records, phase_sweep_paper_grade(), "phase_sweep, paper grade", along="trains[1].departure_s")
     if args.scale or args.only_scale:
         scale.bench(records)
     print_table(records)

@@ -309,11 +309,13 @@ def energy_MJ(problem: Problem, traj: layout.Trajectory) -> float:
 
 def _result(problem: Problem, method: str, x: np.ndarray, traj: layout.Trajectory, terminal: layout.Terminal, *,
             status: str, reason: str, iterations: int, dv: float, started: float, history: list[float],
-            start_energy: float, stationary: float) -> OptimizationResult:
+            start_energy: float, start_on_target: bool, stationary: float) -> OptimizationResult:
     gap, speed = problem.terminal_gaps(traj)
     a, b = problem.expand(x)
     value = energy_MJ(problem, traj)
-    if status == "converged" and value > start_energy:
+    # A start off target (a neighbour's optimum, warm_start) is no bound: meeting the
+    # terminal conditions from there can cost energy.
+    if status == "converged" and start_on_target and value > start_energy:
         status, reason = "stalled", f"stationary but above the start ({value:.3f} > {start_energy:.3f} MJ)"
     return OptimizationResult(
         method=method, traction=a, brake=b, trajectory=traj, energy_MJ=value,
@@ -342,6 +344,7 @@ def algorithm3(case: CaseModel, start: WarmStart) -> OptimizationResult:
     u = start.commands[:problem.size] - start.commands[problem.size:]  # the paper's penalty, not start's terms
     traj = problem.run(_split(u))
     start_energy = energy_MJ(problem, traj)
+    start_on_target = problem.terminal_met(traj)
     history = [start_energy]
     value_now = problem.objective(traj, terminal)
     distance = np.zeros(steps + 1)
@@ -401,6 +404,7 @@ def algorithm3(case: CaseModel, start: WarmStart) -> OptimizationResult:
     grad = problem.gradient(traj, terminal)
     return _result(problem, "algorithm3", x, traj, terminal, status=status, reason=reason, iterations=iteration,
                    dv=dv, started=started, history=history, start_energy=start_energy,
+                   start_on_target=start_on_target,
                    stationary=stationarity(x, grad, value_now))
 
 
@@ -532,6 +536,7 @@ def _exact(case: CaseModel, start: WarmStart, method: str, inner: _InnerSolver) 
     x = np.clip(start.commands, 0.0, 1.0)
     traj = problem.run(x)
     start_energy = energy_MJ(problem, traj)
+    start_on_target = problem.terminal_met(traj)
     history = [start_energy]
     iterations = 0
     previous_violation = np.inf
@@ -566,6 +571,7 @@ def _exact(case: CaseModel, start: WarmStart, method: str, inner: _InnerSolver) 
     dv = max_voltage_change(previous, traj, settings.voltage_check_min_current_A)
     return _result(problem, method, x, traj, terminal, status=status, reason=reason, iterations=iterations,
                    dv=dv, started=started, history=history, start_energy=start_energy,
+                   start_on_target=start_on_target,
                    stationary=stationarity(x, grad, value))
 
 

@@ -102,7 +102,11 @@ def run_warm(spec: ScenarioSpec, warm: _Warm) -> _Outcome:
             terminal_speed_error_mps=result.terminal_speed_error_mps,
             max_voltage_change_V=result.max_voltage_change_V, stationarity=result.stationarity,
             warm_start_from=warm[0] if warm else "", wall_s=time.perf_counter() - started)
-        return row, tables.step_frames(case, traj, spec.scenario_id), result.warm_start()
+        # Only a converged optimum starts the next scenario: a stalled one's
+        # multipliers can hold its neighbour far from feasible (paper t_s =
+        # 40 s from a stalled coarse run: 354 MJ, against 318 MJ cold).
+        optimum = result.warm_start() if result.converged else None
+        return row, tables.step_frames(case, traj, spec.scenario_id), optimum
     except Exception as error:  # a failed scenario is a row, not a crashed study
         return _failure(spec, "error", "".join(traceback.format_exception_only(error)).strip(), started), {}, None
 

@@ -282,15 +282,30 @@ def test_a_results_folder_that_cannot_be_written_is_refused_before_compute(tmp_p
     assert computed == []
 
 
-WARM_SMALL = SMALL + "  warm_start: trains[1].departure_s\n"
+# A chain along the line resistance: one train, coarse controls, so that each
+# run converges (only a converged optimum starts its neighbour) in a second or two.
+WARM_SMALL = """\
+name: warm_small
+base: {base}
+trains:
+  - {{name: train_1, origin_m: 0.0, destination_m: 2180.0, departure_s: 0.0}}
+numerics: {{time_step_s: 0.5}}
+optimizer: {{method: lbfgsb, control_interval_s: 10.0}}
+baseline_driver: {{speed_bisections: 14, tuning_passes: 1}}
+sweep:
+  grid:
+    feeding.line_resistance_ohm_per_m: [4.0e-5, 3.0e-5, 2.0e-5, 1.0e-5]
+  warm_start: feeding.line_resistance_ohm_per_m
+"""
+AXIS = "feeding.line_resistance_ohm_per_m"
 
 
 @pytest.fixture(scope="module")
 def warm_run(tmp_path_factory):
-    """The small study with each departure started from the optimum of the
-    one before it (sorted by departure: 40, 50, ..., 90 s), run serially."""
+    """WARM_SMALL, each resistance started from the optimum at the one below
+    it, run serially."""
     tmp = tmp_path_factory.mktemp("warm")
-    path = tmp / "small.yaml"
+    path = tmp / "warm_small.yaml"
     path.write_text(WARM_SMALL.format(base=ROOT / "studies" / "base" / "ko_miyatake_2006.yaml"))
     loaded = study.load(path)
     with runner.make_executor("serial", 1) as executor:
@@ -300,8 +315,11 @@ def warm_run(tmp_path_factory):
 
 def test_a_warm_chain_starts_each_scenario_from_its_neighbour(warm_run):
     _, loaded, summary = warm_run
-    ordered = summary.sort_values("trains[1].departure_s")
-    assert ordered["warm_start_from"].tolist() == ["", *ordered["scenario_id"].iloc[:-1]]
+    ordered = summary.sort_values(AXIS)
+    converged = (ordered["status"] == "converged").tolist()
+    assert sum(converged[:-1]) >= 2, ordered[["status", "message"]]
+    assert ordered["warm_start_from"].tolist() == [
+        "", *[earlier if ok else "" for earlier, ok in zip(ordered["scenario_id"].iloc[:-1], converged[:-1])]]
     assert (summary["status"] != "error").all()
     assert loaded.chains == (tuple(ordered["scenario_id"]),)
 
@@ -315,7 +333,7 @@ def test_a_warm_chain_gives_the_same_tables_on_processes_and_after_a_resume(warm
     with runner.make_executor("processes", 2) as executor:
         runner.run_study(loaded, tmp / "parallel", executor, progress=False)
     assert_same_tables(expected, tables(tmp / "parallel"))
-    middle = [s for s in loaded.scenarios if s.parameters["trains[1].departure_s"] in (60.0, 70.0)]
+    middle = [s for s in loaded.scenarios if s.parameters[AXIS] in (2.0e-5, 3.0e-5)]
     for spec in middle:
         shutil.rmtree(runner.scenario_dir(tmp / "out", spec.scenario_id))
     with runner.make_executor("serial", 1) as executor:

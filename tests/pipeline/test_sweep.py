@@ -353,3 +353,11 @@ def test_warm_start_needs_a_numeric_axis():
     with pytest.raises(StudyError, match="must sweep numbers"):
         sweep.expand(raw_study(grid={"optimizer.method": ["lbfgsb", "algorithm3"]},
                                warm_start="optimizer.method"), SOURCE)
+
+
+def test_bench_finds_the_points_above_their_neighbours_line():
+    from pipeline import bench
+    energies = [100.0, 101.0, 102.0, 103.5, 104.5, 105.5, 106.5]
+    # 103.5 lies 0.24 % above (102 + 104.5) / 2 = 103.25; the rest are on or below their lines
+    assert bench.above_neighbours(energies).tolist() == [3]
+    assert bench.above_neighbours(energies, rtol=0.01).tolist() == []
