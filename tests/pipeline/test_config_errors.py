@@ -302,8 +302,8 @@ def test_sweep_values_neither_list_nor_range(write, spec):
 
 def test_sweep_unknown_kind(write):
     path = write(two_trains() + "sweep:\n  grdi:\n    trains[1].departure_s: [40.0]\n")
-    assert problems_of(path, "allowed keys are grid and zip") == [
-        f"{path}: sweep: allowed keys are grid and zip "
+    assert problems_of(path, "allowed keys are grid, zip and warm_start") == [
+        f"{path}: sweep: allowed keys are grid, zip and warm_start "
         f"(got {{'grdi': {{'trains[1].departure_s': [40.0]}}}})"]
 
 
