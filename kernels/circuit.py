@@ -5,7 +5,9 @@ trains, sorted by position, neighbours joined by r |dx|. Substations are a
 source E behind R with a diode (never absorbs current), optionally with an
 inverter that takes current above its start voltage (a droop line up to a
 cap) and returns its efficiency of that power to the grid; trains are
-voltage-dependent loads i = P(e) / e (sources when regenerating).
+voltage-dependent loads i = P(e) / e (sources when regenerating); wayside
+storages draw or feed current by their voltage thresholds (storage_current),
+at the state of charge they hold at the start of the step.
 
 Newton linearises every node into a Norton equivalent (current J into the
 node, conductance G to ground) and solves the path network exactly. The
@@ -46,13 +48,16 @@ def sort_nodes(position, order, n):
 @leaf_kernel
 def place_nodes(feeding, train_x, position, order, seg_r, n):
     """Node positions (substations first, then the trains at line positions
-    train_x), the n nodes in the circuit, ``order[:n]``, sorted by them, and
-    the segment resistances between them."""
+    train_x, then the storages), the n nodes in the circuit, ``order[:n]``,
+    sorted by them, and the segment resistances between them."""
     n_sub = feeding.substation_emf_V.shape[0]
+    n_trains = train_x.shape[0]
     for m in range(n_sub):
         position[m] = feeding.substation_position_m[m]
-    for j in range(train_x.shape[0]):
+    for j in range(n_trains):
         position[n_sub + j] = train_x[j]
+    for s in range(feeding.storage_position_m.shape[0]):
+        position[n_sub + n_trains + s] = feeding.storage_position_m[s]
     sort_nodes(position, order, n)
     for p in range(n - 1):
         seg_r[p] = feeding.line_resistance_ohm_per_m * (position[order[p + 1]] - position[order[p]])
@@ -78,6 +83,81 @@ def substation_current(e, m, feeding):
     if taken >= feeding.inverter_max_current_A[m]:
         return -feeding.inverter_max_current_A[m], 0.0
     return -taken, -1.0 / droop
+
+
+@leaf_kernel
+def first_order(order, n_sub, n_trains, n_store):
+    """The node order before the first step: the fixed nodes (substations,
+    then storages), in the circuit from the start, then the trains. Returns
+    the number of nodes in the circuit."""
+    for m in range(n_sub):
+        order[m] = m
+    for s in range(n_store):
+        order[n_sub + s] = n_sub + n_trains + s
+    for j in range(n_trains):
+        order[n_sub + n_store + j] = n_sub + j
+    return n_sub + n_store
+
+
+@inline_kernel
+def soc_taper(soc, s, feeding):
+    """Shares of a storage's charging and discharging current it keeps at
+    state of charge soc [-], and their derivatives by soc: 1 away from the
+    bounds, falling linearly to 0 over the last taper_soc before soc_max
+    (charging) or soc_min (discharging). Continuous, so the current, and J',
+    move continuously as the SOC reaches a bound (a cut-off would jump)."""
+    width = feeding.storage_taper_soc[s]
+    charge = (feeding.storage_soc_max[s] - soc) / width
+    dcharge = -1.0 / width
+    if charge >= 1.0:
+        charge, dcharge = 1.0, 0.0
+    elif charge <= 0.0:
+        charge, dcharge = 0.0, 0.0
+    discharge = (soc - feeding.storage_soc_min[s]) / width
+    ddischarge = 1.0 / width
+    if discharge >= 1.0:
+        discharge, ddischarge = 1.0, 0.0
+    elif discharge <= 0.0:
+        discharge, ddischarge = 0.0, 0.0
+    return charge, dcharge, discharge, ddischarge
+
+
+@inline_kernel
+def storage_current(e, soc, s, feeding):
+    """Current storage s draws from the line at its node voltage e [V] and
+    state of charge soc [-] (> 0 charging, < 0 discharging) [A], its dI/de
+    [A/V] and dI/dsoc [A].
+
+    The control law: above charge_above_V a droop line, (e - charge_above_V)
+    / droop_ohm; below discharge_below_V, -(discharge_below_V - e) /
+    droop_ohm; idle between. Each is capped at the power limit, |I| <=
+    max_power_W / e, and scaled by soc_taper."""
+    charge, dcharge, discharge, ddischarge = soc_taper(soc, s, feeding)
+    droop = feeding.storage_droop_ohm[s]
+    cap = feeding.storage_max_power_W[s] / e
+    above = e - feeding.storage_charge_above_V[s]
+    if above > 0.0:
+        if above / droop < cap:
+            return charge * above / droop, charge / droop, dcharge * above / droop
+        return charge * cap, -charge * cap / e, dcharge * cap
+    below = feeding.storage_discharge_below_V[s] - e
+    if below > 0.0:
+        if below / droop < cap:
+            return -discharge * below / droop, discharge / droop, -ddischarge * below / droop
+        return -discharge * cap, discharge * cap / e, -ddischarge * cap
+    return 0.0, 0.0, 0.0
+
+
+@inline_kernel
+def stored_power(power, e, s, feeding):
+    """Rate of change of storage s's stored energy when it draws ``power``
+    from the line [W] at node voltage e, and its derivative by that power
+    [-]: charge efficiency on the way in, 1 / discharge efficiency on the
+    way out. At zero power the side is the one e is nearer to."""
+    charging = power > 0.0 or (power == 0.0 and e >= feeding.storage_charge_above_V[s])
+    if charging:
+        return feeding.storage_charge_efficiency[s] * power, feeding.storage_charge_efficiency[s]
+    return power / feeding.storage_discharge_efficiency[s], 1.0 / feeding.storage_discharge_efficiency[s]
 
 
 @inline_kernel
@@ -153,15 +233,17 @@ def train_state(j, k, trains):
 @leaf_kernel
 def gather_nodes(order, n_active, k, trains, state, present, n_sub):
     """Every train's state at step k into ``state``; then keep in
-    ``order[:n_active]`` only the nodes in the circuit (substations, trains
-    not ABSENT), their order kept, and append the trains that came in.
-    ``present`` (N,) says which trains were in. Returns the new count."""
-    for j in range(state.shape[0]):
+    ``order[:n_active]`` only the nodes in the circuit (substations,
+    storages, trains not ABSENT), their order kept, and append the trains
+    that came in. ``present`` (N,) says which trains were in. Returns the
+    new count."""
+    n_trains = state.shape[0]
+    for j in range(n_trains):
         state[j] = train_state(j, k, trains)
     count = 0
     for p in range(n_active):
         node = order[p]
-        if node < n_sub or state[node - n_sub] != ABSENT:
+        if node < n_sub or node >= n_sub + n_trains or state[node - n_sub] != ABSENT:
             order[count] = node
             count += 1
     for j in range(state.shape[0]):
@@ -195,7 +277,7 @@ def train_injection(j, e, a, b, v, x, state, traction_scale, trains, line, dt):
 @leaf_kernel
 def solve_circuit(train_x, train_traction, train_brake, train_v, train_state, traction_scale,
                   trains, feeding, line, numerics, voltage, order, n_active, work,
-                  out_substation_current, out_train_current):
+                  out_substation_current, out_train_current, storage_soc, out_storage_current):
     """Node voltages of the feeding circuit at one step.
 
     Parameters
@@ -207,19 +289,23 @@ def solve_circuit(train_x, train_traction, train_brake, train_v, train_state, tr
     traction_scale : float
         Share of traction demand kept. [-]
     trains, feeding, line, numerics : kernels.layout named tuples
-    voltage : (M + N,) float array
-        In: initial guess; out: node voltages, substations first. [V]
-    order : (M + N,) int64 array
+    voltage : (M + N + S,) float array
+        In: initial guess; out: node voltages, substations, trains, storages. [V]
+    order : (M + N + S,) int64 array
         In/out: node ids sorted by position (kept between calls); the first
         n_active are the nodes in the circuit (kernels.circuit.gather_nodes).
     n_active : int
-    work : (CIRCUIT_WORK_ROWS, M + N) float array
+    work : (CIRCUIT_WORK_ROWS, M + N + S) float array
         Work space; out: rows MOTION_* hold each running train's step at
         the final voltage, by node.
     out_substation_current : (M,) float array
         Current delivered by each substation. [A]
     out_train_current : (N,) float array
         Current drawn by each train, < 0 when regenerating. [A]
+    storage_soc : (S,) float array
+        Each storage's state of charge at the start of the step. [-]
+    out_storage_current : (S,) float array
+        Current drawn by each storage, > 0 charging. [A]
 
     Returns
     -------
@@ -231,6 +317,7 @@ def solve_circuit(train_x, train_traction, train_brake, train_v, train_state, tr
         the final voltages.
     """
     n_sub = feeding.substation_emf_V.shape[0]
+    n_fixed = n_sub + out_train_current.shape[0]  # storage nodes from here on
     n = n_active
     dt = numerics.dt_s
     position = work[0]
@@ -274,6 +361,11 @@ def solve_circuit(train_x, train_traction, train_brake, train_v, train_state, tr
                         current, slope = substation_current(e, node, feeding)
                         node_g[p] = -slope
                         node_j[p] = current - slope * e
+                elif node >= n_fixed:
+                    s = node - n_fixed
+                    drawn, slope, _ = storage_current(e, storage_soc[s], s, feeding)
+                    node_g[p] = slope
+                    node_j[p] = slope * e - drawn
                 else:
                     j = node - n_sub
                     h, dh = train_injection(j, e, train_traction[j], train_brake[j], train_v[j],
@@ -324,6 +416,11 @@ def solve_circuit(train_x, train_traction, train_brake, train_v, train_state, tr
             current, _ = substation_current(e, node, feeding)
             out_substation_current[node] = current
             branch += current
+        elif node >= n_fixed:
+            s = node - n_fixed
+            drawn, _, _ = storage_current(e, storage_soc[s], s, feeding)
+            out_storage_current[s] = drawn
+            branch -= drawn
         else:
             j = node - n_sub
             if train_state[j] == RUNNING:

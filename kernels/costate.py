@@ -7,13 +7,18 @@ Both differentiate the same discrete objective the forward sweep evaluates:
        + terminal terms (kernels.layout.Terminal)                  (eqn 11)
        + speed_penalty dt sum_k mean over step k of
              max(0, v_k - v_max(x))^2                              (eqn 7)
+       + sum_s eta_d,s C_s (SOC_s,0 - SOC_s,K)
 
 with c_m = E_m while substation m draws and, where its inverter takes
 current (I < 0), the credited share of the e_m I it returns to the grid
 (kernels.circuit.substation_price). The overspeed term averages over the
 route the step covers, so it moves continuously when a step's end crosses a
-speed-limit change. The controls are the traction and brake commands
-(kernels.train), and each sweep writes dJ'/da and dJ'/db.
+speed-limit change. The last term prices what the run takes out of each
+wayside storage (capacity C_s, state of charge SOC) as if the substations
+had delivered it at the storage's discharge efficiency eta_d (and credits
+what it leaves in at the same rate), so no run gains by draining a storage.
+The controls are the traction and brake commands (kernels.train), and each
+sweep writes dJ'/da and dJ'/db.
 """
 import numpy as np
 
@@ -22,10 +27,14 @@ from kernels.circuit import (
     ABSENT,
     CIRCUIT_WORK_ROWS,
     RUNNING,
+    first_order,
     gather_nodes,
     place_nodes,
+    soc_taper,
     solve_path_network,
     standing_power,
+    storage_current,
+    stored_power,
     substation_cost,
     substation_current,
     substation_price,
@@ -67,6 +76,24 @@ def terminal_cost(j, distance, speed, trains, terminal):
 
 
 @inline_kernel
+def storage_end_price(s, feeding):
+    """dJ/dSOC of storage s's final state of charge: the energy it holds
+    valued at its discharge efficiency, as substation energy. [J]"""
+    return -feeding.storage_discharge_efficiency[s] * feeding.storage_capacity_J[s]
+
+
+@inline_kernel
+def storage_step(s, k, feeding, traj, dt):
+    """Storage s at step k of a forward run: the current it drew [A], dI/de
+    [A/V], dI/dSOC [A], its node voltage [V], and dSOC_k+1/dP, the SOC moved
+    per watt drawn over the step [1/W]."""
+    e = traj.storage_voltage_V[s, k]
+    current, slope, dsoc = storage_current(e, traj.storage_soc[s, k], s, feeding)
+    _, rate = stored_power(e * current, e, s, feeding)
+    return current, slope, dsoc, e, dt * rate / feeding.storage_capacity_J[s]
+
+
+@inline_kernel
 def overspeed_mean(v, x, ds, direction, line):
     """Mean of max(0, v - v_max)^2 over the route [x, x + direction ds] a
     step covers, and its partials by v, the start s and ds. [m^2/s^2]"""
@@ -103,9 +130,11 @@ def sweep_adjoint(trains, feeding, line, numerics, traj, terminal, speed_penalty
 
     Backward over the steps: at each step the circuit's KCL Jacobian (the
     Newton matrix at the solution, symmetric) is solved for the multipliers
-    pi with the sensitivity of the step's cost and of the next states to the
-    node voltages on the right; pi then prices each train's current, and the
-    line-resistance sensitivity -pi^T dF/dR moves the position costates.
+    pi with the sensitivity of the step's cost and of the next states (the
+    trains' s and v, the storages' SOC) to the node voltages on the right;
+    pi then prices each train's current and each storage's dependence on its
+    SOC, and the line-resistance sensitivity -pi^T dF/dR moves the position
+    costates. The SOC costate carries the storages' state back across steps.
 
     Parameters
     ----------
@@ -125,17 +154,22 @@ def sweep_adjoint(trains, feeding, line, numerics, traj, terminal, speed_penalty
     """
     n_trains = trains.mass_kg.shape[0]
     n_sub = feeding.substation_emf_V.shape[0]
-    n = n_trains + n_sub
+    n_store = feeding.storage_position_m.shape[0]
+    n_fixed = n_sub + n_trains  # storage nodes from here on
+    n = n_fixed + n_store
     n_steps = traj.traction_command.shape[1]
     dt = numerics.dt_s
     r_line = feeding.line_resistance_ohm_per_m
     lam_s = np.zeros(n_trains)
     lam_v = np.zeros(n_trains)
-    order = np.arange(n)
+    lam_soc = np.empty(n_store)  # dJ'/dSOC at the end of the step being swept
+    for s in range(n_store):
+        lam_soc[s] = storage_end_price(s, feeding)
+    order = np.empty(n, dtype=np.int64)
     slot = np.empty(n, dtype=np.int64)  # sorted position of each node
     states = np.empty(n_trains, dtype=np.int64)
     present = np.zeros(n_trains, dtype=np.bool_)
-    n_active = n_sub
+    n_active = first_order(order, n_sub, n_trains, n_store)
     train_x = np.empty(n_trains)
     scratch = np.zeros((n_trains, _SCRATCH))
     work = np.empty((CIRCUIT_WORK_ROWS + 3, n))
@@ -208,6 +242,11 @@ def sweep_adjoint(trains, feeding, line, numerics, traj, terminal, speed_penalty
                         _, dcost_de = substation_cost(e, current, slope, node, feeding)
                     node_g[p] = -slope
                     node_j[p] = dt * dcost_de
+                elif node >= n_fixed:
+                    st = node - n_fixed
+                    current, slope, _, e, dsoc_dp = storage_step(st, k, feeding, traj, dt)
+                    node_g[p] = slope
+                    node_j[p] = lam_soc[st] * dsoc_dp * (current + e * slope)
                 else:
                     node_g[p] = scratch[node - n_sub, _CONDUCTANCE]
                     node_j[p] = scratch[node - n_sub, _RHS]
@@ -233,9 +272,22 @@ def sweep_adjoint(trains, feeding, line, numerics, traj, terminal, speed_penalty
         rest_voltage = 0.0
         if corner and not floating:
             first_inverter = min(feeding.inverter_start_V.min(), trains.squeeze_start_V.min())
+            for st in range(n_store):
+                if soc_taper(traj.storage_soc[st, k], st, feeding)[0] > 0.0:
+                    first_inverter = min(first_inverter, feeding.storage_charge_above_V[st])
             for p in range(n_active):
                 node = order[p]
-                if node < n_sub and (feeding.substation_emf_V[node] - traj.substation_voltage_V[node, k]
+                if node >= n_fixed:
+                    st = node - n_fixed
+                    if (feeding.storage_charge_above_V[st] == first_inverter
+                            and traj.storage_current_A[st, k] == 0.0):
+                        # an idle storage's first charging ampere, at e = its threshold
+                        charge = soc_taper(traj.storage_soc[st, k], st, feeding)[0]
+                        node_g[p] = charge / feeding.storage_droop_ohm[st]
+                        dsoc_dp = dt * feeding.storage_charge_efficiency[st] / feeding.storage_capacity_J[st]
+                        node_j[p] = lam_soc[st] * dsoc_dp * first_inverter * node_g[p]
+                        rest_voltage = first_inverter
+                elif node < n_sub and (feeding.substation_emf_V[node] - traj.substation_voltage_V[node, k]
                                      <= numerics.newton_tolerance_V):
                     node_g[p] = 0.0
                     node_j[p] = 0.0
@@ -254,9 +306,17 @@ def sweep_adjoint(trains, feeding, line, numerics, traj, terminal, speed_penalty
             node = order[p]
             if node < n_sub:
                 flow += traj.substation_current_A[node, k]
+            elif node >= n_fixed:
+                flow -= traj.storage_current_A[node - n_fixed, k]
             else:
                 flow -= traj.current_A[node - n_sub, k]
             branch[p] = flow
+
+        # Each storage's SOC costate one step back: SOC_k moves SOC_k+1
+        # directly and through the current the taper lets it draw.
+        for st in range(n_store):
+            current, _, dsoc, e, dsoc_dp = storage_step(st, k, feeding, traj, dt)
+            lam_soc[st] = lam_soc[st] * (1.0 + dsoc_dp * e * dsoc) - pi[slot[n_fixed + st]] * dsoc
 
         for j in range(n_trains):
             if states[j] == ABSENT:
@@ -304,15 +364,19 @@ def price_current(trains, feeding, traj, out_price):
     substations alone would hold at train j's node: E with one conducting
     substation, a resistance-weighted mean of the E_m with several, and 0 when
     every diode blocks (extra current then costs, and earns, nothing). [V]
+    A storage on its droop line counts as a source priced at what its
+    energy is worth at the end (its SOC dynamics neglected, like pi).
     """
     n_trains = trains.mass_kg.shape[0]
     n_sub = feeding.substation_emf_V.shape[0]
-    n = n_trains + n_sub
+    n_store = feeding.storage_position_m.shape[0]
+    n_fixed = n_sub + n_trains
+    n = n_fixed + n_store
     n_steps = traj.traction_command.shape[1]
-    order = np.arange(n)
+    order = np.empty(n, dtype=np.int64)
     states = np.empty(n_trains, dtype=np.int64)
     present = np.zeros(n_trains, dtype=np.bool_)
-    n_active = n_sub
+    n_active = first_order(order, n_sub, n_trains, n_store)
     train_x = np.empty(n_trains)
     work = np.empty((CIRCUIT_WORK_ROWS, n))
     position, node_g, node_j, seg_r = work[0], work[1], work[2], work[3]
@@ -333,6 +397,15 @@ def price_current(trains, feeding, traj, out_price):
                 if slope < 0.0:
                     node_g[p] = -slope
                     node_j[p] = substation_price(current, e, node, feeding) * node_g[p]
+                    conducting += 1
+            elif node >= n_fixed:
+                # A storage on its droop line: an ampere it feeds in is worth
+                # what it costs at the end price, e eta_d x (1 / eta_d or eta_c).
+                st = node - n_fixed
+                current, slope, _, e, dsoc_dp = storage_step(st, k, feeding, traj, 1.0)
+                if slope > 0.0:
+                    node_g[p] = slope
+                    node_j[p] = -storage_end_price(st, feeding) * dsoc_dp * e * slope
                     conducting += 1
         if conducting == 0 or not solve_path_network(node_g, node_j, seg_r, seg_g, seg_j, voltage, branch, False,
                                                      n_active):
@@ -407,6 +480,8 @@ def objective_value(trains, feeding, line, numerics, traj, terminal, speed_penal
         for k in range(traj.substation_current_A.shape[1]):
             current = traj.substation_current_A[m, k]
             total += dt * substation_price(current, traj.substation_voltage_V[m, k], m, feeding) * current
+    for s in range(feeding.storage_position_m.shape[0]):
+        total += storage_end_price(s, feeding) * (traj.storage_soc[s, -1] - traj.storage_soc[s, 0])
     for j in range(trains.mass_kg.shape[0]):
         for k in range(trains.departure_step[j], trains.arrival_step[j]):
             s = traj.distance_m[j, k]

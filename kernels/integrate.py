@@ -5,7 +5,9 @@ the circuit gives every pantograph voltage; each train then moves over the
 step at that voltage (eqns 2-5). Commands are replayed from
 ``traj.traction_command`` and ``traj.brake_command`` or, for trains with the
 baseline driver enabled, computed from the driver's rule and written there so
-the run can be replayed (and optimised) later.
+the run can be replayed (and optimised) later. Each storage's state of
+charge moves over the step by the power it drew at the step's solution
+(kernels.circuit.stored_power).
 """
 import numpy as np
 
@@ -24,9 +26,11 @@ from kernels.circuit import (
     MOTION_TRACTIVE,
     MOTION_V_NEXT,
     RUNNING,
+    first_order,
     gather_nodes,
     solve_circuit,
     standing_power,
+    stored_power,
     train_state,
 )
 from kernels.layout import GRAVITY_MPS2
@@ -161,13 +165,15 @@ def simulate(trains, feeding, line, numerics, driver, traj):
     """
     n_trains = trains.mass_kg.shape[0]
     n_sub = feeding.substation_emf_V.shape[0]
-    n = n_trains + n_sub
+    n_store = feeding.storage_position_m.shape[0]
+    n = n_trains + n_sub + n_store
     scratch = np.empty((SIMULATE_ROWS, n_trains))
     return simulate_into(trains, feeding, line, numerics, driver, traj,
                          np.full(n, feeding.substation_emf_V.max()), np.arange(n),
                          np.empty((CIRCUIT_WORK_ROWS, n)), scratch, np.empty(n_sub),
                          np.zeros(n_trains, dtype=np.int64), np.zeros(n_trains, dtype=np.bool_),
-                         np.zeros(n_trains, dtype=np.int64), np.zeros(n_trains, dtype=np.bool_))
+                         np.zeros(n_trains, dtype=np.int64), np.zeros(n_trains, dtype=np.bool_),
+                         np.empty((2, n_store)))
 
 
 # Rows of simulate_into's per-train scratch.
@@ -176,11 +182,18 @@ SIMULATE_ROWS = 6
 
 @leaf_kernel
 def simulate_into(trains, feeding, line, numerics, driver, traj, voltage, order, work, scratch,
-                  sub_current, phase, reached, state, present):
+                  sub_current, phase, reached, state, present, storage_scratch):
     """simulate() on work space the caller allocated (no allocation here, so
-    it compiles without reference counting: see kernels._jit)."""
+    it compiles without reference counting: see kernels._jit).
+    ``storage_scratch`` (2, S) holds the storages' SOC at the step's start
+    and the currents they draw."""
     n_trains = trains.mass_kg.shape[0]
     n_sub = feeding.substation_emf_V.shape[0]
+    n_store = feeding.storage_position_m.shape[0]
+    storage_soc = storage_scratch[0]
+    storage_current = storage_scratch[1]
+    for s in range(n_store):
+        traj.storage_soc[s, 0] = feeding.storage_initial_soc[s]
     n_steps = traj.traction_command.shape[1]
     dt = numerics.dt_s
     no_load_voltage = feeding.substation_emf_V.max()
@@ -200,12 +213,12 @@ def simulate_into(trains, feeding, line, numerics, driver, traj, voltage, order,
     traj.distance_m[:, 0] = 0.0
     traj.speed_mps[:, 0] = 0.0
     flagged = 0
-    for p in range(order.shape[0]):
-        order[p] = p  # substations first: in the circuit from the start
+    n_active = first_order(order, n_sub, n_trains, n_store)
     for j in range(n_trains):
         present[j] = False
-    n_active = n_sub
     for k in range(n_steps):
+        for s in range(n_store):
+            storage_soc[s] = traj.storage_soc[s, k]
         n_active = gather_nodes(order, n_active, k, trains, state, present, n_sub)
         for j in range(n_trains):
             if state[j] == ABSENT:
@@ -230,7 +243,7 @@ def simulate_into(trains, feeding, line, numerics, driver, traj, voltage, order,
 
         status, iterations, line_loss = solve_circuit(
             train_x, train_a, train_b, train_v, state, 1.0, trains, feeding, line, numerics,
-            voltage, order, n_active, work, sub_current, train_current)
+            voltage, order, n_active, work, sub_current, train_current, storage_soc, storage_current)
         for start in range(2):
             if circuit_acceptable(status, voltage, n_sub, feeding.min_voltage_V):
                 break
@@ -241,7 +254,7 @@ def simulate_into(trains, feeding, line, numerics, driver, traj, voltage, order,
                 voltage[node] = highest_squeeze_start if start == 0 else no_load_voltage
             status, more, line_loss = solve_circuit(
                 train_x, train_a, train_b, train_v, state, 1.0, trains, feeding, line, numerics,
-                voltage, order, n_active, work, sub_current, train_current)
+                voltage, order, n_active, work, sub_current, train_current, storage_soc, storage_current)
             iterations += more
         scale = 1.0
         flags = 0
@@ -256,7 +269,8 @@ def simulate_into(trains, feeding, line, numerics, driver, traj, voltage, order,
                 voltage[:] = no_load_voltage
                 status, _, _ = solve_circuit(
                     train_x, train_a, train_b, train_v, state, trial, trains, feeding, line,
-                    numerics, voltage, order, n_active, work, sub_current, train_current)
+                    numerics, voltage, order, n_active, work, sub_current, train_current,
+                    storage_soc, storage_current)
                 good = circuit_acceptable(status, voltage, n_sub, feeding.min_voltage_V)
                 if b == 0 and not good:
                     flags |= STEP_NO_SOLUTION
@@ -270,7 +284,8 @@ def simulate_into(trains, feeding, line, numerics, driver, traj, voltage, order,
             voltage[:] = no_load_voltage
             status, iterations, line_loss = solve_circuit(
                 train_x, train_a, train_b, train_v, state, scale, trains, feeding, line,
-                numerics, voltage, order, n_active, work, sub_current, train_current)
+                numerics, voltage, order, n_active, work, sub_current, train_current,
+                storage_soc, storage_current)
         if status != CIRCUIT_OK:
             flags |= STEP_NOT_CONVERGED
         if flags != 0:
@@ -282,6 +297,12 @@ def simulate_into(trains, feeding, line, numerics, driver, traj, voltage, order,
         for m in range(n_sub):
             traj.substation_voltage_V[m, k] = voltage[m]
             traj.substation_current_A[m, k] = sub_current[m]
+        for s in range(n_store):
+            e = voltage[n_sub + n_trains + s]
+            traj.storage_voltage_V[s, k] = e
+            traj.storage_current_A[s, k] = storage_current[s]
+            rate, _ = stored_power(e * storage_current[s], e, s, feeding)
+            traj.storage_soc[s, k + 1] = storage_soc[s] + dt * rate / feeding.storage_capacity_J[s]
 
         for j in range(n_trains):
             if state[j] == ABSENT:

@@ -2,7 +2,8 @@
 
 The model layer (:mod:`pipeline.model`) builds these; kernels only read them
 (and write the ``Trajectory`` arrays). Every field is SI; shapes use
-N = trains, M = substations, K = time steps.
+N = trains, M = substations, S = storages, K = time steps. Circuit nodes are
+numbered substations first (0..M-1), then trains (M..M+N-1), then storages.
 """
 from collections import namedtuple
 
@@ -60,6 +61,18 @@ Feeding = namedtuple(
         "inverter_max_current_A",
         "inverter_efficiency",
         "inverter_credit",
+        "storage_position_m",      # (S,) the wayside storages (see Storages below), flat for the kernels
+        "storage_capacity_J",
+        "storage_soc_min",
+        "storage_soc_max",
+        "storage_initial_soc",
+        "storage_max_power_W",
+        "storage_charge_efficiency",
+        "storage_discharge_efficiency",
+        "storage_charge_above_V",
+        "storage_discharge_below_V",
+        "storage_droop_ohm",
+        "storage_taper_soc",
     ],
 )
 
@@ -73,6 +86,23 @@ Inverters = namedtuple("Inverters", ["start_V", "droop_ohm", "max_current_A", "e
 
 def no_inverters(n: int) -> Inverters:
     return Inverters(np.full(n, np.inf), np.ones(n), np.zeros(n), np.zeros(n), np.zeros(n))
+
+
+# The wayside storages, (S,) each (MODEL.md sec. 6; kernels.circuit.storage_current
+# states the control law). A storage is a node at position_m holding
+# capacity_J at state of charge 1; its SOC [-] starts at initial_soc and stays
+# in [soc_min, soc_max]. Above charge_above_V it draws (e - charge_above_V) /
+# droop_ohm from the line, below discharge_below_V it feeds (discharge_below_V
+# - e) / droop_ohm into it, each capped at max_power_W / e and tapered to zero
+# over the last taper_soc before its SOC bound. Charge efficiency applies on
+# the way in, discharge efficiency on the way out.
+Storages = namedtuple("Storages", [
+    "position_m", "capacity_J", "soc_min", "soc_max", "initial_soc", "max_power_W", "charge_efficiency",
+    "discharge_efficiency", "charge_above_V", "discharge_below_V", "droop_ohm", "taper_soc"])
+
+
+def no_storages() -> Storages:
+    return Storages(*(np.zeros(0) for _ in Storages._fields))
 
 # Piecewise-constant profiles in line coordinates: value[i] holds on
 # [breaks[i], breaks[i + 1]), breaks[0] = -inf and breaks[-1] = +inf. The
@@ -146,6 +176,9 @@ Trajectory = namedtuple(
         "grade_force_N",           # (N, K) mean gravity force over the step, + opposes [N]
         "substation_voltage_V",    # (M, K) [V]
         "substation_current_A",    # (M, K) [A]
+        "storage_voltage_V",       # (S, K) [V]
+        "storage_current_A",       # (S, K) drawn from the line, > 0 charging [A]
+        "storage_soc",             # (S, K + 1) state of charge at the start of each step [-]
         "line_loss_W",             # (K,) [W]
         "traction_scale",          # (K,) share of traction kept by the fallback [-]
         "step_flags",              # (K,) int64 bit set, see kernels.integrate

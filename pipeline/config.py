@@ -202,6 +202,49 @@ class Substation(Strict):
         return self
 
 
+class Storage(Strict):
+    """A wayside storage (MODEL.md sec. 6): a node at position_m that charges
+    from the line above charge_above_V and discharges into it below
+    discharge_below_V, each by a droop line (1 A per droop_ohm volts past the
+    threshold) capped at max_power_W, the current tapered linearly to zero
+    over the last taper_soc before soc_max (charging) or soc_min
+    (discharging). What it holds at the end against its initial_soc is priced
+    into J at its discharge efficiency (kernels.costate)."""
+    position_m: float = Field(description="Line position of the storage [m].")
+    capacity_MJ: Positive = Field(description="Energy it holds at state of charge 1 [MJ].")
+    soc_min: Annotated[float, Field(ge=0, lt=1)] = Field(0.1, description="Lowest state of charge [-].")
+    soc_max: Annotated[float, Field(gt=0, le=1)] = Field(0.9, description="Highest state of charge [-].")
+    initial_soc: Annotated[float, Field(ge=0, le=1)] = Field(0.5, description=(
+        "State of charge at the start of the run, in [soc_min, soc_max] [-]."))
+    max_power_W: Positive = Field(description="Power limit, charging or discharging: |I| <= max_power_W / e [W].")
+    charge_efficiency: Share = Field(0.95, description="Share of the power it draws that is stored [-].")
+    discharge_efficiency: Share = Field(0.95, description=(
+        "Share of the stored energy it releases that reaches the line [-]."))
+    charge_above_V: Positive = Field(description="Line voltage above which it charges [V].")
+    discharge_below_V: Positive = Field(description="Line voltage below which it discharges, < charge_above_V [V].")
+    droop_ohm: Positive = Field(description="Slope of its droop lines: 1 A more per droop_ohm volts [ohm].")
+    taper_soc: Annotated[float, Field(gt=0, le=1)] = Field(0.05, description=(
+        "Width of the SOC band before each bound over which its current tapers to zero [-]."))
+
+    @model_validator(mode="after")
+    def _consistent(self):
+        problems = []
+        if self.soc_max <= self.soc_min:
+            problems.append(f"soc_max must be > soc_min (got {self.soc_max} <= {self.soc_min})")
+        elif not self.soc_min <= self.initial_soc <= self.soc_max:
+            problems.append(f"initial_soc must be in [soc_min, soc_max] = [{self.soc_min}, {self.soc_max}] "
+                            f"(got {self.initial_soc})")
+        elif self.taper_soc > self.soc_max - self.soc_min:
+            problems.append(f"taper_soc must be <= soc_max - soc_min = {self.soc_max - self.soc_min:g} "
+                            f"(got {self.taper_soc})")
+        if self.charge_above_V <= self.discharge_below_V:
+            problems.append(f"charge_above_V must be > discharge_below_V, or it charges and discharges at "
+                            f"once (got {self.charge_above_V} <= {self.discharge_below_V})")
+        if problems:
+            raise ValueError("; ".join(problems))
+        return self
+
+
 class Feeding(Strict):
     """The DC feeding circuit (MODEL.md sec. 2)."""
     line_resistance_ohm_per_m: NonNegative = Field(description=(
@@ -209,6 +252,7 @@ class Feeding(Strict):
     min_voltage_V: Positive = Field(description=(
         "Lowest allowed train voltage: traction is cut to keep every pantograph at or above it [V]."))
     substations: list[Substation] = Field(min_length=1, description="The substations feeding the line.")
+    storages: list[Storage] = Field(default_factory=list, description="Wayside storages; none by default.")
 
 
 class ProfilePoint(Strict):
@@ -374,7 +418,8 @@ def sections(train: Train, stations: list[Station]) -> list[Section]:
 
 def substation_problems(scenario: Scenario) -> list[str]:
     """Substations off the line (the span of its routes, stations and
-    profile points) or too weak to hold any train at the minimum voltage."""
+    profile points) or too weak to hold any train at the minimum voltage;
+    storages off the line or with a taper band one step can cross."""
     places = [x for t in scenario.trains for x in (t.origin_m, t.destination_m)]
     places += [s.position_m for s in scenario.line.stations]
     places += [p.start_m for p in (*scenario.line.grade_permille, *scenario.line.speed_limit_kmh)]
@@ -388,6 +433,25 @@ def substation_problems(scenario: Scenario) -> list[str]:
         if substation.emf_V <= feeding.min_voltage_V:
             problems.append(f"feeding.substations[{m}].emf_V: {substation.emf_V} V is not above "
                             f"feeding.min_voltage_V ({feeding.min_voltage_V} V): it could feed no train")
+    dt = scenario.numerics.time_step_s
+    for s, storage in enumerate(feeding.storages):
+        where = f"feeding.storages[{s}]"
+        if not low <= storage.position_m <= high:
+            problems.append(f"{where}.position_m: {storage.position_m} m is off the line, "
+                            f"which runs from {low} to {high} m (its routes, stations and profiles)")
+        highest_emf = max(sub.emf_V for sub in feeding.substations)
+        if storage.charge_above_V <= highest_emf:
+            problems.append(f"{where}.charge_above_V: must be > the highest substation emf_V ({highest_emf} V), "
+                            f"or the storage charges from the substations, not from regeneration "
+                            f"(got {storage.charge_above_V})")
+        # One step at full power must not cross the taper band, or the SOC
+        # could step past its bound (the taper is linear in the SOC at the
+        # step's start; discharging moves the SOC faster, by 1 / efficiency).
+        least = dt * storage.max_power_W / (storage.discharge_efficiency * storage.capacity_MJ * 1e6)
+        if storage.taper_soc < least:
+            problems.append(f"{where}.taper_soc: must be >= numerics.time_step_s x max_power_W / "
+                            f"(discharge_efficiency x capacity) = {least:.4g}, the SOC one step at full "
+                            f"power moves, or the SOC could step past its bound (got {storage.taper_soc})")
     return problems
 
 

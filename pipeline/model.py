@@ -84,6 +84,7 @@ class CaseModel:
     substation_emf_V: np.ndarray
     substation_resistance_ohm: np.ndarray
     inverters: layout.Inverters
+    storages: layout.Storages
     line_resistance_ohm_per_m: float
     min_voltage_V: float
     grade_breaks_m: np.ndarray
@@ -156,7 +157,7 @@ class CaseModel:
     def kernel_feeding(self) -> layout.Feeding:
         return layout.Feeding(self.substation_position_m, self.substation_emf_V,
                               self.substation_resistance_ohm, float(self.line_resistance_ohm_per_m),
-                              float(self.min_voltage_V), *self.inverters)
+                              float(self.min_voltage_V), *self.inverters, *self.storages)
 
     def kernel_line(self) -> layout.Line:
         return layout.make_line(self.grade_breaks_m, self.grade_sin,
@@ -170,10 +171,13 @@ class CaseModel:
 
     def empty_trajectory(self) -> layout.Trajectory:
         n, m, k = len(self.trains), len(self.substation_emf_V), self.n_steps
+        s = len(self.storages.position_m)
         per_train = {name: np.zeros((n, k)) for name in layout.Trajectory._fields}
         per_train.update(
             distance_m=np.zeros((n, k + 1)), speed_mps=np.zeros((n, k + 1)),
             substation_voltage_V=np.zeros((m, k)), substation_current_A=np.zeros((m, k)),
+            storage_voltage_V=np.zeros((s, k)), storage_current_A=np.zeros((s, k)),
+            storage_soc=np.zeros((s, k + 1)),
             line_loss_W=np.zeros(k), traction_scale=np.ones(k),
             step_flags=np.zeros(k, dtype=np.int64), newton_iterations=np.zeros(k, dtype=np.int64))
         return layout.Trajectory(**per_train)
@@ -378,6 +382,15 @@ def inverters(substations: list[config.Substation]) -> layout.Inverters:
     return table
 
 
+def storages(specs: list[config.Storage]) -> layout.Storages:
+    """The wayside storages in kernel form (SI: capacity in J)."""
+    if not specs:
+        return layout.no_storages()
+    columns = {name: np.array([getattr(spec, name) for spec in specs], dtype=float)
+               for name in layout.Storages._fields if name != "capacity_J"}
+    return layout.Storages(capacity_J=np.array([spec.capacity_MJ * 1e6 for spec in specs]), **columns)
+
+
 def case_model(scenario: config.Scenario) -> CaseModel:
     """The SI model of a validated scenario."""
     grade_breaks, grade_permille = _profile(scenario.line.grade_permille, 1.0)
@@ -393,6 +406,7 @@ def case_model(scenario: config.Scenario) -> CaseModel:
         substation_emf_V=np.array([s.emf_V for s in feeding.substations]),
         substation_resistance_ohm=np.array([s.resistance_ohm for s in feeding.substations]),
         inverters=inverters(feeding.substations),
+        storages=storages(feeding.storages),
         line_resistance_ohm_per_m=feeding.line_resistance_ohm_per_m,
         min_voltage_V=feeding.min_voltage_V,
         grade_breaks_m=grade_breaks, grade_sin=np.sin(np.arctan(grade_permille / 1000.0)),

@@ -49,10 +49,11 @@ def make_trains(n=1, **overrides):
 
 
 def make_feeding(positions=(0.0,), emf=(1500.0,), resistance=(0.05,), line=4e-5, min_voltage=900.0,
-                 inverters=None):
+                 inverters=None, storages=None):
     inverters = layout.no_inverters(len(positions)) if inverters is None else inverters
+    storages = layout.no_storages() if storages is None else storages
     return layout.Feeding(np.array(positions, float), np.array(emf, float),
-                          np.array(resistance, float), float(line), float(min_voltage), *inverters)
+                          np.array(resistance, float), float(line), float(min_voltage), *inverters, *storages)
 
 
 NUMERICS = layout.Numerics(dt_s=0.1, newton_tolerance_V=1e-9, newton_max_iterations=80,
@@ -63,11 +64,16 @@ def level_line(limit_kmh=100.0):
     return layout.make_line([-np.inf, np.inf], [0.0], [-np.inf, np.inf], [limit_kmh * KMH])
 
 
-def circuit_at(trains, feeding, x, u, v, active, numerics=NUMERICS, guess=None, line=None):
-    """Solve one step at controls u in [-1, 1]; returns (status, voltages,
-    substation I, train i, line loss)."""
+def circuit_at(trains, feeding, x, u, v, active, numerics=NUMERICS, guess=None, line=None, soc=None,
+               storage_current=None):
+    """Solve one step at controls u in [-1, 1] (storages at state of charge
+    soc, their currents into storage_current if given); returns (status,
+    voltages, substation I, train i, line loss)."""
     n_trains = len(x)
-    n = n_trains + len(feeding.substation_emf_V)
+    n_store = len(feeding.storage_position_m)
+    n = n_trains + len(feeding.substation_emf_V) + n_store
+    soc = feeding.storage_initial_soc.copy() if soc is None else np.asarray(soc, float)
+    storage_current = np.empty(n_store) if storage_current is None else storage_current
     voltage = np.full(n, feeding.substation_emf_V.max() if guess is None else guess)
     order = np.arange(n)
     work = np.empty((CIRCUIT_WORK_ROWS, n))
@@ -77,7 +83,8 @@ def circuit_at(trains, feeding, x, u, v, active, numerics=NUMERICS, guess=None, 
     status, iterations, line_loss = solve_circuit(
         np.asarray(x, float), np.maximum(u, 0.0), np.maximum(-u, 0.0), np.asarray(v, float),
         np.where(np.asarray(active, bool), RUNNING, STANDING), 1.0, trains, feeding,
-        level_line() if line is None else line, numerics, voltage, order, n, work, sub_current, train_current)
+        level_line() if line is None else line, numerics, voltage, order, n, work, sub_current, train_current,
+        soc, storage_current)
     return status, voltage, sub_current, train_current, line_loss
 
 

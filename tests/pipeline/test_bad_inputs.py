@@ -29,6 +29,15 @@ def trains(extra_1: str = "", extra_2: str = "") -> str:
     return f"trains:\n  - {overridden(T1, extra_1)}\n  - {overridden(T2, extra_2)}\n"
 
 
+STORAGE = ("{position_m: 1000.0, capacity_MJ: 20.0, max_power_W: 2.0e+6, charge_above_V: 1600.0, "
+           "discharge_below_V: 1450.0, droop_ohm: 0.05")
+
+
+def storage(extra: str = "") -> str:
+    """A study with one storage, ``extra`` keys overriding its own."""
+    return f"feeding:\n  storages:\n    - {overridden(STORAGE, extra)}\n" + trains()
+
+
 def sweep(**axes: str) -> str:
     """A sweep block: kind -> lines "path: values" (block style: a path's [ ] cannot be a flow key)."""
     return trains() + "sweep:\n" + "".join(f"  {kind}:\n" + "".join(f"    {line}\n" for line in lines.split("; "))
@@ -123,6 +132,26 @@ KINDS = {
     "duplicate train names": ("trains:\n  - " + T1 + "}\n  - " + overridden(T1, ", origin_m: 100.0") + "\n",
                               ["trains[1].name", "unique"]),
     "a study name that leaves results/": ("name: ../../escape\n" + trains(), ["name", "plain name"]),
+    # wayside storages
+    "storage SOC bounds reversed": (storage(", soc_min: 0.8, soc_max: 0.2"),
+                                    ["feeding.storages[0]", "soc_max must be > soc_min", "0.2 <= 0.8"]),
+    "storage initial SOC outside its bounds": (storage(", initial_soc: 0.95"),
+                                               ["feeding.storages[0]", "initial_soc must be in", "0.95"]),
+    "storage thresholds reversed": (storage(", charge_above_V: 1400.0"),
+                                    ["feeding.storages[0]", "charge_above_V must be > discharge_below_V",
+                                     "1400.0 <= 1450.0"]),
+    "storage charging from the substations": (storage(", charge_above_V: 1490.0"),
+                                              ["feeding.storages[0].charge_above_V", "1500.0", "1490.0"]),
+    "storage taper narrower than one step": (storage(", capacity_MJ: 1.0, taper_soc: 0.05"),
+                                             ["feeding.storages[0].taper_soc", "time_step_s", "0.05"]),
+    "storage off the line": (storage(", position_m: 5000.0"),
+                             ["feeding.storages[0].position_m", "5000.0", "0.0 to 2180.0 m"]),
+    "zero storage capacity": (storage(", capacity_MJ: 0.0"),
+                              ["feeding.storages[0].capacity_MJ", "greater than 0"]),
+    "storage efficiency above one": (storage(", discharge_efficiency: 1.1"),
+                                     ["feeding.storages[0].discharge_efficiency", "less than or equal to 1"]),
+    "misspelt storage key": (storage(", capacity_kWh: 5.0"),
+                             ["feeding.storages[0].capacity_kWh", "did you mean 'capacity_MJ'?"]),
 }
 
 
