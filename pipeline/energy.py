@@ -16,8 +16,45 @@ MJ = 1e-6
 
 def substation_energy_MJ(case: CaseModel, traj: layout.Trajectory) -> float:
     """J of eqn (1): energy drawn at the substation sources, less the credit
-    for what their inverters return to the grid [MJ]."""
-    return drawn_MJ(case, traj) - credited_MJ(case, traj)
+    for what their inverters return to the grid, plus the price of what the
+    run takes out of the wayside storages (storage_end_price_MJ) [MJ]."""
+    return drawn_MJ(case, traj) - credited_MJ(case, traj) + storage_end_price_MJ(case, traj)
+
+
+def storage_power_W(traj: layout.Trajectory) -> np.ndarray:
+    """Power each storage draws from the line, e I: > 0 charging, < 0 discharging (S, K). [W]"""
+    return traj.storage_voltage_V * traj.storage_current_A
+
+
+def storage_held_change_MJ(case: CaseModel, traj: layout.Trajectory) -> np.ndarray:
+    """Energy each storage holds more at the end than at the start, C (SOC_K - SOC_0) (S,) [MJ]."""
+    return MJ * case.storages.capacity_J * (traj.storage_soc[:, -1] - traj.storage_soc[:, 0])
+
+
+def storage_end_price_MJ(case: CaseModel, traj: layout.Trajectory) -> float:
+    """What J charges for the energy the run takes out of the storages: each
+    MJ less at the end as the substation energy that would put it back at
+    the line, the storage's discharge efficiency of it (credited alike for
+    a MJ more) [MJ]. Zero without storages, and when each SOC ends where it
+    started."""
+    return -float(np.sum(case.storages.discharge_efficiency * storage_held_change_MJ(case, traj)))
+
+
+def storage_energies(case: CaseModel, traj: layout.Trajectory) -> dict[str, np.ndarray]:
+    """Per storage (S,) [MJ]: drawn from the line (charged), fed into it
+    (discharged), lost converting (charge and discharge), the change of
+    what it holds (charged - discharged - loss), and its end price in J."""
+    power = storage_power_W(traj)
+    charged = MJ * case.dt_s * np.maximum(power, 0.0).sum(axis=1)
+    discharged = MJ * case.dt_s * np.maximum(-power, 0.0).sum(axis=1)
+    eta_c, eta_d = case.storages.charge_efficiency, case.storages.discharge_efficiency
+    return {
+        "storage_charged_MJ": charged,
+        "storage_discharged_MJ": discharged,
+        "storage_loss_MJ": (1.0 - eta_c) * charged + (1.0 / eta_d - 1.0) * discharged,
+        "storage_held_change_MJ": storage_held_change_MJ(case, traj),
+        "storage_end_price_MJ": -eta_d * storage_held_change_MJ(case, traj),
+    }
 
 
 def drawn_MJ(case: CaseModel, traj: layout.Trajectory) -> float:
@@ -90,6 +127,7 @@ def totals(case: CaseModel, traj: layout.Trajectory) -> dict:
         "inverter_loss_MJ": _inverter_MJ(case, traj, 1.0 - case.inverters.efficiency),
         "substation_loss_MJ": MJ * dt * np.sum(case.substation_resistance_ohm[:, None] * drawing ** 2),
         "line_loss_MJ": MJ * dt * np.sum(traj.line_loss_W),
+        **{key: float(np.sum(value)) for key, value in storage_energies(case, traj).items()},
     }
     for row in train_energies(case, traj):
         for key, value in row.items():

@@ -38,6 +38,17 @@ trains:
   - {name: a, origin_m: 0.0, destination_m: 2180.0, departure_s: 0.0}
   - {name: c, origin_m: 2180.0, destination_m: 0.0, departure_s: 110.0}
 """,
+    # Train 1 brakes into a 20 MJ storage at 1800 m (filling it into its
+    # taper band) while train 2 starts from 2180 m and draws it down.
+    "a storage": """
+feeding:
+  storages:
+    - {position_m: 1800.0, capacity_MJ: 20.0, soc_min: 0.2, soc_max: 0.8, initial_soc: 0.5, max_power_W: 3.0e+6,
+       charge_above_V: 1600.0, discharge_below_V: 1460.0, droop_ohm: 0.05, taper_soc: 0.1}
+trains:
+  - {name: a, origin_m: 0.0, destination_m: 2180.0, departure_s: 0.0}
+  - {name: c, origin_m: 2180.0, destination_m: 0.0, departure_s: 110.0}
+""",
     "a stop and a dwell": """
 line:
   stations: [{name: A, position_m: 0.0}, {name: B, position_m: 1200.0}, {name: C, position_m: 2180.0}]
@@ -69,8 +80,9 @@ def test_energy_identity_holds_at_every_step(perturbed):
     drawn = (case.substation_emf_V[:, None] * drawing).sum(axis=0)
     inverted = energy.inverter_power_W(traj).sum(axis=0)
     trains = (traj.voltage_V * traj.current_A).sum(axis=0)
+    stored = energy.storage_power_W(traj).sum(axis=0)
     losses = (case.substation_resistance_ohm[:, None] * drawing ** 2).sum(axis=0) + traj.line_loss_W
-    assert np.abs(drawn - inverted - trains - losses).max() <= 1e-6 * np.abs(traj.power_W).max()
+    assert np.abs(drawn - inverted - trains - stored - losses).max() <= 1e-9 * np.abs(traj.power_W).max()
     assert not traj.step_flags.any()
     # What the inverters take is what they return plus what they lose.
     totals = energy.totals(case, traj)
@@ -79,6 +91,14 @@ def test_energy_identity_holds_at_every_step(perturbed):
     if np.isfinite(case.inverters.start_V).any():
         assert totals["returned_to_grid_MJ"] > 1.0  # the case exercises the inverter
         assert totals["energy_MJ"] == pytest.approx(totals["drawn_MJ"] - 0.8 * totals["returned_to_grid_MJ"])
+    # What the storages draw is what they hold more plus their conversion
+    # losses; J prices what they hold less at the discharge efficiency.
+    assert totals["storage_charged_MJ"] - totals["storage_discharged_MJ"] == pytest.approx(
+        totals["storage_held_change_MJ"] + totals["storage_loss_MJ"], rel=1e-9, abs=1e-9)
+    if len(case.storages.position_m):
+        assert totals["storage_charged_MJ"] > 1.0 and totals["storage_discharged_MJ"] > 1.0
+        assert totals["storage_end_price_MJ"] == pytest.approx(-0.95 * totals["storage_held_change_MJ"])
+        assert totals["energy_MJ"] == pytest.approx(totals["drawn_MJ"] + totals["storage_end_price_MJ"])
 
 
 def test_exact_gradient_matches_central_differences(perturbed):
