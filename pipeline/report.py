@@ -61,11 +61,15 @@ BREAKDOWN_TERMS = (
     ("mechanical_brake_MJ", "mechanical brake"),
     ("returned_to_grid_MJ", "returned to the grid (inverters)"),
     ("inverter_loss_MJ", "inverter loss"),
+    ("storage_loss_MJ", "storage loss"),
 )
 # Where the regenerated energy went, bottom to top: the electric brake's
-# output split into what reached the line and what squeezing cut.
+# output split into what reached the line and what squeezing cut. Storages
+# charge only above their charge_above_V, above every EMF (pipeline.config),
+# so what they draw is regeneration.
 REGENERATION_TERMS = (
     ("to_trains_and_line_MJ", "to other trains and line losses"),
+    ("storage_charged_MJ", "stored (storages charged)"),
     ("returned_to_grid_MJ", "returned to the grid (inverters)"),
     ("inverter_loss_MJ", "inverter loss"),
     ("regen_squeezed_MJ", "squeezed"),
@@ -90,6 +94,11 @@ COLUMN_FORMATS = {
     "position_m": ".1f",
     "energy_drawn_MJ": ".3f",
     "peak_power_MW": ".3f",
+    "energy_in_MJ": ".3f",
+    "energy_out_MJ": ".3f",
+    "soc_start": ".3f",
+    "soc_low": ".3f",
+    "soc_high": ".3f",
     "gap_to_best_percent": ".2f",
 }
 # The per-train energy table's terms, summed over each train's sections [MJ].
@@ -346,11 +355,12 @@ def breakdown_terms(summary: pd.DataFrame) -> dict[str, np.ndarray]:
 
 def regeneration_terms(summary: pd.DataFrame) -> dict[str, np.ndarray]:
     """Where the regeneration went [MJ]: what the inverters took (returned
-    plus their loss) came from the line, the rest of what reached the line
-    fed other trains or its losses."""
-    inverted = _column(summary, "returned_to_grid_MJ") + _column(summary, "inverter_loss_MJ")
+    plus their loss) and what the storages drew came from the line, the rest
+    of what reached the line fed other trains or its losses."""
+    taken = (_column(summary, "returned_to_grid_MJ") + _column(summary, "inverter_loss_MJ")
+             + _column(summary, "storage_charged_MJ"))
     delivered = _column(summary, "regen_delivered_MJ")
-    return {label: (delivered - inverted if column == "to_trains_and_line_MJ" else _column(summary, column))
+    return {label: (delivered - taken if column == "to_trains_and_line_MJ" else _column(summary, column))
             for column, label in REGENERATION_TERMS}
 
 
@@ -717,6 +727,62 @@ def plot_substation_power(substations: pd.DataFrame, *, title: str = "",
     return figure
 
 
+def plot_storage_soc(storages: pd.DataFrame, summary: pd.DataFrame, parameters: Sequence[str], *,
+                     path: str | Path | None = None) -> Figure:
+    """State of charge of every storage over time, one line per scenario and storage.
+
+    Parameters
+    ----------
+    storages : DataFrame
+        Rows of ``storages.parquet``: ``scenario_id``, ``storage``,
+        ``time_s`` [s], ``position_m`` [m], ``soc`` [-].
+    summary : DataFrame
+        The study's summary, for the scenarios' labels.
+    parameters : sequence of str
+        Swept columns used for the labels.
+    path : str or Path, optional
+        Where to save the PNG.
+
+    Returns
+    -------
+    Figure
+        One axes, SOC [-] against time [min].
+    """
+    labels = dict(zip(summary["scenario_id"], scenario_labels(summary, parameters)))
+    figure = Figure(figsize=(9.0, 5.0), layout="constrained")
+    ax = figure.subplots()
+    for (scenario_id, index), rows in storages.groupby(["scenario_id", "storage"], sort=False):
+        rows = rows.sort_values("time_s")
+        position_km = float(rows["position_m"].iloc[0]) * M_TO_KM
+        ax.plot(rows["time_s"] * S_TO_MIN, rows["soc"], linewidth=1.0,
+                label=f"{labels.get(scenario_id, scenario_id)}: storage {index} at {position_km:.2f} km")
+    ax.set_xlabel("time [min]")
+    ax.set_ylabel("state of charge [-]")
+    ax.grid(True, alpha=0.3)
+    figure.legend(loc="outside right upper", fontsize="x-small")
+    save_figure(figure, path)
+    return figure
+
+
+def storage_energy_table(storages: pd.DataFrame, summary: pd.DataFrame,
+                         parameters: Sequence[str]) -> pd.DataFrame:
+    """Per scenario and storage: its position [m], the energy it took in from
+    the line and gave out to it [MJ], and its SOC at the start and the lowest
+    and highest it reached [-]."""
+    labels = dict(zip(summary["scenario_id"], scenario_labels(summary, parameters)))
+    by_storage = storages.sort_values("time_s").groupby(["scenario_id", "storage"], sort=False)
+    table = pd.DataFrame({
+        "position_m": by_storage["position_m"].first(),
+        "energy_in_MJ": by_storage["energy_in_MJ"].sum(),
+        "energy_out_MJ": by_storage["energy_out_MJ"].sum(),
+        "soc_start": by_storage["soc"].first(),
+        "soc_low": by_storage["soc"].min(),
+        "soc_high": by_storage["soc"].max(),
+    }).reset_index()
+    table.insert(0, "scenario", table.pop("scenario_id").map(labels))
+    return table
+
+
 def stacked_energy_bars(ax: Axes, energies: pd.DataFrame, labels: Sequence[str]) -> None:
     """Traction and auxiliary energy stacked up, delivered regeneration down, one bar per row."""
     positions = np.arange(len(energies))
@@ -971,12 +1037,18 @@ def whole_line_lines(line: WholeLine, parameters: Sequence[str], figures: Sequen
 
 def write_figures(study_dir: Path, summary: pd.DataFrame, trains: pd.DataFrame,
                   parameters: Sequence[str], max_run_curve_figures: int | None,
-                  line: WholeLine | None = None, resolved: dict | None = None) -> dict[str, list[Path]]:
+                  line: WholeLine | None = None, resolved: dict | None = None,
+                  storages: pd.DataFrame | None = None) -> dict[str, list[Path]]:
     """Every figure of a study under ``study_dir/figures``, grouped for the
-    report; the whole-line ones where ``line`` is given."""
+    report; the whole-line ones where ``line`` is given, the storages' SOC
+    where ``storages`` has rows."""
     figures_dir = study_dir / "figures"
     written: dict[str, list[Path]] = {"energy": [], "breakdown": [], "methods": [], "whole_line": [],
-                                      "run_curves": []}
+                                      "run_curves": [], "storage": []}
+    if storages is not None and not storages.empty:
+        path = figures_dir / "storage_soc.png"
+        plot_storage_soc(storages, summary, parameters, path=path)
+        written["storage"].append(path)
     for parameter in parameters:
         if is_numeric_parameter(summary[parameter]):
             path = figures_dir / f"energy_vs_{safe_name(parameter)}.png"
@@ -1024,9 +1096,12 @@ def reference_lines(metadata: dict, summary: pd.DataFrame, trains: pd.DataFrame)
 
 def report_text(study: str, summary: pd.DataFrame, parameters: Sequence[str],
                 substations: pd.DataFrame, figures: dict[str, list[Path]], study_dir: Path,
-                extra: Sequence[str] = (), line: WholeLine | None = None) -> str:
+                extra: Sequence[str] = (), line: WholeLine | None = None,
+                storages: pd.DataFrame | None = None) -> str:
     """The whole of report.md; ``extra`` lines go after the summary table,
-    the whole-line section (where ``line`` is given) before the run curves."""
+    the storages' section (where ``storages`` has rows) after the energy
+    breakdown, the whole-line section (where ``line`` is given) before the
+    run curves."""
     def embed(path: Path) -> str:
         return f"![{path.stem}]({path.relative_to(study_dir).as_posix()})"
 
@@ -1048,6 +1123,11 @@ def report_text(study: str, summary: pd.DataFrame, parameters: Sequence[str],
         lines += [embed(p) + "\n" for p in figures.get("methods", [])]
     lines += figure_section("energy", "## Energy against the swept parameters")
     lines += figure_section("breakdown", "## Energy breakdown")
+    if storages is not None and not storages.empty:
+        lines += ["## Wayside storages", "",
+                  "Energy each storage took in from the line and gave out to it [MJ], and its state of charge:",
+                  "", markdown_table(storage_energy_table(storages, summary, parameters)), "",
+                  *(embed(p) + "\n" for p in figures.get("storage", []))]
     if line is not None:
         lines += whole_line_lines(line, parameters, [embed(p) for p in figures.get("whole_line", [])])
     lines += figure_section("run_curves", "## Run curves")
@@ -1079,12 +1159,14 @@ def write_report(study_dir: str | Path, *, max_run_curve_figures: int | None = N
     # A study whose every scenario failed or was infeasible has no run tables.
     trains = tables.TRAINS.read(study_dir)
     substations = tables.SUBSTATIONS.read(study_dir)
+    storages = tables.STORAGES.read(study_dir)
     line = whole_line_rows(summary, trains, substations, tables.SECTIONS.read(study_dir))
     parameters = parameter_columns(summary, metadata.get("parameters"))
     study = str(metadata.get("study") or study_dir.name)
     figures = write_figures(study_dir, summary, trains, parameters, max_run_curve_figures, line,
-                            metadata.get("resolved", {}))
+                            metadata.get("resolved", {}), storages)
     report_path = study_dir / "report.md"
     io.write_text(report_path, report_text(study, summary, parameters, substations, figures,
-                                               study_dir, reference_lines(metadata, summary, trains), line))
+                                               study_dir, reference_lines(metadata, summary, trains), line,
+                                               storages))
     return report_path

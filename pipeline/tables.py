@@ -2,9 +2,9 @@
 built, written and read. Every other module goes through here.
 
 A study folder ``results/<study>/`` holds one Parquet file per table
-(``summary.parquet``: a row per scenario; ``trains.parquet`` and
-``substations.parquet``: a row per scenario, train or substation and time
-step; ``sections.parquet``: a row per scenario, train and section of its
+(``summary.parquet``: a row per scenario; ``trains.parquet``,
+``substations.parquet`` and ``storages.parquet``: a row per scenario, train,
+substation or storage and time step; ``sections.parquet``: a row per scenario, train and section of its
 route, with its energy terms), each carrying its provenance record (:mod:`pipeline.io`). A column's
 name is the upstream field's name, with its unit in it.
 
@@ -122,6 +122,26 @@ def _substation_rows(case: CaseModel, traj: layout.Trajectory) -> pd.DataFrame:
     }) for m in range(len(case.substation_emf_V))], ignore_index=True))
 
 
+def _storage_rows(case: CaseModel, traj: layout.Trajectory) -> pd.DataFrame:
+    """Per storage and step: its node voltage, the current and power it
+    draws from the line (< 0 discharging), its SOC at the step's start and
+    the energy it takes in from the line and gives out to it over the step."""
+    power = energy.storage_power_W(traj)
+    frames = [pd.DataFrame({
+        "storage": s,
+        "time_s": case.time_s,
+        "position_m": case.storages.position_m[s],
+        "voltage_V": traj.storage_voltage_V[s],
+        "current_A": traj.storage_current_A[s],
+        "power_W": power[s],
+        "soc": traj.storage_soc[s, :-1],
+        "held_MJ": energy.MJ * case.storages.capacity_J[s] * traj.storage_soc[s, :-1],
+        "energy_in_MJ": energy.MJ * case.dt_s * np.maximum(power[s], 0.0),
+        "energy_out_MJ": energy.MJ * case.dt_s * np.maximum(-power[s], 0.0),
+    }) for s in range(len(case.storages.position_m))]
+    return STORAGES.frame(pd.concat(frames, ignore_index=True) if frames else [])
+
+
 def _section_rows(case: CaseModel, traj: layout.Trajectory) -> pd.DataFrame:
     """Per train and section of its route: where, when, and its energy terms."""
     rows = []
@@ -131,9 +151,11 @@ def _section_rows(case: CaseModel, traj: layout.Trajectory) -> pd.DataFrame:
     return SECTIONS.frame(rows)
 
 
-# energy_MJ is J: drawn_MJ less the credit for returned_to_grid_MJ.
+# energy_MJ is J: drawn_MJ less the credit for returned_to_grid_MJ, plus
+# storage_end_price_MJ (the storages' SOC change priced, pipeline.energy).
 ENERGY_COLUMNS = ("energy_MJ", "drawn_MJ", "returned_to_grid_MJ", "inverter_loss_MJ", "substation_loss_MJ",
-                  "line_loss_MJ", "traction_energy_MJ", "aux_energy_MJ",
+                  "line_loss_MJ", "storage_charged_MJ", "storage_discharged_MJ", "storage_loss_MJ",
+                  "storage_held_change_MJ", "storage_end_price_MJ", "traction_energy_MJ", "aux_energy_MJ",
                   "regen_delivered_MJ", "regen_squeezed_MJ", "mechanical_brake_MJ", "traction_work_MJ",
                   "brake_work_MJ", "resistance_work_MJ", "grade_work_MJ", "kinetic_energy_change_MJ")
 
@@ -166,6 +188,12 @@ SUBSTATIONS = Table("substations", {
     # E_m I_m drawn from the source, or minus the power e_m |I_m| the inverter takes.
     "current_A": FLOAT, "power_W": FLOAT,
 }, _substation_rows)
+STORAGES = Table("storages", {
+    "scenario_id": TEXT, "storage": INT, "time_s": FLOAT, "position_m": FLOAT, "voltage_V": FLOAT,
+    # current_A and power_W > 0 charging (drawn from the line), < 0 discharging.
+    "current_A": FLOAT, "power_W": FLOAT, "soc": FLOAT, "held_MJ": FLOAT, "energy_in_MJ": FLOAT,
+    "energy_out_MJ": FLOAT,
+}, _storage_rows)
 SECTIONS = Table("sections", {
     "scenario_id": TEXT, "train": TEXT, "section": INT, "origin_m": FLOAT, "destination_m": FLOAT,
     "departure_s": FLOAT, "run_time_s": FLOAT, "traction_energy_MJ": FLOAT, "aux_energy_MJ": FLOAT,
@@ -173,7 +201,7 @@ SECTIONS = Table("sections", {
     "traction_work_MJ": FLOAT, "brake_work_MJ": FLOAT, "resistance_work_MJ": FLOAT, "grade_work_MJ": FLOAT,
     "kinetic_energy_change_MJ": FLOAT,
 }, _section_rows)
-STEP_TABLES = (TRAINS, SUBSTATIONS, SECTIONS)  # every table a run writes besides the summary
+STEP_TABLES = (TRAINS, SUBSTATIONS, STORAGES, SECTIONS)  # every table a run writes besides the summary
 
 # A swept setting that is also a summary column keeps the column's name.
 _PARAMETER_COLUMNS = {"optimizer.method": "method"}

@@ -242,7 +242,7 @@ def test_plot_energy_breakdown_stacks_its_terms_per_scenario(tmp_path):
     figure = report.plot_energy_breakdown(summary, path=tmp_path / "breakdown.png")
 
     (ax,) = figure.axes
-    assert len(ax.containers) == len(report.BREAKDOWN_TERMS) == 8
+    assert len(ax.containers) == len(report.BREAKDOWN_TERMS) == 9
     assert all(len(bars) == len(SCENARIOS) for bars in ax.containers)
     labels = [t.get_text() for t in ax.get_xticklabels()]
     assert labels == ["30", "60", "90 [stalled]", "120 [error]"]
@@ -382,17 +382,19 @@ def test_whole_line_falls_back_to_the_lowest_finite_energy_without_a_converged_s
 
 def test_regeneration_splits_what_reached_the_line_by_where_it_went(tmp_path):
     """Bars: to other trains and the line (delivered less what the inverters
-    took), returned, inverter loss, squeezed; together, all the electric
-    brake made."""
-    summary = pd.DataFrame({"scenario_id": ["a", "b"], "status": ["converged", "converged"],
-                            "regen_delivered_MJ": [50.0, 50.0], "regen_squeezed_MJ": [30.0, 5.0],
-                            "returned_to_grid_MJ": [0.0, 19.0], "inverter_loss_MJ": [0.0, 1.0]})
+    and storages took), stored, returned, inverter loss, squeezed; together,
+    all the electric brake made."""
+    summary = pd.DataFrame({"scenario_id": ["a", "b", "c"], "status": ["converged"] * 3,
+                            "regen_delivered_MJ": [50.0, 50.0, 60.0], "regen_squeezed_MJ": [30.0, 5.0, 2.0],
+                            "returned_to_grid_MJ": [0.0, 19.0, 0.0], "inverter_loss_MJ": [0.0, 1.0, 0.0],
+                            "storage_charged_MJ": [0.0, 0.0, 25.0]})
     terms = report.regeneration_terms(summary)
     assert list(terms) == [label for _, label in report.REGENERATION_TERMS]
-    np.testing.assert_allclose(terms["to other trains and line losses"], [50.0, 30.0])
-    np.testing.assert_allclose(sum(terms.values()), [80.0, 55.0])  # delivered + squeezed
+    np.testing.assert_allclose(terms["to other trains and line losses"], [50.0, 30.0, 35.0])
+    np.testing.assert_allclose(terms["stored (storages charged)"], [0.0, 0.0, 25.0])
+    np.testing.assert_allclose(sum(terms.values()), [80.0, 55.0, 62.0])  # delivered + squeezed
     (ax,) = report.plot_regeneration(summary, path=tmp_path / "regeneration.png").axes
-    assert len(ax.containers) == 4
+    assert len(ax.containers) == 5
     assert_png(tmp_path / "regeneration.png")
 
 
@@ -447,3 +449,32 @@ def test_the_paper_figure_sets_the_best_run_solid_and_algorithm_iii_dashed_with_
     assert any(p.get_label() == "squeezing band" for ax in voltage_axes for p in ax.patches)
     assert_png(tmp_path / "figure_3.png")
     assert report.plot_paper_figure(summary, trains, [PARAMETER]) is None
+
+
+def storage_rows() -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Two scenarios with one storage each over 4 steps of 0.5 s."""
+    summary = pd.DataFrame({"scenario_id": ["a", "b"], "status": ["converged"] * 2,
+                            "feeding.storages[0].position_m": [500.0, 1500.0]})
+    rows = []
+    for scenario_id, position, soc in (("a", 500.0, [0.5, 0.6, 0.7, 0.6]), ("b", 1500.0, [0.5, 0.5, 0.4, 0.45])):
+        for k, value in enumerate(soc):
+            rows.append({"scenario_id": scenario_id, "storage": 0, "time_s": 0.5 * k, "position_m": position,
+                         "soc": value, "energy_in_MJ": 1.0 if k in (0, 1) and scenario_id == "a" else 0.0,
+                         "energy_out_MJ": 0.5 if k == 2 else 0.0})
+    return summary, report.tables.STORAGES.frame(rows)
+
+
+def test_storage_energy_table_sums_each_storage_in_and_out(tmp_path):
+    summary, storages = storage_rows()
+    table = report.storage_energy_table(storages, summary, ["feeding.storages[0].position_m"])
+    assert list(table["scenario"]) == ["500", "1500"]
+    np.testing.assert_allclose(table["energy_in_MJ"], [2.0, 0.0])
+    np.testing.assert_allclose(table["energy_out_MJ"], [0.5, 0.5])
+    np.testing.assert_allclose(table["soc_low"], [0.5, 0.4])
+    np.testing.assert_allclose(table["soc_high"], [0.7, 0.5])
+    figure = report.plot_storage_soc(storages, summary, ["feeding.storages[0].position_m"],
+                                     path=tmp_path / "soc.png")
+    (ax,) = figure.axes
+    assert len(ax.get_lines()) == 2
+    np.testing.assert_allclose(ax.get_lines()[1].get_ydata(), [0.5, 0.5, 0.4, 0.45])
+    assert_png(tmp_path / "soc.png")
