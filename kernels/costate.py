@@ -262,15 +262,18 @@ def sweep_adjoint(trains, feeding, line, numerics, traj, terminal, speed_penalty
         # conducting for more consumption but blocked for more regeneration:
         # braking is priced with those diodes blocked, and with the inverters
         # that the rising voltage reaches first (before any train's squeezing)
-        # taking it. (Newton leaves such a node within its tolerance of E.)
+        # taking it, or the storages that start charging first. (Newton
+        # leaves such a node within its tolerance of E, on either side: just
+        # above, the network floated, and braking is priced the same way.)
         corner = False
         for m in range(n_sub):
             gap = feeding.substation_emf_V[m] - traj.substation_voltage_V[m, k]
-            if 0.0 <= gap <= numerics.newton_tolerance_V:
+            if abs(gap) <= numerics.newton_tolerance_V:
                 corner = True
         # The line the regeneration meets: at E, or lifted to that inverter's start.
         rest_voltage = 0.0
-        if corner and not floating:
+        brake_floating = floating
+        if corner:
             first_inverter = min(feeding.inverter_start_V.min(), trains.squeeze_start_V.min())
             for st in range(n_store):
                 if soc_taper(traj.storage_soc[st, k], st, feeding)[0] > 0.0:
@@ -297,9 +300,8 @@ def sweep_adjoint(trains, feeding, line, numerics, traj, terminal, speed_penalty
                         share = feeding.inverter_credit[node] * feeding.inverter_efficiency[node]
                         node_j[p] = -dt * share * first_inverter * node_g[p]
                         rest_voltage = first_inverter
-            if not solve_path_network(node_g, node_j, seg_r, seg_g, seg_j, brake_pi, brake_branch, True,
-                                      n_active):
-                floating = True
+            brake_floating = not solve_path_network(node_g, node_j, seg_r, seg_g, seg_j, brake_pi, brake_branch,
+                                                    True, n_active)
         # Branch currents of the forward solution, by KCL from the left.
         flow = 0.0
         for p in range(n_active - 1):
@@ -334,7 +336,7 @@ def sweep_adjoint(trains, feeding, line, numerics, traj, terminal, speed_penalty
                 price = pi[p] / traj.voltage_V[j, k]  # -pi dF/dtheta = pi dh/dtheta, h = -P / e
                 row = scratch[j]
                 dp_db = row[_DP_DB]
-                if floating:
+                if brake_floating:
                     brake_price = 0.0
                 elif rest_voltage > 0.0:
                     # the train's regeneration as it is at the line voltage it lifts

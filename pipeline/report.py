@@ -751,7 +751,10 @@ def plot_storage_soc(storages: pd.DataFrame, summary: pd.DataFrame, parameters: 
     labels = dict(zip(summary["scenario_id"], scenario_labels(summary, parameters)))
     figure = Figure(figsize=(9.0, 5.0), layout="constrained")
     ax = figure.subplots()
-    for (scenario_id, index), rows in storages.groupby(["scenario_id", "storage"], sort=False):
+    rank = {scenario_id: i for i, scenario_id in enumerate(summary["scenario_id"])}
+    groups = sorted(storages.groupby(["scenario_id", "storage"], sort=False),
+                    key=lambda group: (rank.get(group[0][0], len(rank)), group[0][1]))
+    for (scenario_id, index), rows in groups:  # in the summary's order
         rows = rows.sort_values("time_s")
         position_km = float(rows["position_m"].iloc[0]) * M_TO_KM
         ax.plot(rows["time_s"] * S_TO_MIN, rows["soc"], linewidth=1.0,
@@ -766,9 +769,9 @@ def plot_storage_soc(storages: pd.DataFrame, summary: pd.DataFrame, parameters: 
 
 def storage_energy_table(storages: pd.DataFrame, summary: pd.DataFrame,
                          parameters: Sequence[str]) -> pd.DataFrame:
-    """Per scenario and storage: its position [m], the energy it took in from
-    the line and gave out to it [MJ], and its SOC at the start and the lowest
-    and highest it reached [-]."""
+    """Per scenario (in the summary's order) and storage: its position [m],
+    the energy it took in from the line and gave out to it [MJ], and its SOC
+    at the start and the lowest and highest it reached [-]."""
     labels = dict(zip(summary["scenario_id"], scenario_labels(summary, parameters)))
     by_storage = storages.sort_values("time_s").groupby(["scenario_id", "storage"], sort=False)
     table = pd.DataFrame({
@@ -779,6 +782,9 @@ def storage_energy_table(storages: pd.DataFrame, summary: pd.DataFrame,
         "soc_low": by_storage["soc"].min(),
         "soc_high": by_storage["soc"].max(),
     }).reset_index()
+    rank = {scenario_id: i for i, scenario_id in enumerate(summary["scenario_id"])}
+    table = table.sort_values(["scenario_id", "storage"], key=lambda c: c.map(rank) if c.name == "scenario_id"
+                              else c, ignore_index=True)
     table.insert(0, "scenario", table.pop("scenario_id").map(labels))
     return table
 

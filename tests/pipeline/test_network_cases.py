@@ -118,7 +118,14 @@ REVERSIBLE = """feeding:
 """
 
 
-@pytest.mark.parametrize("feeding", ["", REVERSIBLE], ids=["diode", "reversible"])
+STORAGE = """feeding:
+  storages:
+    - {position_m: 1000.0, capacity_MJ: 200.0, max_power_W: 3.0e+6, charge_above_V: 1600.0,
+       discharge_below_V: 1400.0, droop_ohm: 0.05}
+"""
+
+
+@pytest.mark.parametrize("feeding", ["", REVERSIBLE, STORAGE], ids=["diode", "reversible", "storage"])
 def test_braking_from_coasting_at_rest_is_priced_one_sided(tmp_path, feeding):
     """A lone train coasting with no auxiliary load leaves the line at rest,
     its substation just at E carrying nothing. More brake there regenerates
@@ -126,7 +133,8 @@ def test_braking_from_coasting_at_rest_is_priced_one_sided(tmp_path, feeding):
     inverter, lifts it to the inverter's start (returned, credited), so
     dJ'/db at b = 0 is the one-sided slope into b > 0, not the
     conducting-diode slope: the adjoint must match the forward difference
-    into the bound."""
+    into the bound. With a storage, it lifts the line to the storage's
+    charging threshold instead (stored, and the SOC's end price falls)."""
     path = tmp_path / "one.yaml"
     path.write_text(HEAD + feeding
                     + "trains:\n  - {name: a, origin_m: 0.0, destination_m: 2180.0, departure_s: 0.0}\n")

@@ -466,6 +466,7 @@ def storage_rows() -> tuple[pd.DataFrame, pd.DataFrame]:
 
 def test_storage_energy_table_sums_each_storage_in_and_out(tmp_path):
     summary, storages = storage_rows()
+    storages = storages.iloc[::-1]  # the table follows the summary's order, whatever the rows'
     table = report.storage_energy_table(storages, summary, ["feeding.storages[0].position_m"])
     assert list(table["scenario"]) == ["500", "1500"]
     np.testing.assert_allclose(table["energy_in_MJ"], [2.0, 0.0])
