@@ -413,7 +413,7 @@ def price_current(trains, feeding, traj, out_price):
                                                      n_active):
             continue
         for p in range(n_active):
-            if order[p] >= n_sub:
+            if n_sub <= order[p] < n_fixed:
                 out_price[order[p] - n_sub, k] = voltage[p]
 
 

@@ -6,7 +6,7 @@ import pytest
 
 from kernels import layout
 from kernels.circuit import CIRCUIT_OK
-from kernels.costate import objective_value
+from kernels.costate import objective_value, price_current
 from kernels.integrate import simulate
 
 from .conftest import NUMERICS, circuit_at, level_line, make_feeding, make_trains
@@ -223,3 +223,21 @@ def test_taylor_remainders_through_a_charging_and_discharging_storage():
     assert slope(STEPS[:3], second[:3]) >= 1.8
     assert second[2] < 1e-5 * first[2]
 
+
+
+def test_algorithm3_prices_a_train_beside_a_discharging_storage_by_both_sources():
+    """A standing 3 MW load with the storage and the substation at its node
+    (no line between): the storage on its discharge droop is a second source,
+    its ampere worth e (it returns eta_d x 1 / eta_d of it at the end price),
+    so the load's price is the conductance-weighted mean (E / R + e / R_d) /
+    (1 / R + 1 / R_d) (eqns 17-18 with the storage's price)."""
+    steps = 5
+    trains = make_trains(1, aux_power_W=[3.0e6], origin_m=[0.0], departure_step=[steps], arrival_step=[steps])
+    feeding = with_storage(position_m=0.0)
+    traj = empty_trajectory(1, 1, steps, n_store=1)
+    simulate(trains, feeding, level_line(), NUMERICS, driver_for(1, enabled=False), traj)
+    assert np.all(traj.storage_current_A[0] < 0.0)  # discharging, on its droop line
+    price = np.zeros((1, steps))
+    price_current(trains, feeding, traj, price)
+    e = traj.voltage_V[0]
+    np.testing.assert_allclose(price[0], (1500.0 / 0.05 + e / 0.05) / (1 / 0.05 + 1 / 0.05), rtol=1e-12)
