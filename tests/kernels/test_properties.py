@@ -1,10 +1,12 @@
 """Property tests (Hypothesis) of the circuit and the simulator on random
 layouts, positions, loads, grades and commands.
 
-Circuit: KCL and the power identity hold, node voltages stay within what the
-sources and squeezing allow, diodes never conduct backwards (only an
-inverter takes current, above its start, up to its cap), and a braking
-train never draws traction power. Simulator: speed never negative, position
+Circuit (with random inverters and wayside storages): KCL and the power
+identity hold, node voltages stay within what the sources and squeezing
+allow, diodes never conduct backwards (only an inverter takes current, above
+its start, up to its cap), a storage charges only above its threshold and
+discharges only below its other, within its tapered droop line and power
+cap, and a braking train never draws traction power. Simulator: speed never negative, position
 monotone along the route, the power identity on every step and the
 work-energy balance of every train's step.
 """
@@ -37,9 +39,19 @@ def networks(draw):
         np.where(reversible, emf + np.array(floats(20.0, 300.0, n_sub)), np.inf),
         np.array(floats(0.01, 0.2, n_sub)), np.where(reversible, floats(100.0, 4000.0, n_sub), 0.0),
         np.where(reversible, floats(0.8, 1.0, n_sub), 0.0), np.where(reversible, floats(0.0, 1.0, n_sub), 0.0))
+    # 0-2 wayside storages anywhere, charging 5-200 V above the highest EMF,
+    # discharging 10-300 V below it, at any SOC (tapered near the bounds).
+    n_store = draw(st.integers(0, 2))
+    charge_above = emf.max() + np.array(floats(5.0, 200.0, n_store))
+    storages = layout.Storages(
+        np.array(floats(0.0, LINE_M, n_store)), np.array(floats(1e6, 2e8, n_store)), np.full(n_store, 0.1),
+        np.full(n_store, 0.9), np.array(floats(0.1, 0.9, n_store)), np.array(floats(1e5, 5e6, n_store)),
+        np.array(floats(0.8, 1.0, n_store)), np.array(floats(0.8, 1.0, n_store)), charge_above,
+        emf.max() - np.array(floats(10.0, 300.0, n_store)), np.array(floats(0.01, 0.2, n_store)),
+        np.array(floats(0.02, 0.3, n_store)))
     feeding = make_feeding(positions=np.sort(floats(0.0, LINE_M, n_sub)), emf=emf,
                            resistance=floats(0.01, 0.15, n_sub), line=draw(st.floats(1e-5, 1e-4)),
-                           inverters=inverters)
+                           inverters=inverters, storages=storages)
     trains = make_trains(n_trains, aux_power_W=floats(0.0, 3e5, n_trains))
     x = np.array(floats(0.0, LINE_M, n_trains))
     u = np.array(floats(-1.0, 1.0, n_trains))
@@ -66,15 +78,28 @@ def power_residual(feeding, sub_current, sub_voltage, voltage_trains, train_curr
 def test_circuit_keeps_kcl_power_balance_voltage_bounds_and_diodes(network):
     feeding, trains, x, u, v = network
     n_sub = len(feeding.substation_emf_V)
+    n_fixed = n_sub + len(x)
+    stored = np.empty(len(feeding.storage_position_m))
     status, voltage, sub_current, train_current, line_loss = circuit_at(trains, feeding, x, u, v,
-                                                                        np.ones(len(x), bool))
+                                                                        np.ones(len(x), bool),
+                                                                        storage_current=stored)
     assume(status == CIRCUIT_OK)  # no solution: the simulator's fallback takes over (tested there)
-    # KCL over the whole line: what the substations send is what the trains take.
-    total = np.sum(np.abs(sub_current)) + np.sum(np.abs(train_current))
-    assert abs(np.sum(sub_current) - np.sum(train_current)) <= 1e-6 * (1.0 + total)
-    residual, tolerance = power_residual(feeding, sub_current, voltage[:n_sub], voltage[n_sub:], train_current,
-                                         line_loss)
-    assert abs(residual) <= tolerance
+    # KCL over the whole line: what the substations send is what the trains and storages take.
+    total = np.sum(np.abs(sub_current)) + np.sum(np.abs(train_current)) + np.sum(np.abs(stored))
+    assert abs(np.sum(sub_current) - np.sum(train_current) - np.sum(stored)) <= 1e-6 * (1.0 + total)
+    at_storages = voltage[n_fixed:] * stored
+    residual, tolerance = power_residual(feeding, sub_current, voltage[:n_sub], voltage[n_sub:n_fixed],
+                                         train_current, line_loss)
+    assert abs(residual - np.sum(at_storages)) <= tolerance + 1e-9 * np.sum(np.abs(at_storages))
+    # Storages: charging only above their threshold, discharging only below
+    # theirs, within the tapered droop line and the power cap.
+    e_s = voltage[n_fixed:]
+    charging, discharging = stored > 0.0, stored < 0.0
+    assert np.all(e_s[charging] > feeding.storage_charge_above_V[charging])
+    assert np.all(e_s[discharging] < feeding.storage_discharge_below_V[discharging])
+    droop = np.maximum(e_s - feeding.storage_charge_above_V, feeding.storage_discharge_below_V - e_s)
+    assert np.all(np.abs(stored) <= np.maximum(droop, 0.0) / feeding.storage_droop_ohm * (1 + 1e-9) + 1e-9)
+    assert np.all(np.abs(stored) * e_s <= feeding.storage_max_power_W * (1 + 1e-9))
     # Diodes: a rectifier never absorbs and draws only below its EMF; only an
     # inverter takes current, only above its start voltage, at most its cap.
     drawing = sub_current > 0.0
@@ -88,7 +113,7 @@ def test_circuit_keeps_kcl_power_balance_voltage_bounds_and_diodes(network):
     assert np.all(voltage <= ceiling) and np.all(voltage > 0.0)
     # A braking train draws at most its auxiliary load: no traction power.
     braking = u < 0.0
-    assert np.all(voltage[n_sub:][braking] * train_current[braking] <= trains.aux_power_W[braking] * (1 + 1e-9)
+    assert np.all(voltage[n_sub:n_fixed][braking] * train_current[braking] <= trains.aux_power_W[braking] * (1 + 1e-9)
                   + 1e-6)
 
 
