@@ -17,7 +17,7 @@ from pipeline import baseline, config, model, sweep, tables, ttobench
 # and a few scenarios spread over the sweep; for checking that a study runs
 # end to end, not for its numbers.
 SMOKE_OVERRIDES = {
-    "numerics": {"time_step_s": 1.0},
+    "numerics": {"time_step_s": 0.5},
     "optimizer": {"max_iterations": 6, "control_interval_s": 2.0},
     "baseline_driver": {"speed_bisections": 12, "tuning_passes": 1},
 }
