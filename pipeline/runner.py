@@ -236,7 +236,7 @@ def part_done(study_dir: Path, spec: ScenarioSpec) -> bool:
             if io.read_record(path).get("scenario_ids") != [spec.scenario_id]:
                 raise ValueError(f"{table.file} holds another scenario")
             ids = set(pd.read_parquet(path, columns=["scenario_id"])["scenario_id"])
-            if ids != {spec.scenario_id}:
+            if ids - {spec.scenario_id}:  # none at all is a table with no rows (no storages)
                 raise ValueError(f"{table.file} has rows of {sorted(ids)}")
     except Exception as error:  # noqa: BLE001 - any unreadable part is recomputed, never trusted
         log.warning("%s: stored part not trusted (%s); computing it again", folder, error)
