@@ -82,12 +82,13 @@ def _run(args: argparse.Namespace) -> int:
 
 def _calibrate(args: argparse.Namespace) -> int:
     name = calibrate.read(args.study)[0] + ("_smoke" if args.smoke else "")
-    outcome = calibrate.run(args.study, Path(args.results_dir) / name, smoke=args.smoke)
+    with runner.make_executor(args.executor, args.workers, args.scheduler) as executor:
+        outcome = calibrate.run(args.study, Path(args.results_dir) / name, executor, smoke=args.smoke)
     table = pd.DataFrame(outcome.rows)
-    _print(f"{name}: {outcome.parameter} = {outcome.value:.1f} after {outcome.evaluations} optimisations "
-           f"({outcome.wall_s:.0f} s)", table,
-           ["role", *[c for c in table if c.startswith("trains[")], "status", "energy_MJ",
-            "target_energy_MJ", "residual_percent", "iterations", "wall_s"])
+    fitted = ", ".join(f"{p} = {v:.5g}" for p, v in zip(outcome.jacobian.columns, outcome.fits[0].values))
+    _print(f"{name}: {fitted} after {outcome.optimisations} optimisations ({outcome.wall_s:.0f} s)", table,
+           ["fit", "role", "case", "status", "energy_MJ", "target_energy_MJ", "residual_percent",
+            "iterations", "wall_s"])
     return 0
 
 

@@ -425,16 +425,43 @@ class CalibrationCase(Strict):
     target_energy_MJ: Positive = Field(description="Published optimal energy J of this case [MJ].")
 
 
+class CalibrationParameter(Strict):
+    """A physically uncertain value to fit, or to table the sensitivity of."""
+    path: str = Field(description="Dotted path of the value, as in sweeps, e.g. trains[*].passenger_load_kg_per_car.")
+    lower: float = Field(description="Lower end of its physical range, in its unit.")
+    upper: float = Field(description="Upper end of its physical range, in its unit.")
+    step: Positive = Field(description=(
+        "Central-difference step for its sensitivity, in its unit: large enough to move J well "
+        "beyond the optimiser's scatter (~0.15 %), clipped into [lower, upper]."))
+
+    @model_validator(mode="after")
+    def _range(self):
+        if self.upper <= self.lower:
+            raise ValueError(f"upper must be > lower (got {self.upper} <= {self.lower})")
+        return self
+
+
 class Calibration(Strict):
-    """A calibration study's fit (pipeline.calibrate): ``parameter`` (a dotted
-    path) in [lower, upper] such that the ``fit`` case's optimal J is its target."""
-    parameter: str = Field(description="Dotted path of the value to fit, e.g. trains[*].passenger_load_kg_per_car.")
-    lower: float = Field(description="Lower end of the search range, in the parameter's unit.")
-    upper: float = Field(description="Upper end of the search range, in the parameter's unit.")
-    fit: CalibrationCase = Field(description="The case whose optimal J must equal its target.")
+    """A calibration study's fit (pipeline.calibrate): bounded least squares of
+    the ``fit`` cases' relative energy residuals over ``parameters``, each
+    residual a full optimisation; then leave-one-out and ``predict``."""
+    parameters: list[CalibrationParameter] = Field(min_length=1, description=(
+        "The values fitted, each inside its physical range; the fit starts from the study's values."))
+    fit: list[CalibrationCase] = Field(min_length=1, description=(
+        "The cases whose optimal J, relative to its target, is fitted by least squares."))
     predict: list[CalibrationCase] = Field(default_factory=list, description=(
-        "Further cases run with the fitted value and set beside their targets."))
-    tolerance: Positive = Field(10.0, description="Tolerance on the fitted parameter, in its unit.")
+        "Further cases run with the fitted values and set beside their targets."))
+    candidates: list[CalibrationParameter] = Field(default_factory=list, description=(
+        "Further parameters whose sensitivity dJ/dp on every fit case is only tabled, to choose what to fit."))
+    max_evaluations: Annotated[int, Field(ge=1, le=100)] = Field(10, description=(
+        "Budget of residual evaluations (each one optimisation per case) of each least-squares fit [-]."))
+
+    @model_validator(mode="after")
+    def _fit_determined(self):
+        if len(self.fit) < len(self.parameters):
+            raise ValueError(f"fit: needs at least one case per parameter "
+                             f"(got {len(self.fit)} cases for {len(self.parameters)} parameters)")
+        return self
 
 
 class Service(Strict):
@@ -549,7 +576,7 @@ def study_json_schema() -> dict:
             for kind, text in sweep_kinds.items()},
             "description": "Values to vary over the study's scenarios (grid and zip combine as a product)."},
         "calibration": {"$ref": "#/$defs/Calibration",
-                        "description": "Fit one parameter so that a case's optimal energy matches its target."},
+                        "description": "Fit parameters so that cases' optimal energies match their targets."},
         "reference": {"$ref": "#/$defs/Reference",
                       "description": "Published energies to set the results beside."},
         "services": {"type": "array", "items": {"$ref": "#/$defs/Service"}, "description": (

@@ -220,9 +220,9 @@ def test_typo_in_a_reference_block_is_answered_with_its_keys(write):
 
 
 def test_typo_in_a_calibration_block_is_answered_with_its_keys(write, capsys):
-    path = write(two_trains() + "calibration: {paramter: x}\n")
+    path = write(two_trains() + "calibration: {paramters: x}\n")
     assert cli.main(["validate", str(path)]) == 2
-    assert "calibration: paramter: unknown key; did you mean 'parameter'?" in capsys.readouterr().err
+    assert "calibration: paramters: unknown key; did you mean 'parameters'?" in capsys.readouterr().err
 
 
 def test_short_force_table_names_the_file(tmp_path):

@@ -73,7 +73,13 @@ def test_every_study_runs_end_to_end_in_smoke_mode(path, tmp_path, capsys):
     assert (folder / "report.md").stat().st_size > 0
     if calibrate.is_calibration(path):
         fitted = pd.read_parquet(folder / "calibration.parquet")
-        assert list(fitted["role"]) == ["fitted", "predicted", "predicted"]
+        fits = fitted.groupby("fit", sort=False)["role"].apply(list).to_dict()
+        cases = len(calibrate.read(path)[2].fit)
+        assert fits.pop("all") == ["fitted"] * cases
+        assert len(fits) == cases and all(roles == ["fitted"] * (cases - 1) + ["predicted"]
+                                          for roles in fits.values())  # leave-one-out
+        assert set(pd.read_parquet(folder / "sensitivity.parquet")["parameter"]) == {
+            p.path for p in calibrate.read(path)[2].parameters}
         return
     summary = pd.read_parquet(folder / SUMMARY.file)
     assert len(summary) == min(study.SMOKE_SCENARIOS, len(study.load(path).scenarios))
