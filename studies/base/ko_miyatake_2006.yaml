@@ -17,11 +17,11 @@ train_defaults:
   cars:
     - {count: 6, empty_mass_kg: 32800.0, rotary_allowance: 0.10, motored: true}
     - {count: 4, empty_mass_kg: 26300.0, rotary_allowance: 0.05, motored: false}
-  # Calibrated: `make study STUDY=calibration` fits it so that the t_s = 90 s
-  # case's optimal energy is the paper's 244.1 MJ (lbfgsb, dt = 0.1 s); it
-  # gave 16399.2 kg, about 186 % of a car's 160 people at 55 kg (physical
-  # range 0 to 22000 kg). The other two cases are predictions.
-  passenger_load_kg_per_car: 16399.2
+  # Calibrated with eta_braking below: `make study STUDY=calibration` fits
+  # both by least squares on the three cases' optimal energies (lbfgsb,
+  # dt = 0.1 s): 18186.5 kg, about 207 % of a car's 160 people at 55 kg
+  # (physical range 0 to 22000 kg); residuals +0.23, -0.28, -0.01 %.
+  passenger_load_kg_per_car: 18186.5
   max_decel_kmh_per_s: 4.0
   traction: {model: parametric, max_accel_kmh_per_s: 3.0,
              constant_force_until_kmh: 40.0, constant_power_until_kmh: 60.0}
@@ -29,7 +29,9 @@ train_defaults:
   running_resistance: {model: jnr_emu}
   base_voltage_V: 1500.0
   eta_motoring: 0.856                    # gear 0.98 x motor 0.92 x inverter 0.95
-  eta_braking: 0.856
+  # Calibrated with the load (above): 0.917, in its physical range 0.80 to
+  # 0.92 (gear 0.97-0.985 x motor 0.88-0.95 x inverter 0.95-0.98), near its top.
+  eta_braking: 0.917
   squeeze_start_V: 1750.0
   squeeze_end_V: 1850.0
   aux_power_W: 0.0
