@@ -2,7 +2,7 @@
 
 The numbers come from studies/base/ko_miyatake_2006.yaml: 6 motor cars of
 32800 kg (rotary allowance 0.10) and 4 trailers of 26300 kg (0.05), each with
-16399.2 kg of passengers; a_max 3.0 km/h/s, constant force to 40 km/h,
+18186.5 kg of passengers; a_max 3.0 km/h/s, constant force to 40 km/h,
 constant power to 60 km/h; b_max 4.0 km/h/s, electric brake constant force to
 70 km/h; the JNR EMU resistance formula with the schema's default
 coefficients; 100 km/h limit, level line, min_voltage_V 900, base voltage 1500.
@@ -26,43 +26,43 @@ EXACT = 1e-12  # exact arithmetic, up to float rounding
 KMH = 1 / 3.6  # [m/s] per [km/h]
 G = 9.80665    # standard gravity: [N] per [kgf]
 
-# Loaded cars: 32800 + 16399.2 = 49199.2 kg, x 6 = 295195.2 kg of motor cars;
-# 26300 + 16399.2 = 42699.2 kg, x 4 = 170796.8 kg of trailers.
-MOTOR_KG = 295195.2
-TRAILER_KG = 170796.8
-MASS_KG = 465992.0          # 295195.2 + 170796.8
-# Rotary allowance: 295195.2 x 1.10 = 324714.72, 170796.8 x 1.05 = 179336.64.
-MASS_EFF_KG = 504051.36     # 324714.72 + 179336.64
+# Loaded cars: 32800 + 18186.5 = 50986.5 kg, x 6 = 305919.0 kg of motor cars;
+# 26300 + 18186.5 = 44486.5 kg, x 4 = 177946.0 kg of trailers.
+MOTOR_KG = 305919.0
+TRAILER_KG = 177946.0
+MASS_KG = 483865.0          # 305919.0 + 177946.0
+# Rotary allowance: 305919.0 x 1.10 = 336510.9, 177946.0 x 1.05 = 186843.3.
+MASS_EFF_KG = 523354.2      # 336510.9 + 186843.3
 
-# Traction: F0 = M_eff a_max = 504051.36 x 3.0 / 3.6 = 504051.36 / 1.2.
-FORCE0_N = 420042.8
+# Traction: F0 = M_eff a_max = 523354.2 x 3.0 / 3.6 = 523354.2 / 1.2.
+FORCE0_N = 436128.5
 V1_MPS = 40 * KMH
 V2_MPS = 60 * KMH
-# At v2, constant power: F0 v1 / v2 = 420042.8 x 40 / 60 = 840085.6 / 3.
-FORCE_V2_N = 840085.6 / 3                  # 280028.533... N
-# Between the corners F v = F0 v1 = 420042.8 x 40 / 3.6 = 16801712 / 3.6.
-POWER_W = 16801712 / 3.6                   # 4667142.22... W
-# Beyond v2 F v^2 = F0 v1 v2 = 420042.8 x 40 x 60 / 3.6^2 = 1008102720 / 12.96.
-FORCE_V2_SQUARED = 1008102720 / 12.96      # [N (m/s)^2]
-# At 100 km/h: F0 (40 x 60) / 100^2 = 420042.8 x 0.24.
-FORCE_100_KMH_N = 100810.272
+# At v2, constant power: F0 v1 / v2 = 436128.5 x 40 / 60 = 872257 / 3.
+FORCE_V2_N = 872257 / 3                    # 290752.333... N
+# Between the corners F v = F0 v1 = 436128.5 x 40 / 3.6 = 17445140 / 3.6.
+POWER_W = 17445140 / 3.6                   # 4845872.22... W
+# Beyond v2 F v^2 = F0 v1 v2 = 436128.5 x 40 x 60 / 3.6^2 = 1046708400 / 12.96.
+FORCE_V2_SQUARED = 1046708400 / 12.96      # [N (m/s)^2]
+# At 100 km/h: F0 (40 x 60) / 100^2 = 436128.5 x 0.24.
+FORCE_100_KMH_N = 104670.84
 
-# Electric brake: B0 = M_eff b_max = 504051.36 x 4.0 / 3.6 = 5040513.6 / 9.
-BRAKE0_N = 5040513.6 / 9                   # 560057.066... N
+# Electric brake: B0 = M_eff b_max = 523354.2 x 4.0 / 3.6 = 5233542 / 9.
+BRAKE0_N = 5233542 / 9                     # 581504.666... N
 VB1_MPS = 70 * KMH
 MAX_DECEL_MPS2 = 4.0 / 3.6
-# One corner, so constant power beyond it: B v = B0 vb1 = 39203994.666... / 3.6;
+# One corner, so constant power beyond it: B v = B0 vb1 = 40705326.666... / 3.6;
 # at 100 km/h B0 x 70 / 100.
-BRAKE_POWER_W = 5040513.6 / 9 * 70 / 3.6
-BRAKE_100_KMH_N = 5040513.6 / 9 * 0.7      # 392039.946... N
+BRAKE_POWER_W = 5233542 / 9 * 70 / 3.6
+BRAKE_100_KMH_N = 5233542 / 9 * 0.7        # 407053.266... N
 
 # JNR EMU, R [kgf] = (1.65 + 0.0247 V) W_M + (0.78 + 0.0028 V) W_T
-# + (0.028 + 0.0078 (n - 1)) V^2, V [km/h], W_M = 295.1952 t, W_T = 170.7968 t, n = 10.
-# A = 1.65 x 295.1952 + 0.78 x 170.7968 = 487.07208 + 133.221504 kgf.
-DAVIS_A_N = 620.293584 * G
-# B = 0.0247 x 295.1952 + 0.0028 x 170.7968 = 7.29132144 + 0.47823104 kgf/(km/h);
+# + (0.028 + 0.0078 (n - 1)) V^2, V [km/h], W_M = 305.919 t, W_T = 177.946 t, n = 10.
+# A = 1.65 x 305.919 + 0.78 x 177.946 = 504.76635 + 138.79788 kgf.
+DAVIS_A_N = 643.56423 * G
+# B = 0.0247 x 305.919 + 0.0028 x 177.946 = 7.5561993 + 0.4982488 kgf/(km/h);
 # V = 3.6 v, so per m/s one more factor 3.6.
-DAVIS_B_N_PER_MPS = 7.76955248 * 3.6 * G
+DAVIS_B_N_PER_MPS = 8.0544481 * 3.6 * G
 # C = 0.028 + 0.0078 x 9 kgf/(km/h)^2, and 3.6^2 = 12.96 per (m/s)^2.
 DAVIS_C_N_PER_MPS2 = 0.0982 * 12.96 * G
 
@@ -185,11 +185,11 @@ def test_jnr_emu_resistance(base_train):
 
 def test_jnr_emu_at_100_kmh(base_train):
     # The same formula evaluated in its own units at V = 100 km/h:
-    # 620.293584 + 7.76955248 x 100 + 0.0982 x 100^2 = 620.293584 + 776.955248 + 982
-    # = 2379.248832 kgf.
+    # 643.56423 + 8.0544481 x 100 + 0.0982 x 100^2 = 643.56423 + 805.44481 + 982
+    # = 2431.00904 kgf.
     v = 100 * KMH
     resistance_N = base_train.davis_a_N + base_train.davis_b_N_per_mps * v + base_train.davis_c_N_per_mps2 * v ** 2
-    assert resistance_N == pytest.approx(2379.248832 * G, rel=EXACT)
+    assert resistance_N == pytest.approx(2431.00904 * G, rel=EXACT)
 
 
 def test_davis_resistance_is_taken_as_given():
