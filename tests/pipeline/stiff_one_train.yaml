@@ -7,6 +7,10 @@ feeding:
   line_resistance_ohm_per_m: 0.0
   substations:
     - {position_m: 0.0, emf_V: 1500.0, resistance_ohm: 1.0e-6}
+# Pinned to the values its Algorithm III xfail (test_optimize.py) was
+# measured with, so that a recalibration of the base does not move this
+# method test's case.
+train_defaults: {passenger_load_kg_per_car: 16399.2, eta_braking: 0.856}
 trains:
   - {name: alone, origin_m: 0.0, destination_m: 2180.0, departure_s: 0.0}
 numerics:
