@@ -15,13 +15,14 @@ trains:
 optimizer:
   method: lbfgsb
 
-# Ranges are physical, steps move J by ~1 % or more (the optimiser's
-# optimum scatters by ~0.15 %).
+# Ranges are physical; steps are large, to move J well beyond the
+# optimiser's ~0.15 % scatter where a parameter matters at all.
 calibration:
   parameters:
     # empty cars to ~250 % of 160 people at 55 kg
     - {path: "trains[*].passenger_load_kg_per_car", lower: 0.0, upper: 22000.0, step: 2000.0}
-    # gear 0.97-0.985 x motor 0.88-0.95 x inverter 0.95-0.98; 0.856 assumed
+    # gear 0.97-0.985 x motor 0.88-0.95 x inverter 0.95-0.98 (0.856 assumed
+    # before this fit, which gave 0.917)
     - {path: "trains[*].eta_braking", lower: 0.80, upper: 0.92, step: 0.04}
   fit:
     - {set: {"trains[1].departure_s": 90.0}, target_energy_MJ: 244.1}
