@@ -23,9 +23,11 @@ $(STAMP): pyproject.toml
 lint: $(STAMP)  ## ruff: pyflakes, pycodestyle, imports, bugbear, numpy docstrings, hints (pyproject.toml)
 	$(VENV)/bin/ruff check .
 
+# Two pytest workers, one per core; each test file stays on one worker, so a
+# module's fixture (the regression's paper_cases run) is computed once.
 test: lint  ## lint, then the tests (kernels also with NUMBA_DISABLE_JIT=1)
-	$(PY) -m pytest -q
-	NUMBA_DISABLE_JIT=1 $(PY) -m pytest -q tests/kernels
+	$(PY) -m pytest -q -n 2 --dist loadfile
+	NUMBA_DISABLE_JIT=1 $(PY) -m pytest -q -n 2 --dist loadfile tests/kernels
 
 fuzz: $(STAMP)  ## 500 random mutations of every shipped study: valid or refused clearly, never a traceback
 	RUNCURVE_FUZZ=500 $(PY) -m pytest -q tests/pipeline/test_fuzz.py
