@@ -12,11 +12,10 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from pipeline import calibrate, cli, io, runner, study
+from pipeline import cli, io, runner, study
 from pipeline.tables import STEP_TABLES, SUBSTATIONS, SUMMARY, TRAINS
 
 ROOT = Path(__file__).resolve().parents[2]
-STUDIES = sorted((ROOT / "studies").glob("*.yaml"))
 
 # A small real study: the paper's line on a coarse grid, six departures, a
 # short optimiser budget (each scenario well under a second).
@@ -62,30 +61,6 @@ def serial_run(tmp_path_factory):
     with runner.make_executor("serial", 1) as executor:
         runner.run_study(loaded, tmp / "out", executor, progress=False)
     return tmp, loaded, tables(tmp / "out")
-
-
-@pytest.mark.parametrize("path", STUDIES, ids=[p.stem for p in STUDIES])
-def test_every_study_runs_end_to_end_in_smoke_mode(path, tmp_path, capsys):
-    assert cli.main(["run", str(path), "--smoke", "--executor", "serial",
-                     "--results-dir", str(tmp_path)]) == 0
-    assert cli.main(["report", str(path), "--smoke", "--results-dir", str(tmp_path)]) == 0
-    folder = tmp_path / f"{path.stem}_smoke"
-    assert (folder / "report.md").stat().st_size > 0
-    if calibrate.is_calibration(path):
-        fitted = pd.read_parquet(folder / "calibration.parquet")
-        fits = fitted.groupby("fit", sort=False)["role"].apply(list).to_dict()
-        cases = len(calibrate.read(path)[2].fit)
-        assert fits.pop("all") == ["fitted"] * cases
-        assert len(fits) == cases and all(roles == ["fitted"] * (cases - 1) + ["predicted"]
-                                          for roles in fits.values())  # leave-one-out
-        assert set(pd.read_parquet(folder / "sensitivity.parquet")["parameter"]) == {
-            p.path for p in calibrate.read(path)[2].parameters}
-        return
-    summary = pd.read_parquet(folder / SUMMARY.file)
-    assert len(summary) == min(study.SMOKE_SCENARIOS, len(study.load(path).scenarios))
-    assert set(summary["status"]) <= {"converged", "stalled", "max_iterations"}
-    assert (folder / "report.md").stat().st_size > 0
-    assert list((folder / "figures").glob("*.png"))
 
 
 def test_tables_are_typed_and_carry_their_provenance(serial_run):

@@ -1,0 +1,38 @@
+"""Every shipped study, run end to end in its smoke form and reported.
+
+Its own file, so that make test's two workers (one file each) share the load.
+"""
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from pipeline import calibrate, cli, study
+from pipeline.tables import SUMMARY
+
+ROOT = Path(__file__).resolve().parents[2]
+STUDIES = sorted((ROOT / "studies").glob("*.yaml"))
+
+
+@pytest.mark.parametrize("path", STUDIES, ids=[p.stem for p in STUDIES])
+def test_every_study_runs_end_to_end_in_smoke_mode(path, tmp_path, capsys):
+    assert cli.main(["run", str(path), "--smoke", "--executor", "serial",
+                     "--results-dir", str(tmp_path)]) == 0
+    assert cli.main(["report", str(path), "--smoke", "--results-dir", str(tmp_path)]) == 0
+    folder = tmp_path / f"{path.stem}_smoke"
+    assert (folder / "report.md").stat().st_size > 0
+    if calibrate.is_calibration(path):
+        fitted = pd.read_parquet(folder / "calibration.parquet")
+        fits = fitted.groupby("fit", sort=False)["role"].apply(list).to_dict()
+        cases = len(calibrate.read(path)[2].fit)
+        assert fits.pop("all") == ["fitted"] * cases
+        assert len(fits) == cases and all(roles == ["fitted"] * (cases - 1) + ["predicted"]
+                                          for roles in fits.values())  # leave-one-out
+        assert set(pd.read_parquet(folder / "sensitivity.parquet")["parameter"]) == {
+            p.path for p in calibrate.read(path)[2].parameters}
+        return
+    summary = pd.read_parquet(folder / SUMMARY.file)
+    assert len(summary) == min(study.SMOKE_SCENARIOS, len(study.load(path).scenarios))
+    assert set(summary["status"]) <= {"converged", "stalled", "max_iterations"}
+    assert (folder / "report.md").stat().st_size > 0
+    assert list((folder / "figures").glob("*.png"))
