@@ -181,6 +181,8 @@ def _write_parts(study_dir: Path, loaded: study.Study, spec: ScenarioSpec, outco
         io.write_arrays(folder / OPTIMUM, commands=optimum.commands,
                         intervals_per_train=np.array(optimum.intervals_per_train),
                         **optimum.terminal._asdict())
+    else:  # a forced rerun that did not converge must not leave the last run's optimum behind
+        (folder / OPTIMUM).unlink(missing_ok=True)
     tables.SUMMARY.write(tables.summary_frame([row], list(spec.parameters)), folder, record)  # last: marks it done
 
 
