@@ -181,6 +181,13 @@ def substation_cost(e, current, slope, m, feeding):
     return price * current, share * (current + e * slope)
 
 
+# A network whose whole conductance to ground is below this floats: a train
+# braking at a denormal command (1e-311) gives a conductance P/e^2 that
+# underflows, and j/g then overflows to an infinite voltage. 1e-12 S is a
+# picoampere per volt, far below any train or source.
+_FLOATING_S = 1e-12
+
+
 @leaf_kernel
 def solve_path_network(node_g, node_j, seg_r, seg_g, seg_j, out_voltage, out_branch, indefinite, n):
     """Solve a path network, nodes in line order.
@@ -202,7 +209,7 @@ def solve_path_network(node_g, node_j, seg_r, seg_g, seg_j, out_voltage, out_bra
         seg_j[p] = j_acc / den
         g_acc = seg_g[p] + node_g[p + 1]
         j_acc = seg_j[p] + node_j[p + 1]
-    if g_acc == 0.0 or (g_acc < 0.0 and not indefinite):
+    if abs(g_acc) <= _FLOATING_S or (g_acc < 0.0 and not indefinite):
         return False
     out_voltage[n - 1] = j_acc / g_acc
     for p in range(n - 2, -1, -1):
@@ -382,10 +389,18 @@ def solve_circuit(train_x, train_traction, train_brake, train_v, train_state, tr
             break
         largest = 0.0
         turn = 0.0
+        total = 0.0
         for p in range(n):
             change = solved[p] - voltage[order[p]]
             largest = max(largest, abs(change))
             turn += change * previous[p]
+            total += change
+        if not total - total == 0.0:
+            # An overflowed solve (inf or nan in it): stop at the last finite
+            # iterate rather than step into it, or the trains integrate nan.
+            singular = True
+            status = CIRCUIT_SINGULAR
+            break
         if largest <= numerics.newton_tolerance_V:
             for p in range(n):
                 voltage[order[p]] = solved[p]

@@ -135,3 +135,20 @@ def test_fallback_cuts_traction_to_hold_the_minimum_voltage():
     # Bisection to 2^-30 of the demand: the binding train sits on the limit.
     assert traj.voltage_V.min() >= 900.0
     assert np.min(traj.voltage_V[:, limited], axis=0) == pytest.approx(900.0, abs=0.5)
+
+
+@pytest.mark.parametrize("brake", [2.2250738585e-311, 1e-300, 1e-200])
+def test_a_train_braking_at_a_denormal_command_leaves_the_line_at_rest(brake):
+    # Found by the property tests: a brake command of 1e-311 gave a network
+    # conductance that underflowed, an infinite voltage from the path solve
+    # and then a segfault compiled. Such a train regenerates nothing
+    # measurable, so the line must sit at the substation's EMF, every value finite.
+    trains = make_trains(1, route_length_m=[2000.0])
+    traj = empty_trajectory(1, 1, 200)
+    traj.traction_command[0, :100] = 1.0
+    traj.brake_command[0, 100:] = brake
+    simulate(trains, make_feeding(), level_line(), NUMERICS, driver_for(1, enabled=False), traj)
+    for name in ("speed_mps", "distance_m", "voltage_V", "current_A", "substation_voltage_V"):
+        assert np.all(np.isfinite(getattr(traj, name))), name
+    np.testing.assert_allclose(traj.voltage_V[0, 100:], 1500.0, atol=1e-6)
+    assert traj.step_flags[100:].max() == 0

@@ -21,13 +21,7 @@ from kernels.integrate import simulate
 from .conftest import NUMERICS, circuit_at, make_feeding, make_trains
 from .test_integrate import driver_for, empty_trajectory
 
-# Derandomized: the same examples on every run. Random seeds found a crash of
-# the simulator on some random lines (a segfault compiled, uninitialised
-# values in the circuit's path solve as plain Python; e.g. `pytest
-# tests/kernels/test_properties.py -k simulator --hypothesis-seed=10`), not
-# yet fixed: it would fail make test at random, so it is reported instead.
-PROPERTY = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow],
-                    derandomize=True)
+PROPERTY = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 LINE_M = 6000.0
 
 
