@@ -268,17 +268,18 @@ def standing_power(state, j, trains):
     return trains.aux_power_W[j] if state == STANDING else 0.0
 
 
-@leaf_kernel
-def train_injection(j, e, a, b, v, x, state, traction_scale, trains, line, dt):
-    """Current train j injects into its node at voltage e [A], and d/de [A/V]."""
-    if state == RUNNING:
-        result = step_train(a, b, v, e, x, traction_scale, j, trains, line, dt)
-        power = result.power
-        dpower_de = result.dp_de
-    else:
-        power = standing_power(state, j, trains)
-        dpower_de = 0.0
-    return -power / e, -(dpower_de * e - power) / (e * e)
+@inline_kernel
+def record_motion(work, node, r):
+    """Keep train step r (kernels.train.step_train) in the MOTION_* rows of its node."""
+    work[MOTION_V_NEXT, node] = r.v_next
+    work[MOTION_DS, node] = r.ds
+    work[MOTION_TRACTIVE, node] = r.tractive
+    work[MOTION_BRAKE, node] = r.brake
+    work[MOTION_ELECTRIC, node] = r.electric
+    work[MOTION_CAPACITY, node] = r.capacity
+    work[MOTION_RESISTANCE, node] = r.resistance
+    work[MOTION_GRADE, node] = r.grade_force
+    work[MOTION_POWER, node] = r.power
 
 
 @leaf_kernel
@@ -350,6 +351,7 @@ def solve_circuit(train_x, train_traction, train_brake, train_v, train_state, tr
     trust = numerics.newton_max_step_V
     ceiling = trust
     previous_size = 0.0
+    motion_fresh = False
     for it in range(numerics.newton_max_iterations):
         iterations = it + 1
         # A network with no conductance at all (diodes blocked, no train
@@ -375,11 +377,18 @@ def solve_circuit(train_x, train_traction, train_brake, train_v, train_state, tr
                     node_j[p] = slope * e - drawn
                 else:
                     j = node - n_sub
-                    h, dh = train_injection(j, e, train_traction[j], train_brake[j], train_v[j],
-                                            train_x[j], train_state[j], traction_scale, trains,
-                                            line, dt)
-                    node_g[p] = -dh
-                    node_j[p] = h - dh * e
+                    if train_state[j] == RUNNING:
+                        r = step_train(train_traction[j], train_brake[j], train_v[j], e, train_x[j],
+                                       traction_scale, j, trains, line, dt)
+                        record_motion(work, node, r)
+                        power = r.power
+                        dpower_de = r.dp_de
+                    else:
+                        power = standing_power(train_state[j], j, trains)
+                        dpower_de = 0.0
+                    # It injects -P/e into its node.
+                    node_g[p] = (dpower_de * e - power) / (e * e)
+                    node_j[p] = -power / e + node_g[p] * e
             singular = not solve_path_network(node_g, node_j, seg_r, seg_g, seg_j,
                                               solved, branch_work, False, n)
             if not singular:
@@ -402,9 +411,11 @@ def solve_circuit(train_x, train_traction, train_brake, train_v, train_state, tr
             status = CIRCUIT_SINGULAR
             break
         if largest <= numerics.newton_tolerance_V:
-            for p in range(n):
-                voltage[order[p]] = solved[p]
+            # Converged: the voltages stay where every train's step was just
+            # taken (within the tolerance of the root), so the MOTION_* rows
+            # hold that step and the trains need not be stepped again.
             status = CIRCUIT_OK
+            motion_fresh = True
             break
         if it > 0 and turn < 0.0:
             trust = 0.5 * previous_size
@@ -439,18 +450,11 @@ def solve_circuit(train_x, train_traction, train_brake, train_v, train_state, tr
         else:
             j = node - n_sub
             if train_state[j] == RUNNING:
-                r = step_train(train_traction[j], train_brake[j], train_v[j], e, train_x[j], traction_scale, j,
-                               trains, line, dt)
-                power = r.power
-                work[MOTION_V_NEXT, node] = r.v_next
-                work[MOTION_DS, node] = r.ds
-                work[MOTION_TRACTIVE, node] = r.tractive
-                work[MOTION_BRAKE, node] = r.brake
-                work[MOTION_ELECTRIC, node] = r.electric
-                work[MOTION_CAPACITY, node] = r.capacity
-                work[MOTION_RESISTANCE, node] = r.resistance
-                work[MOTION_GRADE, node] = r.grade_force
-                work[MOTION_POWER, node] = power
+                if not motion_fresh:
+                    r = step_train(train_traction[j], train_brake[j], train_v[j], e, train_x[j], traction_scale,
+                                   j, trains, line, dt)
+                    record_motion(work, node, r)
+                power = work[MOTION_POWER, node]
             else:
                 power = standing_power(train_state[j], j, trains)
             out_train_current[j] = power / e

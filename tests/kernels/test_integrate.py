@@ -5,7 +5,7 @@ import pytest
 from kernels import layout
 from kernels.integrate import STEP_NO_SOLUTION, STEP_TRACTION_LIMITED, simulate
 
-from .conftest import NUMERICS, level_line, make_feeding, make_trains
+from .conftest import NUMERICS, level_line, make_feeding, make_trains, newton_floor_W
 
 
 def empty_trajectory(n_trains, n_sub, n_steps, n_store=0):
@@ -42,7 +42,7 @@ def test_power_balance_holds_on_every_step_of_a_two_train_run():
     internal = feeding.substation_resistance_ohm @ traj.substation_current_A**2
     at_trains = np.sum(traj.voltage_V * traj.current_A, axis=0)
     scale = supplied + internal + traj.line_loss_W + np.sum(np.abs(traj.voltage_V * traj.current_A), axis=0)
-    floor = NUMERICS.newton_tolerance_V * 1500.0 / 0.05  # see test_circuit
+    floor = np.array([newton_floor_W(feeding, trains, traj, k) for k in range(traj.line_loss_W.shape[0])])
     residual = np.abs(supplied - internal - traj.line_loss_W - at_trains)
     assert np.all(residual <= 1e-9 * scale + floor)
     # The run exercises what the identity should cover: both trains drawing,

@@ -18,7 +18,7 @@ from kernels import layout
 from kernels.circuit import CIRCUIT_OK
 from kernels.integrate import simulate
 
-from .conftest import NUMERICS, circuit_at, make_feeding, make_trains
+from .conftest import NUMERICS, circuit_at, make_feeding, make_trains, newton_floor_W
 from .test_integrate import driver_for, empty_trajectory
 
 PROPERTY = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -59,17 +59,15 @@ def networks(draw):
     return feeding, trains, x, u, v
 
 
-def power_residual(feeding, sub_current, sub_voltage, voltage_trains, train_current, line_loss):
+def power_residual(feeding, sub_current, sub_voltage, voltage_trains, train_current, line_loss, floor):
     """sum E I - sum R I^2 (rectifiers) - sum e |I| (inverters) - line loss
-    - sum e i (trains) [W], and the scale to judge it by."""
+    - sum e i (trains) [W], and the scale to judge it by (floor: newton_floor_W)."""
     drawing = np.maximum(sub_current, 0.0)
     supplied = np.sum(feeding.substation_emf_V * drawing)
     internal = np.sum(feeding.substation_resistance_ohm * drawing ** 2)
     inverted = np.sum(sub_voltage * np.maximum(-sub_current, 0.0))
     at_trains = np.sum(voltage_trains * train_current)
     scale = supplied + internal + inverted + line_loss + np.sum(np.abs(voltage_trains * train_current))
-    # One Newton tolerance of voltage error drives this much power through a substation.
-    floor = NUMERICS.newton_tolerance_V * feeding.substation_emf_V.max() / feeding.substation_resistance_ohm.min()
     return supplied - internal - inverted - line_loss - at_trains, 1e-9 * scale + floor
 
 
@@ -89,7 +87,7 @@ def test_circuit_keeps_kcl_power_balance_voltage_bounds_and_diodes(network):
     assert abs(np.sum(sub_current) - np.sum(train_current) - np.sum(stored)) <= 1e-6 * (1.0 + total)
     at_storages = voltage[n_fixed:] * stored
     residual, tolerance = power_residual(feeding, sub_current, voltage[:n_sub], voltage[n_sub:n_fixed],
-                                         train_current, line_loss)
+                                         train_current, line_loss, newton_floor_W(feeding))
     assert abs(residual - np.sum(at_storages)) <= tolerance + 1e-9 * np.sum(np.abs(at_storages))
     # Storages: charging only above their threshold, discharging only below
     # theirs, within the tapered droop line and the power cap.
@@ -164,7 +162,8 @@ def test_simulator_speed_position_and_energy_per_step(run):
     for k in range(n_steps):
         residual, tolerance = power_residual(feeding, traj.substation_current_A[:, k],
                                              traj.substation_voltage_V[:, k], traj.voltage_V[:, k],
-                                             traj.current_A[:, k], traj.line_loss_W[k])
+                                             traj.current_A[:, k], traj.line_loss_W[k],
+                                             newton_floor_W(feeding, trains, traj, k))
         assert abs(residual) <= tolerance, k
     # Work-energy per train and step: the held force over the step's distance
     # is the change of kinetic energy (gravity as the mean grade force).
