@@ -20,14 +20,7 @@ def stiff():
     return case, tuned
 
 
-ALGORITHM3_SLOW = pytest.mark.xfail(
-    strict=True, raises=AssertionError,
-    reason="Algorithm III settles (voltages, J' and terminal errors) after 16 iterations at "
-    "143.662 MJ, above the best simple run's 143.656: its frozen prices call traction free "
-    "while the lone braking train's regeneration has no taker, so it is 'stalled', not converged")
-
-
-@pytest.mark.parametrize("method", ["exact_cg", "lbfgsb", pytest.param("algorithm3", marks=ALGORITHM3_SLOW)])
+@pytest.mark.parametrize("method", ["exact_cg", "lbfgsb", "algorithm3"])
 def test_one_train_on_a_stiff_supply_has_the_classic_structure(stiff, method):
     case, tuned = stiff
     case = case.with_optimizer(method=method)
