@@ -39,7 +39,7 @@ from kernels.circuit import (
     substation_current,
     substation_price,
 )
-from kernels.train import profile_index, segment_end, step_train
+from kernels.train import profile_index, segment_end, step_train_call
 
 # Per-train scratch of the adjoint, filled by one step_train call per step:
 # the node's conductance and right-hand side for the circuit pass, then for
@@ -201,7 +201,7 @@ def sweep_adjoint(trains, feeding, line, numerics, traj, terminal, speed_penalty
                 continue  # not in the circuit, and its rows not touched (cache)
             e = traj.voltage_V[j, k]
             if state == RUNNING:
-                res = step_train(traj.traction_command[j, k], traj.brake_command[j, k],
+                res = step_train_call(traj.traction_command[j, k], traj.brake_command[j, k],
                                  traj.speed_mps[j, k], e, train_x[j], traj.traction_scale[k],
                                  j, trains, line, dt)
                 _, os_v, os_s, os_ds = overspeed_mean(traj.speed_mps[j, k], train_x[j], res.ds,
@@ -340,7 +340,7 @@ def sweep_adjoint(trains, feeding, line, numerics, traj, terminal, speed_penalty
                     brake_price = 0.0
                 elif rest_voltage > 0.0:
                     # the train's regeneration as it is at the line voltage it lifts
-                    dp_db = step_train(traj.traction_command[j, k], traj.brake_command[j, k],
+                    dp_db = step_train_call(traj.traction_command[j, k], traj.brake_command[j, k],
                                        traj.speed_mps[j, k], rest_voltage, train_x[j], traj.traction_scale[k],
                                        j, trains, line, dt).dp_db
                     brake_price = brake_pi[p] / rest_voltage
@@ -437,7 +437,7 @@ def integrate_train_frozen(j, a, b, voltage, price, traction_scale, trains, line
         s = out_distance[k]
         v = out_speed[k]
         x = trains.origin_m[j] + direction * s
-        res = step_train(a[k], b[k], v, voltage[k], x, traction_scale[k], j, trains, line, dt)
+        res = step_train_call(a[k], b[k], v, voltage[k], x, traction_scale[k], j, trains, line, dt)
         excess2, _, _, _ = overspeed_mean(v, x, res.ds, direction, line)
         cost += dt * price[k] * res.power / voltage[k] + speed_penalty * dt * excess2
         out_distance[k + 1] = s + res.ds
@@ -463,7 +463,7 @@ def sweep_costate_frozen(j, a, b, voltage, price, traction_scale, distance, spee
         v = speed[k]
         x = trains.origin_m[j] + direction * distance[k]
         weight = dt * price[k] / voltage[k]
-        res = step_train(a[k], b[k], v, voltage[k], x, traction_scale[k], j, trains, line, dt)
+        res = step_train_call(a[k], b[k], v, voltage[k], x, traction_scale[k], j, trains, line, dt)
         _, os_v, os_s, os_ds = overspeed_mean(v, x, res.ds, direction, line)
         lam_ds = lam_s + penalty * os_ds
         out_grad_traction[k] = weight * res.dp_da + lam_ds * res.dds_da + lam_v * res.dvn_da

@@ -227,7 +227,7 @@ def advance_on_line(v, x, force, j, trains, line, dt):
         start = end
 
 
-@leaf_kernel
+@inline_kernel
 def step_train(a, b, v, e, x, traction_scale, j, trains, line, dt):
     """Train j over one step at traction command a, brake command b, speed v,
     pantograph voltage e and line position x, with the partials the
@@ -371,3 +371,12 @@ def step_train(a, b, v, e, x, traction_scale, j, trains, line, dt):
                       dvn_da, dvn_db, dvn_dv, dvn_de, dvn_ds,
                       dds_da, dds_db, dds_dv, dds_de, dds_ds,
                       dp_da, dp_db, dp_dv, dp_de, dp_ds)
+
+
+@leaf_kernel
+def step_train_call(a, b, v, e, x, traction_scale, j, trains, line, dt):
+    """step_train as a real call, for kernels compiled with reference
+    counting (kernels.costate): inlined into those, its many tuple reads
+    cost an incref and decref each, 2-3x the adjoint's time. The circuit, a
+    leaf kernel itself, inlines step_train and saves the call's ~50 ns."""
+    return step_train(a, b, v, e, x, traction_scale, j, trains, line, dt)

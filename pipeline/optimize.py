@@ -36,6 +36,7 @@ from typing import TypeVar
 
 import numpy as np
 import scipy.optimize
+import threadpoolctl
 
 from kernels import layout
 from kernels.costate import integrate_train_frozen, objective_value, price_current, sweep_adjoint, sweep_costate_frozen
@@ -601,7 +602,11 @@ def optimize(case: CaseModel, start: layout.Trajectory | None = None,
             start = baseline.tune(case).trajectory
         warm = WarmStart(problem.average(start.traction_command, start.brake_command),
                          problem.intervals_per_train, problem.penalty)
-    return METHODS[case.optimizer.method](case, warm)
+    # L-BFGS-B's BLAS calls are on vectors of a few hundred entries, where
+    # OpenBLAS's threads only spin: one thread halves the CPU time and cuts
+    # the paper case's wall time by a quarter (more with two workers).
+    with threadpoolctl.threadpool_limits(limits=1, user_api="blas"):
+        return METHODS[case.optimizer.method](case, warm)
 
 
 def warm_start_fits(case: CaseModel, warm: WarmStart) -> bool:

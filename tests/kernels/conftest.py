@@ -95,13 +95,14 @@ def trains1():
 
 def newton_floor_W(feeding, trains=None, traj=None, k=None):
     """Power a circuit solve may leave unbalanced [W]: it stops within
-    newton_tolerance_V of its root, where a node passes dP/de times that.
-    The stiffest nodes are a substation (E / R) and, at step k of a run, a
-    regenerating train in its squeezing band (eta_b capacity v / (end - start),
-    some 5e4 W/V for a 400 t train braking at 20 m/s)."""
-    stiffness = feeding.substation_emf_V.max() / feeding.substation_resistance_ohm.min()
+    newton_tolerance_V of its root, where each node passes dP/de times that.
+    Summed over the nodes: the substations (E / R) and, at step k of a run,
+    each train, regenerating in its squeezing band (eta_b capacity v / (end -
+    start), some 5e4 W/V for a 400 t train braking at 20 m/s) or with its
+    voltage-scaled force (|P| / e)."""
+    stiffness = np.sum(feeding.substation_emf_V / feeding.substation_resistance_ohm)
     if traj is not None:
         squeeze = (trains.eta_braking * traj.electric_brake_capacity_N[:, k] * traj.mean_speed_mps[:, k]
                    / (trains.squeeze_end_V - trains.squeeze_start_V))
-        stiffness = max(stiffness, squeeze.max(initial=0.0))
+        stiffness += np.sum(squeeze + np.abs(traj.power_W[:, k]) / traj.voltage_V[:, k])
     return NUMERICS.newton_tolerance_V * stiffness
