@@ -6,8 +6,10 @@ source E behind R with a diode (never absorbs current), optionally with an
 inverter that takes current above its start voltage (a droop line up to a
 cap) and returns its efficiency of that power to the grid; trains are
 voltage-dependent loads i = P(e) / e (sources when regenerating); wayside
-storages draw or feed current by their voltage thresholds (storage_current),
-at the state of charge they hold at the start of the step.
+storages draw or feed current by their voltage thresholds (storage_current)
+or, where their control is optimised, by their schedule
+(storage_exchange), at the state of charge they hold at the start of the
+step.
 
 Newton linearises every node into a Norton equivalent (current J into the
 node, conductance G to ground) and solves the path network exactly. The
@@ -16,6 +18,8 @@ folding the left part of the line into one equivalent and passing it through
 a segment of resistance R maps (G, J) to (G, J) / (1 + G R), which stays exact
 when two nodes coincide (R = 0), as a train at a substation's station does.
 """
+
+from collections import namedtuple
 
 from kernels._jit import inline_kernel, leaf_kernel
 from kernels.train import step_train
@@ -161,6 +165,84 @@ def stored_power(power, e, s, feeding):
 
 
 @inline_kernel
+def command_window(e, s, feeding):
+    """Shares of a commanded storage's charging and discharging power its
+    converter lets through at node voltage e [V], and their derivatives by e
+    [1/V]: charging fades linearly to 0 over command_fade_V as the line
+    falls to discharge_below_V, discharging as it rises to charge_above_V.
+    So a charging storage never pulls the line below the one threshold, nor
+    a discharging one lifts it past the other, and the circuit always has a
+    solution (a constant-power source with no taker would have none)."""
+    fade = feeding.storage_command_fade_V[s]
+    charge = (e - feeding.storage_discharge_below_V[s]) / fade
+    dcharge = 1.0 / fade
+    if charge >= 1.0:
+        charge, dcharge = 1.0, 0.0
+    elif charge <= 0.0:
+        charge, dcharge = 0.0, 0.0
+    discharge = (feeding.storage_charge_above_V[s] - e) / fade
+    ddischarge = -1.0 / fade
+    if discharge >= 1.0:
+        discharge, ddischarge = 1.0, 0.0
+    elif discharge <= 0.0:
+        discharge, ddischarge = 0.0, 0.0
+    return charge, dcharge, discharge, ddischarge
+
+
+# What storage_exchange returns: the current storage s draws from the line
+# [A] (> 0 charging), the power through its charging and its discharging
+# path [W] (e I = charging - discharging), the rate its stored energy grows
+# [W], and the partials of the current and of that rate by the node voltage
+# e, the state of charge and the two commands.
+StorageExchange = namedtuple("StorageExchange", [
+    "current", "charging", "discharging", "rate",
+    "di_de", "di_dsoc", "di_dcharge", "di_ddischarge",
+    "drate_de", "drate_dsoc", "drate_dcharge", "drate_ddischarge",
+])
+
+
+@inline_kernel
+def storage_exchange(e, soc, charge_command, discharge_command, s, feeding):
+    """Storage s at node voltage e [V] and state of charge soc [-] over a
+    step: by its voltage thresholds (storage_current), or, where commanded,
+    by its schedule. A commanded storage charges at charge_command x its
+    tapered power limit and discharges at discharge_command x it, each
+    through command_window: P_c = a share_c(SOC) P_max w_c(e), P_d = b
+    share_d(SOC) P_max w_d(e), I = (P_c - P_d) / e, its stored energy
+    growing at eta_c P_c - P_d / eta_d. Charging and discharging at once
+    only circulates power through both losses, as traction and brake at
+    once do for a train, so an optimum uses one at a time; J' is smooth in
+    each command and idling is a bound of both."""
+    eta_c = feeding.storage_charge_efficiency[s]
+    eta_d = feeding.storage_discharge_efficiency[s]
+    if feeding.storage_commanded[s] == 0.0:
+        current, di_de, di_dsoc = storage_current(e, soc, s, feeding)
+        power = e * current
+        rate, drate_dp = stored_power(power, e, s, feeding)
+        return StorageExchange(current, max(power, 0.0), max(-power, 0.0), rate,
+                               di_de, di_dsoc, 0.0, 0.0,
+                               drate_dp * (current + e * di_de), drate_dp * e * di_dsoc, 0.0, 0.0)
+    share_c, dshare_c, share_d, dshare_d = soc_taper(soc, s, feeding)
+    window_c, dwindow_c, window_d, dwindow_d = command_window(e, s, feeding)
+    limit = feeding.storage_max_power_W[s]
+    full_c = share_c * limit * window_c  # P_c at charge_command = 1
+    full_d = share_d * limit * window_d
+    charging = charge_command * full_c
+    discharging = discharge_command * full_d
+    current = (charging - discharging) / e
+    dcharging_de = charge_command * share_c * limit * dwindow_c
+    ddischarging_de = discharge_command * share_d * limit * dwindow_d
+    dcharging_dsoc = charge_command * dshare_c * limit * window_c
+    ddischarging_dsoc = discharge_command * dshare_d * limit * window_d
+    return StorageExchange(
+        current, charging, discharging, eta_c * charging - discharging / eta_d,
+        (dcharging_de - ddischarging_de - current) / e, (dcharging_dsoc - ddischarging_dsoc) / e,
+        full_c / e, -full_d / e,
+        eta_c * dcharging_de - ddischarging_de / eta_d, eta_c * dcharging_dsoc - ddischarging_dsoc / eta_d,
+        eta_c * full_c, -full_d / eta_d)
+
+
+@inline_kernel
 def substation_price(current, e, m, feeding):
     """dJ/dI of substation m's current at fixed node voltage e [V]: its EMF
     while it draws; while its inverter takes current, the credited share of
@@ -277,7 +359,8 @@ def train_injection(j, e, a, b, v, x, state, traction_scale, trains, line, dt):
 @leaf_kernel
 def solve_circuit(train_x, train_traction, train_brake, train_v, train_state, traction_scale,
                   trains, feeding, line, numerics, voltage, order, n_active, work,
-                  out_substation_current, out_train_current, storage_soc, out_storage_current):
+                  out_substation_current, out_train_current, storage_soc, storage_charge, storage_discharge,
+                  out_storage_current):
     """Node voltages of the feeding circuit at one step.
 
     Parameters
@@ -304,6 +387,8 @@ def solve_circuit(train_x, train_traction, train_brake, train_v, train_state, tr
         Current drawn by each train, < 0 when regenerating. [A]
     storage_soc : (S,) float array
         Each storage's state of charge at the start of the step. [-]
+    storage_charge, storage_discharge : (S,) float arrays
+        Each storage's commands at the step, read where it is commanded. [-]
     out_storage_current : (S,) float array
         Current drawn by each storage, > 0 charging. [A]
 
@@ -363,9 +448,9 @@ def solve_circuit(train_x, train_traction, train_brake, train_v, train_state, tr
                         node_j[p] = current - slope * e
                 elif node >= n_fixed:
                     s = node - n_fixed
-                    drawn, slope, _ = storage_current(e, storage_soc[s], s, feeding)
-                    node_g[p] = slope
-                    node_j[p] = slope * e - drawn
+                    ex = storage_exchange(e, storage_soc[s], storage_charge[s], storage_discharge[s], s, feeding)
+                    node_g[p] = ex.di_de
+                    node_j[p] = ex.di_de * e - ex.current
                 else:
                     j = node - n_sub
                     h, dh = train_injection(j, e, train_traction[j], train_brake[j], train_v[j],
@@ -418,7 +503,8 @@ def solve_circuit(train_x, train_traction, train_brake, train_v, train_state, tr
             branch += current
         elif node >= n_fixed:
             s = node - n_fixed
-            drawn, _, _ = storage_current(e, storage_soc[s], s, feeding)
+            drawn = storage_exchange(e, storage_soc[s], storage_charge[s], storage_discharge[s], s,
+                                     feeding).current
             out_storage_current[s] = drawn
             branch -= drawn
         else:

@@ -34,6 +34,7 @@ from kernels.circuit import (
     solve_path_network,
     standing_power,
     storage_current,
+    storage_exchange,
     stored_power,
     substation_cost,
     substation_current,
@@ -83,14 +84,10 @@ def storage_end_price(s, feeding):
 
 
 @inline_kernel
-def storage_step(s, k, feeding, traj, dt):
-    """Storage s at step k of a forward run: the current it drew [A], dI/de
-    [A/V], dI/dSOC [A], its node voltage [V], and dSOC_k+1/dP, the SOC moved
-    per watt drawn over the step [1/W]."""
-    e = traj.storage_voltage_V[s, k]
-    current, slope, dsoc = storage_current(e, traj.storage_soc[s, k], s, feeding)
-    _, rate = stored_power(e * current, e, s, feeding)
-    return current, slope, dsoc, e, dt * rate / feeding.storage_capacity_J[s]
+def storage_step(s, k, feeding, traj):
+    """Storage s at step k of a forward run (kernels.circuit.StorageExchange)."""
+    return storage_exchange(traj.storage_voltage_V[s, k], traj.storage_soc[s, k],
+                            traj.storage_charge_command[s, k], traj.storage_discharge_command[s, k], s, feeding)
 
 
 @inline_kernel
@@ -124,9 +121,10 @@ def overspeed_mean(v, x, ds, direction, line):
 
 @kernel
 def sweep_adjoint(trains, feeding, line, numerics, traj, terminal, speed_penalty,
-                  out_grad_traction, out_grad_brake):
-    """Exact gradient of J' by every command a[j, k], b[j, k], through the
-    circuit (Algorithm I).
+                  out_grad_traction, out_grad_brake, out_grad_charge, out_grad_discharge):
+    """Exact gradient of J' by every command a[j, k], b[j, k], and by every
+    commanded storage's charge and discharge commands, through the circuit
+    (Algorithm I).
 
     Backward over the steps: at each step the circuit's KCL Jacobian (the
     Newton matrix at the solution, symmetric) is solved for the multipliers
@@ -134,7 +132,9 @@ def sweep_adjoint(trains, feeding, line, numerics, traj, terminal, speed_penalty
     trains' s and v, the storages' SOC) to the node voltages on the right;
     pi then prices each train's current and each storage's dependence on its
     SOC, and the line-resistance sensitivity -pi^T dF/dR moves the position
-    costates. The SOC costate carries the storages' state back across steps.
+    costates. The SOC costate carries the storages' state back across steps;
+    with pi it prices a commanded storage's commands: dJ'/dc = lam_soc
+    dSOC_k+1/dc - pi dI/dc (-I is the storage's injection).
 
     Parameters
     ----------
@@ -146,6 +146,9 @@ def sweep_adjoint(trains, feeding, line, numerics, traj, terminal, speed_penalty
         Weight of the overspeed term. [J / (m/s)^2 / s]
     out_grad_traction, out_grad_brake : (N, K) float arrays
         dJ'/da and dJ'/db; zero where a train is not running. [J]
+    out_grad_charge, out_grad_discharge : (S, K) float arrays
+        dJ'/d(charge command) and dJ'/d(discharge command); zero for a
+        storage on its voltage thresholds. [J]
 
     Returns
     -------
@@ -179,6 +182,8 @@ def sweep_adjoint(trains, feeding, line, numerics, traj, terminal, speed_penalty
     brake_pi, brake_branch = work[9], work[10]
     out_grad_traction[:, :] = 0.0
     out_grad_brake[:, :] = 0.0
+    out_grad_charge[:, :] = 0.0
+    out_grad_discharge[:, :] = 0.0
     singular_steps = 0
 
     for k in range(n_steps - 1, -1, -1):
@@ -244,9 +249,9 @@ def sweep_adjoint(trains, feeding, line, numerics, traj, terminal, speed_penalty
                     node_j[p] = dt * dcost_de
                 elif node >= n_fixed:
                     st = node - n_fixed
-                    current, slope, _, e, dsoc_dp = storage_step(st, k, feeding, traj, dt)
-                    node_g[p] = slope
-                    node_j[p] = lam_soc[st] * dsoc_dp * (current + e * slope)
+                    ex = storage_step(st, k, feeding, traj)
+                    node_g[p] = ex.di_de
+                    node_j[p] = lam_soc[st] * dt * ex.drate_de / feeding.storage_capacity_J[st]
                 else:
                     node_g[p] = scratch[node - n_sub, _CONDUCTANCE]
                     node_j[p] = scratch[node - n_sub, _RHS]
@@ -276,13 +281,13 @@ def sweep_adjoint(trains, feeding, line, numerics, traj, terminal, speed_penalty
         if corner:
             first_inverter = min(feeding.inverter_start_V.min(), trains.squeeze_start_V.min())
             for st in range(n_store):
-                if soc_taper(traj.storage_soc[st, k], st, feeding)[0] > 0.0:
+                if feeding.storage_commanded[st] == 0.0 and soc_taper(traj.storage_soc[st, k], st, feeding)[0] > 0.0:
                     first_inverter = min(first_inverter, feeding.storage_charge_above_V[st])
             for p in range(n_active):
                 node = order[p]
                 if node >= n_fixed:
                     st = node - n_fixed
-                    if (feeding.storage_charge_above_V[st] == first_inverter
+                    if (feeding.storage_commanded[st] == 0.0 and feeding.storage_charge_above_V[st] == first_inverter
                             and traj.storage_current_A[st, k] == 0.0):
                         # an idle storage's first charging ampere, at e = its threshold
                         charge = soc_taper(traj.storage_soc[st, k], st, feeding)[0]
@@ -314,11 +319,16 @@ def sweep_adjoint(trains, feeding, line, numerics, traj, terminal, speed_penalty
                 flow -= traj.current_A[node - n_sub, k]
             branch[p] = flow
 
-        # Each storage's SOC costate one step back: SOC_k moves SOC_k+1
-        # directly and through the current the taper lets it draw.
+        # Each storage's commands priced, then its SOC costate one step back:
+        # SOC_k moves SOC_k+1 directly and through the current the taper lets it draw.
         for st in range(n_store):
-            current, _, dsoc, e, dsoc_dp = storage_step(st, k, feeding, traj, dt)
-            lam_soc[st] = lam_soc[st] * (1.0 + dsoc_dp * e * dsoc) - pi[slot[n_fixed + st]] * dsoc
+            ex = storage_step(st, k, feeding, traj)
+            per_rate = dt / feeding.storage_capacity_J[st]
+            price = pi[slot[n_fixed + st]]
+            if feeding.storage_commanded[st] != 0.0:
+                out_grad_charge[st, k] = lam_soc[st] * per_rate * ex.drate_dcharge - price * ex.di_dcharge
+                out_grad_discharge[st, k] = lam_soc[st] * per_rate * ex.drate_ddischarge - price * ex.di_ddischarge
+            lam_soc[st] = lam_soc[st] * (1.0 + per_rate * ex.drate_dsoc) - price * ex.di_dsoc
 
         for j in range(n_trains):
             if states[j] == ABSENT:
@@ -403,11 +413,14 @@ def price_current(trains, feeding, traj, out_price):
             elif node >= n_fixed:
                 # A storage on its droop line: an ampere it feeds in is worth
                 # what it costs at the end price, e eta_d x (1 / eta_d or eta_c).
+                # (Algorithm III refuses commanded storages: pipeline.config.)
                 st = node - n_fixed
-                current, slope, _, e, dsoc_dp = storage_step(st, k, feeding, traj, 1.0)
-                if slope > 0.0:
+                e = traj.storage_voltage_V[st, k]
+                current, slope, _ = storage_current(e, traj.storage_soc[st, k], st, feeding)
+                _, rate = stored_power(e * current, e, st, feeding)
+                if feeding.storage_commanded[st] == 0.0 and slope > 0.0:
                     node_g[p] = slope
-                    node_j[p] = -storage_end_price(st, feeding) * dsoc_dp * e * slope
+                    node_j[p] = -storage_end_price(st, feeding) * rate / feeding.storage_capacity_J[st] * e * slope
                     conducting += 1
         if conducting == 0 or not solve_path_network(node_g, node_j, seg_r, seg_g, seg_j, voltage, branch, False,
                                                      n_active):

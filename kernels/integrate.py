@@ -7,7 +7,8 @@ step at that voltage (eqns 2-5). Commands are replayed from
 baseline driver enabled, computed from the driver's rule and written there so
 the run can be replayed (and optimised) later. Each storage's state of
 charge moves over the step by the power it drew at the step's solution
-(kernels.circuit.stored_power).
+(kernels.circuit.storage_exchange); a commanded storage follows
+``traj.storage_charge_command`` and ``traj.storage_discharge_command``.
 """
 import numpy as np
 
@@ -30,7 +31,7 @@ from kernels.circuit import (
     gather_nodes,
     solve_circuit,
     standing_power,
-    stored_power,
+    storage_exchange,
     train_state,
 )
 from kernels.layout import GRAVITY_MPS2
@@ -173,7 +174,7 @@ def simulate(trains, feeding, line, numerics, driver, traj):
                          np.empty((CIRCUIT_WORK_ROWS, n)), scratch, np.empty(n_sub),
                          np.zeros(n_trains, dtype=np.int64), np.zeros(n_trains, dtype=np.bool_),
                          np.zeros(n_trains, dtype=np.int64), np.zeros(n_trains, dtype=np.bool_),
-                         np.empty((2, n_store)))
+                         np.empty((4, n_store)))
 
 
 # Rows of simulate_into's per-train scratch.
@@ -185,13 +186,15 @@ def simulate_into(trains, feeding, line, numerics, driver, traj, voltage, order,
                   sub_current, phase, reached, state, present, storage_scratch):
     """simulate() on work space the caller allocated (no allocation here, so
     it compiles without reference counting: see kernels._jit).
-    ``storage_scratch`` (2, S) holds the storages' SOC at the step's start
-    and the currents they draw."""
+    ``storage_scratch`` (4, S) holds the storages' SOC at the step's start,
+    the currents they draw and their two commands at the step."""
     n_trains = trains.mass_kg.shape[0]
     n_sub = feeding.substation_emf_V.shape[0]
     n_store = feeding.storage_position_m.shape[0]
     storage_soc = storage_scratch[0]
     storage_current = storage_scratch[1]
+    storage_charge = storage_scratch[2]
+    storage_discharge = storage_scratch[3]
     for s in range(n_store):
         traj.storage_soc[s, 0] = feeding.storage_initial_soc[s]
     n_steps = traj.traction_command.shape[1]
@@ -219,6 +222,8 @@ def simulate_into(trains, feeding, line, numerics, driver, traj, voltage, order,
     for k in range(n_steps):
         for s in range(n_store):
             storage_soc[s] = traj.storage_soc[s, k]
+            storage_charge[s] = traj.storage_charge_command[s, k]
+            storage_discharge[s] = traj.storage_discharge_command[s, k]
         n_active = gather_nodes(order, n_active, k, trains, state, present, n_sub)
         for j in range(n_trains):
             if state[j] == ABSENT:
@@ -243,7 +248,8 @@ def simulate_into(trains, feeding, line, numerics, driver, traj, voltage, order,
 
         status, iterations, line_loss = solve_circuit(
             train_x, train_a, train_b, train_v, state, 1.0, trains, feeding, line, numerics,
-            voltage, order, n_active, work, sub_current, train_current, storage_soc, storage_current)
+            voltage, order, n_active, work, sub_current, train_current, storage_soc, storage_charge,
+            storage_discharge, storage_current)
         for start in range(2):
             if circuit_acceptable(status, voltage, n_sub, feeding.min_voltage_V):
                 break
@@ -254,7 +260,8 @@ def simulate_into(trains, feeding, line, numerics, driver, traj, voltage, order,
                 voltage[node] = highest_squeeze_start if start == 0 else no_load_voltage
             status, more, line_loss = solve_circuit(
                 train_x, train_a, train_b, train_v, state, 1.0, trains, feeding, line, numerics,
-                voltage, order, n_active, work, sub_current, train_current, storage_soc, storage_current)
+                voltage, order, n_active, work, sub_current, train_current, storage_soc, storage_charge,
+                storage_discharge, storage_current)
             iterations += more
         scale = 1.0
         flags = 0
@@ -270,7 +277,7 @@ def simulate_into(trains, feeding, line, numerics, driver, traj, voltage, order,
                 status, _, _ = solve_circuit(
                     train_x, train_a, train_b, train_v, state, trial, trains, feeding, line,
                     numerics, voltage, order, n_active, work, sub_current, train_current,
-                    storage_soc, storage_current)
+                    storage_soc, storage_charge, storage_discharge, storage_current)
                 good = circuit_acceptable(status, voltage, n_sub, feeding.min_voltage_V)
                 if b == 0 and not good:
                     flags |= STEP_NO_SOLUTION
@@ -285,7 +292,7 @@ def simulate_into(trains, feeding, line, numerics, driver, traj, voltage, order,
             status, iterations, line_loss = solve_circuit(
                 train_x, train_a, train_b, train_v, state, scale, trains, feeding, line,
                 numerics, voltage, order, n_active, work, sub_current, train_current,
-                storage_soc, storage_current)
+                storage_soc, storage_charge, storage_discharge, storage_current)
         if status != CIRCUIT_OK:
             flags |= STEP_NOT_CONVERGED
         if flags != 0:
@@ -300,9 +307,11 @@ def simulate_into(trains, feeding, line, numerics, driver, traj, voltage, order,
         for s in range(n_store):
             e = voltage[n_sub + n_trains + s]
             traj.storage_voltage_V[s, k] = e
-            traj.storage_current_A[s, k] = storage_current[s]
-            rate, _ = stored_power(e * storage_current[s], e, s, feeding)
-            traj.storage_soc[s, k + 1] = storage_soc[s] + dt * rate / feeding.storage_capacity_J[s]
+            ex = storage_exchange(e, storage_soc[s], storage_charge[s], storage_discharge[s], s, feeding)
+            traj.storage_current_A[s, k] = ex.current
+            traj.storage_charging_W[s, k] = ex.charging
+            traj.storage_discharging_W[s, k] = ex.discharging
+            traj.storage_soc[s, k + 1] = storage_soc[s] + dt * ex.rate / feeding.storage_capacity_J[s]
 
         for j in range(n_trains):
             if state[j] == ABSENT:
@@ -357,3 +366,16 @@ def hold(traj, j, k, power):
     traj.electric_brake_capacity_N[j, k] = 0.0
     traj.resistance_force_N[j, k] = 0.0
     traj.grade_force_N[j, k] = 0.0
+
+
+@leaf_kernel
+def storage_power_limits(feeding, traj, out_charging, out_discharging):
+    """The power each storage's charging and discharging path would carry at
+    command 1, at the voltage and SOC of every step of ``traj`` (its tapered
+    power limit through the command window; for a storage on its voltage
+    law, the power it drew), (S, K) each. [W]"""
+    for s in range(feeding.storage_position_m.shape[0]):
+        for k in range(traj.storage_voltage_V.shape[1]):
+            ex = storage_exchange(traj.storage_voltage_V[s, k], traj.storage_soc[s, k], 1.0, 1.0, s, feeding)
+            out_charging[s, k] = ex.charging
+            out_discharging[s, k] = ex.discharging

@@ -73,6 +73,8 @@ Feeding = namedtuple(
         "storage_discharge_below_V",
         "storage_droop_ohm",
         "storage_taper_soc",
+        "storage_commanded",
+        "storage_command_fade_V",
     ],
 )
 
@@ -95,10 +97,15 @@ def no_inverters(n: int) -> Inverters:
 # droop_ohm from the line, below discharge_below_V it feeds (discharge_below_V
 # - e) / droop_ohm into it, each capped at max_power_W / e and tapered to zero
 # over the last taper_soc before its SOC bound. Charge efficiency applies on
-# the way in, discharge efficiency on the way out.
+# the way in, discharge efficiency on the way out. A storage with commanded
+# = 1 (control: optimised) follows the schedule Trajectory.storage_charge_command
+# and storage_discharge_command instead of its thresholds
+# (kernels.circuit.commanded_storage_power), its power faded to zero over
+# command_fade_V before the line reaches the opposite threshold.
 Storages = namedtuple("Storages", [
     "position_m", "capacity_J", "soc_min", "soc_max", "initial_soc", "max_power_W", "charge_efficiency",
-    "discharge_efficiency", "charge_above_V", "discharge_below_V", "droop_ohm", "taper_soc"])
+    "discharge_efficiency", "charge_above_V", "discharge_below_V", "droop_ohm", "taper_soc", "commanded",
+    "command_fade_V"])
 
 
 def no_storages() -> Storages:
@@ -179,6 +186,10 @@ Trajectory = namedtuple(
         "storage_voltage_V",       # (S, K) [V]
         "storage_current_A",       # (S, K) drawn from the line, > 0 charging [A]
         "storage_soc",             # (S, K + 1) state of charge at the start of each step [-]
+        "storage_charge_command",  # (S, K) in [0, 1]: share of the (tapered) power limit to charge at [-]
+        "storage_discharge_command",  # (S, K) in [0, 1]: the same for discharging; read only where commanded
+        "storage_charging_W",      # (S, K) power drawn through its charging path [W]
+        "storage_discharging_W",   # (S, K) power fed through its discharging path; charging - this = e I [W]
         "line_loss_W",             # (K,) [W]
         "traction_scale",          # (K,) share of traction kept by the fallback [-]
         "step_flags",              # (K,) int64 bit set, see kernels.integrate

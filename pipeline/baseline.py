@@ -40,7 +40,9 @@ def tune(case: CaseModel) -> Baseline:
     """Bisect every train's set point at once, one simulation per step of
     the bisection for all trains together (the circuit couples them, and
     each simulation sees everyone's latest trial); a further pass re-tunes
-    only the trains still late."""
+    only the trains still late. Storages run by their voltage law: a
+    schedule is the optimiser's (CaseModel.with_rule_storages)."""
+    case = case.with_rule_storages()
     n = len(case.trains)
     settings = case.driver
     top_speed = float(case.speed_limit_mps.max())

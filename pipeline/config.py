@@ -225,6 +225,12 @@ class Storage(Strict):
     droop_ohm: Positive = Field(description="Slope of its droop lines: 1 A more per droop_ohm volts [ohm].")
     taper_soc: Annotated[float, Field(gt=0, le=1)] = Field(0.05, description=(
         "Width of the SOC band before each bound over which its current tapers to zero [-]."))
+    control: Literal["rule", "optimised"] = Field("rule", description=(
+        "rule: by its voltage thresholds; optimised: its charge and discharge power set-points are "
+        "optimised jointly with the trains' controls, one per time step (lbfgsb, exact_cg) [-]."))
+    command_fade_V: Positive = Field(50.0, description=(
+        "Optimised control only: its charging fades to zero over this band as the line falls to "
+        "discharge_below_V, its discharging as the line rises to charge_above_V [V]."))
 
     @model_validator(mode="after")
     def _consistent(self):
@@ -240,6 +246,11 @@ class Storage(Strict):
         if self.charge_above_V <= self.discharge_below_V:
             problems.append(f"charge_above_V must be > discharge_below_V, or it charges and discharges at "
                             f"once (got {self.charge_above_V} <= {self.discharge_below_V})")
+        elif self.control == "optimised" and self.command_fade_V > self.charge_above_V - self.discharge_below_V:
+            # Wider, and the fades would reach where the voltage law works: a
+            # schedule could no longer do what the law does there.
+            problems.append(f"command_fade_V must be <= charge_above_V - discharge_below_V = "
+                            f"{self.charge_above_V - self.discharge_below_V:g} (got {self.command_fade_V})")
         if problems:
             raise ValueError("; ".join(problems))
         return self
@@ -444,6 +455,10 @@ def substation_problems(scenario: Scenario) -> list[str]:
             problems.append(f"{where}.charge_above_V: must be > the highest substation emf_V ({highest_emf} V), "
                             f"or the storage charges from the substations, not from regeneration "
                             f"(got {storage.charge_above_V})")
+        if storage.control == "optimised" and scenario.optimizer.method == "algorithm3":
+            problems.append(f"{where}.control: optimised needs an exact method (optimizer.method lbfgsb or "
+                            f"exact_cg): algorithm3 freezes the voltages and optimises each train alone, "
+                            f"with no storage commands (got method algorithm3)")
         # One step at full power must not cross the taper band, or the SOC
         # could step past its bound (the taper is linear in the SOC at the
         # step's start; discharging moves the SOC faster, by 1 / efficiency).

@@ -43,10 +43,11 @@ def storage_end_price_MJ(case: CaseModel, traj: layout.Trajectory) -> float:
 def storage_energies(case: CaseModel, traj: layout.Trajectory) -> dict[str, np.ndarray]:
     """Per storage (S,) [MJ]: drawn from the line (charged), fed into it
     (discharged), lost converting (charge and discharge), the change of
-    what it holds (charged - discharged - loss), and its end price in J."""
-    power = storage_power_W(traj)
-    charged = MJ * case.dt_s * np.maximum(power, 0.0).sum(axis=1)
-    discharged = MJ * case.dt_s * np.maximum(-power, 0.0).sum(axis=1)
+    what it holds (charged - discharged - loss), and its end price in J.
+    Charged and discharged are what went through each path: a commanded
+    storage doing both in one step counts both (and both losses)."""
+    charged = MJ * case.dt_s * traj.storage_charging_W.sum(axis=1)
+    discharged = MJ * case.dt_s * traj.storage_discharging_W.sum(axis=1)
     eta_c, eta_d = case.storages.charge_efficiency, case.storages.discharge_efficiency
     return {
         "storage_charged_MJ": charged,

@@ -111,6 +111,19 @@ class CaseModel:
     def step_of(self, time_s: float) -> int:
         return int(round(time_s / self.dt_s))
 
+    @property
+    def commanded_storages(self) -> np.ndarray:
+        """Indices of the storages whose control is optimised. (S_opt,) int"""
+        return np.flatnonzero(self.storages.commanded)
+
+    def with_rule_storages(self) -> CaseModel:
+        """A copy of the case with every storage on its voltage law (the
+        baseline driver's case, and the optimiser's first stage)."""
+        if not self.commanded_storages.size:
+            return self
+        return dataclasses.replace(self, storages=self.storages._replace(
+            commanded=np.zeros_like(self.storages.commanded)))
+
     def with_optimizer(self, **changes: object) -> CaseModel:
         """A copy of the case with some optimizer settings changed (the optimiser reads them here only)."""
         return dataclasses.replace(self, optimizer=self.optimizer.model_copy(update=changes))
@@ -177,7 +190,9 @@ class CaseModel:
             distance_m=np.zeros((n, k + 1)), speed_mps=np.zeros((n, k + 1)),
             substation_voltage_V=np.zeros((m, k)), substation_current_A=np.zeros((m, k)),
             storage_voltage_V=np.zeros((s, k)), storage_current_A=np.zeros((s, k)),
-            storage_soc=np.zeros((s, k + 1)),
+            storage_soc=np.zeros((s, k + 1)), storage_charge_command=np.zeros((s, k)),
+            storage_discharge_command=np.zeros((s, k)), storage_charging_W=np.zeros((s, k)),
+            storage_discharging_W=np.zeros((s, k)),
             line_loss_W=np.zeros(k), traction_scale=np.ones(k),
             step_flags=np.zeros(k, dtype=np.int64), newton_iterations=np.zeros(k, dtype=np.int64))
         return layout.Trajectory(**per_train)
@@ -386,9 +401,11 @@ def storages(specs: list[config.Storage]) -> layout.Storages:
     """The wayside storages in kernel form (SI: capacity in J)."""
     if not specs:
         return layout.no_storages()
-    columns = {name: np.array([getattr(spec, name) for spec in specs], dtype=float)
-               for name in layout.Storages._fields if name != "capacity_J"}
-    return layout.Storages(capacity_J=np.array([spec.capacity_MJ * 1e6 for spec in specs]), **columns)
+    derived = {"capacity_J": [spec.capacity_MJ * 1e6 for spec in specs],
+               "commanded": [float(spec.control == "optimised") for spec in specs]}
+    return layout.Storages(**{name: np.array(derived[name] if name in derived else
+                                             [getattr(spec, name) for spec in specs], dtype=float)
+                              for name in layout.Storages._fields})
 
 
 def case_model(scenario: config.Scenario) -> CaseModel:

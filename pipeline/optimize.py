@@ -29,6 +29,7 @@ large there). A run that stops improving short of that is ``stalled``.
 """
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -39,6 +40,7 @@ import scipy.optimize
 
 from kernels import layout
 from kernels.costate import integrate_train_frozen, objective_value, price_current, sweep_adjoint, sweep_costate_frozen
+from kernels.integrate import storage_power_limits
 from pipeline import baseline, config, energy, simulation
 from pipeline.model import CaseModel
 
@@ -70,9 +72,14 @@ class OptimizationResult:
     intervals_per_train: tuple        # how many control intervals each train has
     history_MJ: tuple = field(default_factory=tuple)  # J per iteration
 
+    rule_storage_energy_MJ: float = float("nan")  # J of the first stage with storages on their voltage law
+
     def warm_start(self) -> WarmStart:
-        """The optimum as the start of a neighbouring scenario's run."""
-        return WarmStart(self.commands.copy(), self.intervals_per_train, self.terminal)
+        """The optimum as the start of a neighbouring scenario's run (the
+        trains' commands: a storage schedule starts from its neighbour's
+        own voltage law, see joint)."""
+        trains = 2 * sum(self.intervals_per_train)
+        return WarmStart(self.commands[:trains].copy(), self.intervals_per_train, self.terminal)
 
     @property
     def converged(self) -> bool:
@@ -96,11 +103,18 @@ class WarmStart:
     commands: np.ndarray
     intervals_per_train: tuple
     terminal: layout.Terminal
+    # The commanded storages' (charge, discharge) commands, flat as in
+    # Problem; empty: start them idle.
+    storage_commands: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
 class Problem:
-    """J' of a case as a function of interval commands x = (a, b), and its
-    gradients, counting evaluations."""
+    """J' of a case as a function of interval commands x = (a, b, c, d), and
+    its gradients, counting evaluations: each train's traction and brake
+    commands per control interval, then each optimised storage's charge
+    commands c and discharge commands d, one per time step (a storage's
+    converter follows a set-point each step; one per step also lets a
+    schedule reproduce the voltage law's run exactly, see joint)."""
 
     def __init__(self, case: CaseModel):
         self.case = case
@@ -127,6 +141,8 @@ class Problem:
         self._cols = np.concatenate([np.arange(k0, k0 + m) for k0, m in zip(starts, lengths)])
         self._offsets = np.concatenate([[0], np.cumsum(self.interval_length)[:-1]])
         self.shape = (n, case.n_steps)
+        self.storage_rows = case.commanded_storages
+        self.storage_size = len(self.storage_rows) * case.n_steps  # commands of each kind
         self.penalty = layout.Terminal(
             np.zeros(n), np.full(n, 2.0 * settings.position_penalty_J_per_m2),
             np.zeros(n), np.full(n, 2.0 * settings.speed_penalty_J_per_mps2))
@@ -134,12 +150,39 @@ class Problem:
         self.gradient_evaluations = 0
 
     def expand(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Interval commands x (2 * intervals,) -> per-step (a, b), (N, K) each."""
+        """Commands x -> the trains' per-step (a, b), (N, K) each."""
         a = np.zeros(self.shape)
         b = np.zeros(self.shape)
         a[self._rows, self._cols] = np.repeat(x[:self.size], self.interval_length)
-        b[self._rows, self._cols] = np.repeat(x[self.size:], self.interval_length)
+        b[self._rows, self._cols] = np.repeat(x[self.size:2 * self.size], self.interval_length)
         return a, b
+
+    def storage_commands(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Commands x -> the storages' per-step (charge, discharge) commands, (S, K) each
+        (zero for storages on their voltage law)."""
+        charge = np.zeros((len(self.case.storages.position_m), self.shape[1]))
+        discharge = np.zeros_like(charge)
+        own = x[2 * self.size:]
+        charge[self.storage_rows] = own[:self.storage_size].reshape(-1, self.shape[1])
+        discharge[self.storage_rows] = own[self.storage_size:].reshape(-1, self.shape[1])
+        return charge, discharge
+
+    def fit_storage_commands(self, traj: layout.Trajectory) -> np.ndarray:
+        """The commands that make the optimised storages draw what they drew
+        in ``traj`` (a run on their voltage law), step by step: the power
+        through each path over what it carries at command 1 there. Where the
+        law charged (above charge_above_V) or discharged (below
+        discharge_below_V) the command window is fully open
+        (command_fade_V is validated narrower than the gap between the
+        thresholds), so the fitted run is that run. Flat, as in x."""
+        full_charge = np.zeros_like(traj.storage_charging_W)
+        full_discharge = np.zeros_like(full_charge)
+        storage_power_limits(self.feeding, traj, full_charge, full_discharge)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            charge = np.where(full_charge > 0.0, traj.storage_charging_W / full_charge, 0.0)
+            discharge = np.where(full_discharge > 0.0, traj.storage_discharging_W / full_discharge, 0.0)
+        rows = self.storage_rows
+        return np.clip(np.concatenate([charge[rows].ravel(), discharge[rows].ravel()]), 0.0, 1.0)
 
     def reduce(self, grad_a: np.ndarray, grad_b: np.ndarray) -> np.ndarray:
         """Per-step gradients (N, K) -> the gradient by the interval commands."""
@@ -152,7 +195,8 @@ class Problem:
 
     def run(self, x: np.ndarray) -> layout.Trajectory:
         self.function_evaluations += 1
-        return simulation.run(self.case, *self.expand(x))
+        charge, discharge = self.storage_commands(x)
+        return simulation.run(self.case, *self.expand(x), storage_charge=charge, storage_discharge=discharge)
 
     def objective(self, traj: layout.Trajectory, terminal: layout.Terminal) -> float:
         return objective_value(self.trains, self.feeding, self.line, self.numerics, traj, terminal,
@@ -163,9 +207,12 @@ class Problem:
         self.gradient_evaluations += 1
         grad_a = np.zeros(self.shape)
         grad_b = np.zeros(self.shape)
+        grad_charge = np.zeros_like(traj.storage_charge_command)
+        grad_discharge = np.zeros_like(grad_charge)
         sweep_adjoint(self.trains, self.feeding, self.line, self.numerics, traj, terminal,
-                      self.settings.overspeed_penalty_J_per_mps2_s, grad_a, grad_b)
-        return self.reduce(grad_a, grad_b)
+                      self.settings.overspeed_penalty_J_per_mps2_s, grad_a, grad_b, grad_charge, grad_discharge)
+        return np.concatenate([self.reduce(grad_a, grad_b), grad_charge[self.storage_rows].ravel(),
+                               grad_discharge[self.storage_rows].ravel()])
 
     def terminal_gaps(self, traj: layout.Trajectory) -> tuple[np.ndarray, np.ndarray]:
         """S - L [m] and v [m/s] of every train at its arrival, (N,) each."""
@@ -337,6 +384,9 @@ def algorithm3(case: CaseModel, start: WarmStart) -> OptimizationResult:
     voltages, J' and the terminal errors settle (MODEL.md sec. 4)."""
     started = time.perf_counter()
     problem = Problem(case)
+    if problem.storage_size:
+        raise ValueError("algorithm3 cannot optimise storage commands (pipeline.config refuses it): "
+                         "use lbfgsb or exact_cg")
     settings = problem.settings
     terminal = problem.penalty
     penalty = settings.overspeed_penalty_J_per_mps2_s
@@ -533,7 +583,9 @@ def _exact(case: CaseModel, start: WarmStart, method: str, inner: _InnerSolver) 
     mu_v = start.terminal.speed_multiplier_J_per_mps.copy()
     rho_s = start.terminal.position_weight_J_per_m2.copy()
     rho_v = start.terminal.speed_weight_J_per_mps2.copy()
-    x = np.clip(start.commands, 0.0, 1.0)
+    storage = start.storage_commands if start.storage_commands.size == 2 * problem.storage_size else \
+        np.zeros(2 * problem.storage_size)
+    x = np.clip(np.concatenate([start.commands, storage]), 0.0, 1.0)
     traj = problem.run(x)
     start_energy = energy_MJ(problem, traj)
     start_on_target = problem.terminal_met(traj)
@@ -601,7 +653,33 @@ def optimize(case: CaseModel, start: layout.Trajectory | None = None,
             start = baseline.tune(case).trajectory
         warm = WarmStart(problem.average(start.traction_command, start.brake_command),
                          problem.intervals_per_train, problem.penalty)
+    if problem.storage_size:
+        return joint(case, warm)
     return METHODS[case.optimizer.method](case, warm)
+
+
+def joint(case: CaseModel, warm: WarmStart) -> OptimizationResult:
+    """The trains and the optimised storages' schedules together, in two
+    stages by the case's method: first the trains with every storage on its
+    voltage law (from ``warm``); then everything at once, from that optimum
+    and the schedule that reproduces its storages' run step by step
+    (Problem.fit_storage_commands). The second stage starts where the rule
+    left off and only descends, so its J is the voltage law's optimum or
+    below (a result above its start is not converged: _result). Iterations,
+    evaluations and wall time count both stages."""
+    started = time.perf_counter()
+    method = METHODS[case.optimizer.method]
+    rule = method(case.with_rule_storages(), warm)
+    fitted = Problem(case).fit_storage_commands(rule.trajectory)
+    both = method(case, WarmStart(rule.commands, rule.intervals_per_train, rule.terminal, fitted))
+    return dataclasses.replace(
+        both, iterations=rule.iterations + both.iterations,
+        function_evaluations=rule.function_evaluations + both.function_evaluations,
+        gradient_evaluations=rule.gradient_evaluations + both.gradient_evaluations,
+        wall_s=time.perf_counter() - started, history_MJ=rule.history_MJ + both.history_MJ,
+        stop_reason=f"{both.stop_reason} (voltage law first: {rule.status}, {rule.iterations} iterations, "
+                    f"J {rule.energy_MJ:.3f} MJ)",
+        rule_storage_energy_MJ=rule.energy_MJ)
 
 
 def warm_start_fits(case: CaseModel, warm: WarmStart) -> bool:

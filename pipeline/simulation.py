@@ -14,7 +14,8 @@ def split_control(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def run(case: CaseModel, traction: np.ndarray | None = None, brake: np.ndarray | None = None,
-        driver: layout.Driver | None = None) -> layout.Trajectory:
+        driver: layout.Driver | None = None, storage_charge: np.ndarray | None = None,
+        storage_discharge: np.ndarray | None = None) -> layout.Trajectory:
     """Simulate every train with the circuit solved at each step.
 
     Parameters
@@ -24,10 +25,15 @@ def run(case: CaseModel, traction: np.ndarray | None = None, brake: np.ndarray |
         Commands to replay, each in [0, 1] (zero where not given). [-]
     driver : kernels.layout.Driver, optional
         Set points for trains whose commands come from the baseline rule.
+    storage_charge, storage_discharge : (S, K) arrays, optional
+        Commands of the storages whose control is optimised, each in [0, 1]
+        (zero where not given; read only for those storages). [-]
     """
     n = len(case.trains)
     traj = case.empty_trajectory()
-    for given, out in ((traction, traj.traction_command), (brake, traj.brake_command)):
+    for given, out in ((traction, traj.traction_command), (brake, traj.brake_command),
+                       (storage_charge, traj.storage_charge_command),
+                       (storage_discharge, traj.storage_discharge_command)):
         if given is not None:
             if given.shape != out.shape:
                 raise ValueError(f"commands must have shape {out.shape} (got {given.shape})")

@@ -124,8 +124,9 @@ def _substation_rows(case: CaseModel, traj: layout.Trajectory) -> pd.DataFrame:
 
 def _storage_rows(case: CaseModel, traj: layout.Trajectory) -> pd.DataFrame:
     """Per storage and step: its node voltage, the current and power it
-    draws from the line (< 0 discharging), its SOC at the step's start and
-    the energy it takes in from the line and gives out to it over the step."""
+    draws from the line (< 0 discharging), its SOC at the step's start, the
+    energy it takes in from the line and gives out to it over the step, and
+    its commands where its control is optimised."""
     power = energy.storage_power_W(traj)
     frames = [pd.DataFrame({
         "storage": s,
@@ -136,8 +137,10 @@ def _storage_rows(case: CaseModel, traj: layout.Trajectory) -> pd.DataFrame:
         "power_W": power[s],
         "soc": traj.storage_soc[s, :-1],
         "held_MJ": energy.MJ * case.storages.capacity_J[s] * traj.storage_soc[s, :-1],
-        "energy_in_MJ": energy.MJ * case.dt_s * np.maximum(power[s], 0.0),
-        "energy_out_MJ": energy.MJ * case.dt_s * np.maximum(-power[s], 0.0),
+        "energy_in_MJ": energy.MJ * case.dt_s * traj.storage_charging_W[s],
+        "energy_out_MJ": energy.MJ * case.dt_s * traj.storage_discharging_W[s],
+        "charge_command": traj.storage_charge_command[s],
+        "discharge_command": traj.storage_discharge_command[s],
     }) for s in range(len(case.storages.position_m))]
     return STORAGES.frame(pd.concat(frames, ignore_index=True) if frames else [])
 
@@ -175,6 +178,9 @@ SUMMARY = Table("summary", {
     "max_voltage_change_V": FLOAT,
     "stationarity": FLOAT,    # max projected |dJ'/dcommand| / J'; large at a kink, where the message says so
     "warm_start_from": TEXT,  # the scenario whose optimum this run started from (sweep.warm_start), "" if cold
+    # With a storage whose control is optimised: J of the optimiser's first
+    # stage, every storage on its voltage law (pipeline.optimize.joint); empty otherwise.
+    "rule_storage_energy_MJ": FLOAT,
     "wall_s": FLOAT,
 })
 TRAINS = Table("trains", {
@@ -194,6 +200,8 @@ STORAGES = Table("storages", {
     # current_A and power_W > 0 charging (drawn from the line), < 0 discharging.
     "current_A": FLOAT, "power_W": FLOAT, "soc": FLOAT, "held_MJ": FLOAT, "energy_in_MJ": FLOAT,
     "energy_out_MJ": FLOAT,
+    # An optimised storage's schedule, shares of its tapered power limit; 0 on the voltage law.
+    "charge_command": FLOAT, "discharge_command": FLOAT,
 }, _storage_rows)
 SECTIONS = Table("sections", {
     "scenario_id": TEXT, "train": TEXT, "section": INT, "origin_m": FLOAT, "destination_m": FLOAT,

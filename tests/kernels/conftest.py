@@ -65,15 +65,18 @@ def level_line(limit_kmh=100.0):
 
 
 def circuit_at(trains, feeding, x, u, v, active, numerics=NUMERICS, guess=None, line=None, soc=None,
-               storage_current=None):
+               storage_current=None, storage_charge=None, storage_discharge=None):
     """Solve one step at controls u in [-1, 1] (storages at state of charge
-    soc, their currents into storage_current if given); returns (status,
+    soc and, where commanded, at commands storage_charge, storage_discharge;
+    their currents into storage_current if given); returns (status,
     voltages, substation I, train i, line loss)."""
     n_trains = len(x)
     n_store = len(feeding.storage_position_m)
     n = n_trains + len(feeding.substation_emf_V) + n_store
     soc = feeding.storage_initial_soc.copy() if soc is None else np.asarray(soc, float)
     storage_current = np.empty(n_store) if storage_current is None else storage_current
+    charge = np.zeros(n_store) if storage_charge is None else np.asarray(storage_charge, float)
+    discharge = np.zeros(n_store) if storage_discharge is None else np.asarray(storage_discharge, float)
     voltage = np.full(n, feeding.substation_emf_V.max() if guess is None else guess)
     order = np.arange(n)
     work = np.empty((CIRCUIT_WORK_ROWS, n))
@@ -84,7 +87,7 @@ def circuit_at(trains, feeding, x, u, v, active, numerics=NUMERICS, guess=None, 
         np.asarray(x, float), np.maximum(u, 0.0), np.maximum(-u, 0.0), np.asarray(v, float),
         np.where(np.asarray(active, bool), RUNNING, STANDING), 1.0, trains, feeding,
         level_line() if line is None else line, numerics, voltage, order, n, work, sub_current, train_current,
-        soc, storage_current)
+        soc, charge, discharge, storage_current)
     return status, voltage, sub_current, train_current, line_loss
 
 

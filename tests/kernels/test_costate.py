@@ -84,9 +84,14 @@ def run(trains, feeding, line, commands):
     return objective_value(trains, feeding, line, NUMERICS, traj, TERMINAL, SPEED_PENALTY), traj
 
 
-def exact_gradient(trains, feeding, line, traj):
+def exact_gradient(trains, feeding, line, traj, storage_grad=None):
+    """dJ'/da and dJ'/db (2, N, K), and the adjoint's singular steps; the
+    storages' dJ'/d(charge, discharge command) into storage_grad (2, S, K) if given."""
     grad = np.zeros((2,) + traj.traction_command.shape)
-    singular = sweep_adjoint(trains, feeding, line, NUMERICS, traj, TERMINAL, SPEED_PENALTY, grad[0], grad[1])
+    if storage_grad is None:
+        storage_grad = np.zeros((2,) + traj.storage_charge_command.shape)
+    singular = sweep_adjoint(trains, feeding, line, NUMERICS, traj, TERMINAL, SPEED_PENALTY, grad[0], grad[1],
+                             storage_grad[0], storage_grad[1])
     return grad, singular
 
 

@@ -13,7 +13,9 @@ def empty_trajectory(n_trains, n_sub, n_steps, n_store=0):
     shapes.update(distance_m=(n_trains, n_steps + 1), speed_mps=(n_trains, n_steps + 1),
                   substation_voltage_V=(n_sub, n_steps), substation_current_A=(n_sub, n_steps),
                   storage_voltage_V=(n_store, n_steps), storage_current_A=(n_store, n_steps),
-                  storage_soc=(n_store, n_steps + 1),
+                  storage_soc=(n_store, n_steps + 1), storage_charge_command=(n_store, n_steps),
+                  storage_discharge_command=(n_store, n_steps), storage_charging_W=(n_store, n_steps),
+                  storage_discharging_W=(n_store, n_steps),
                   line_loss_W=(n_steps,), traction_scale=(n_steps,))
     arrays = {k: np.zeros(s) for k, s in shapes.items()}
     arrays["step_flags"] = np.zeros(n_steps, dtype=np.int64)

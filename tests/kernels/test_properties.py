@@ -54,7 +54,7 @@ def networks(draw):
         np.full(n_store, 0.9), np.array(floats(0.1, 0.9, n_store)), np.array(floats(1e5, 5e6, n_store)),
         np.array(floats(0.8, 1.0, n_store)), np.array(floats(0.8, 1.0, n_store)), charge_above,
         emf.max() - np.array(floats(10.0, 300.0, n_store)), np.array(floats(0.01, 0.2, n_store)),
-        np.array(floats(0.02, 0.3, n_store)))
+        np.array(floats(0.02, 0.3, n_store)), np.zeros(n_store), np.full(n_store, 50.0))
     feeding = make_feeding(positions=np.sort(floats(0.0, LINE_M, n_sub)), emf=emf,
                            resistance=floats(0.01, 0.15, n_sub), line=draw(st.floats(1e-5, 1e-4)),
                            inverters=inverters, storages=storages)

@@ -19,8 +19,9 @@ LINE_OHM_PER_M = 4e-5
 
 def storages(position_m=1500.0, capacity_J=50e6, soc_min=0.1, soc_max=0.9, initial_soc=0.5,
              max_power_W=1e9, charge_efficiency=0.9, discharge_efficiency=0.8, charge_above_V=1600.0,
-             discharge_below_V=1450.0, droop_ohm=0.05, taper_soc=0.05):
-    """One storage (a huge power limit unless given: on its droop lines)."""
+             discharge_below_V=1450.0, droop_ohm=0.05, taper_soc=0.05, commanded=0.0, command_fade_V=50.0):
+    """One storage (a huge power limit unless given: on its droop lines;
+    commanded = 1 follows its schedule instead)."""
     values = dict(locals())
     return layout.Storages(**{name: np.array([values[name]], float) for name in layout.Storages._fields})
 

@@ -150,6 +150,13 @@ KINDS = {
                               ["feeding.storages[0].capacity_MJ", "greater than 0"]),
     "storage efficiency above one": (storage(", discharge_efficiency: 1.1"),
                                      ["feeding.storages[0].discharge_efficiency", "less than or equal to 1"]),
+    "unknown storage control": (storage(", control: smart"),
+                                ["feeding.storages[0].control", "'rule' or 'optimised'", "smart"]),
+    "optimised storage with algorithm3": ("optimizer: {method: algorithm3}\n" + storage(", control: optimised"),
+                                          ["feeding.storages[0].control", "lbfgsb or exact_cg", "algorithm3"]),
+    "storage command fade wider than its thresholds' gap": (
+        storage(", control: optimised, command_fade_V: 200.0"),
+        ["feeding.storages[0]", "command_fade_V must be <= charge_above_V - discharge_below_V = 150", "200.0"]),
     "misspelt storage key": (storage(", capacity_kWh: 5.0"),
                              ["feeding.storages[0].capacity_kWh", "did you mean 'capacity_MJ'?"]),
 }
