@@ -35,10 +35,16 @@ def test_the_optimised_storage_ends_below_the_voltage_laws_optimum(tmp_path):
     """lbfgsb: the first stage (the storage on its voltage law) converges;
     the second starts from the schedule that reproduces that run, so at
     its J exactly, and lowers J by more than the stopping tolerances could
-    explain (0.41 MJ measured of 272 MJ), the SOC within its bounds."""
+    explain (0.41 MJ measured of 272 MJ), the SOC within its bounds.
+
+    Most of that gain (0.37 MJ, measured with the storage's gradient
+    zeroed) is the trains' once the storage follows a schedule instead of
+    reacting to their voltage; restarting the first stage from its own
+    optimum gains nothing. The storage gradient itself is checked by
+    tests/kernels/test_storage_joint.py and test_network_cases."""
     case = paper_case(tmp_path, "lbfgsb", 3000)
     result = optimize.optimize(case)
-    assert "voltage law first: converged" in result.stop_reason  # the gain is not more train iterations
+    assert "voltage law first: converged" in result.stop_reason
     assert result.start_energy_MJ == pytest.approx(result.rule_storage_energy_MJ, rel=1e-9)
     assert result.status == "converged"
     assert result.energy_MJ < result.rule_storage_energy_MJ - 0.1
