@@ -6,8 +6,8 @@ source E behind R with a diode (never absorbs current), optionally with an
 inverter that takes current above its start voltage (a droop line up to a
 cap) and returns its efficiency of that power to the grid; trains are
 voltage-dependent loads i = P(e) / e (sources when regenerating); wayside
-storages draw or feed current by their voltage thresholds (storage_current)
-or, where their control is optimised, by their schedule
+storages draw or feed current by their voltage thresholds (storage_current),
+raised where their control is optimised by their schedule
 (storage_exchange), at the state of charge they hold at the start of the
 step.
 
@@ -166,13 +166,14 @@ def stored_power(power, e, s, feeding):
 
 @inline_kernel
 def command_window(e, s, feeding):
-    """Shares of a commanded storage's charging and discharging power its
-    converter lets through at node voltage e [V], and their derivatives by e
-    [1/V]: charging fades linearly to 0 over command_fade_V as the line
-    falls to discharge_below_V, discharging as it rises to charge_above_V.
-    So a charging storage never pulls the line below the one threshold, nor
-    a discharging one lifts it past the other, and the circuit always has a
-    solution (a constant-power source with no taker would have none)."""
+    """Shares of a commanded storage's scheduled charging and discharging
+    (beyond its voltage law's) its converter lets through at node voltage e
+    [V], and their derivatives by e [1/V]: charging fades linearly to 0 over
+    command_fade_V as the line falls to discharge_below_V, discharging as
+    it rises to charge_above_V. So scheduled charging never pulls the line
+    down to where the law discharges, nor scheduled discharging lifts it to
+    where the law charges (a constant-power source with no taker would
+    leave the circuit without a solution)."""
     fade = feeding.storage_command_fade_V[s]
     charge = (e - feeding.storage_discharge_below_V[s]) / fade
     dcharge = 1.0 / fade
@@ -204,42 +205,54 @@ StorageExchange = namedtuple("StorageExchange", [
 @inline_kernel
 def storage_exchange(e, soc, charge_command, discharge_command, s, feeding):
     """Storage s at node voltage e [V] and state of charge soc [-] over a
-    step: by its voltage thresholds (storage_current), or, where commanded,
-    by its schedule. A commanded storage charges at charge_command x its
-    tapered power limit and discharges at discharge_command x it, each
-    through command_window: P_c = a share_c(SOC) P_max w_c(e), P_d = b
-    share_d(SOC) P_max w_d(e), I = (P_c - P_d) / e, its stored energy
-    growing at eta_c P_c - P_d / eta_d. Charging and discharging at once
-    only circulates power through both losses, as traction and brake at
-    once do for a train, so an optimum uses one at a time; J' is smooth in
-    each command and idling is a bound of both."""
+    step: by its voltage law (storage_current) and, where commanded, by its
+    schedule on top of it.
+
+    A commanded storage keeps its voltage law, which regulates the line
+    where the law acts (a storage on power set-points alone leaves the line
+    voltage undetermined, or with two solutions, when it is the only taker
+    of a regenerating train's surplus), and its schedule raises each path
+    towards the tapered power limit: P_c = L_c + a w_c(e) (share_c(SOC)
+    P_max - L_c), P_d = L_d + b w_d(e) (share_d(SOC) P_max - L_d), with L_c,
+    L_d what the law charges or discharges, a, b the charge and discharge
+    commands in [0, 1] and w_c, w_d the command window. I = (P_c - P_d) /
+    e; the stored energy grows at eta_c P_c - P_d / eta_d. At a = b = 0 it
+    is the voltage law exactly. Raising both paths at once only circulates
+    power through both losses (as traction and brake at once do for a
+    train), so an optimum uses one at a time; J' is smooth in each command."""
     eta_c = feeding.storage_charge_efficiency[s]
     eta_d = feeding.storage_discharge_efficiency[s]
+    law, dlaw_de, dlaw_dsoc = storage_current(e, soc, s, feeding)
     if feeding.storage_commanded[s] == 0.0:
-        current, di_de, di_dsoc = storage_current(e, soc, s, feeding)
-        power = e * current
+        power = e * law
         rate, drate_dp = stored_power(power, e, s, feeding)
-        return StorageExchange(current, max(power, 0.0), max(-power, 0.0), rate,
-                               di_de, di_dsoc, 0.0, 0.0,
-                               drate_dp * (current + e * di_de), drate_dp * e * di_dsoc, 0.0, 0.0)
+        return StorageExchange(law, max(power, 0.0), max(-power, 0.0), rate,
+                               dlaw_de, dlaw_dsoc, 0.0, 0.0,
+                               drate_dp * (law + e * dlaw_de), drate_dp * e * dlaw_dsoc, 0.0, 0.0)
+    # What the law charges (L_c) or discharges (L_d) [W], and their partials.
+    law_c = law_d = dlaw_c_de = dlaw_d_de = dlaw_c_dsoc = dlaw_d_dsoc = 0.0
+    if law > 0.0:
+        law_c, dlaw_c_de, dlaw_c_dsoc = e * law, law + e * dlaw_de, e * dlaw_dsoc
+    elif law < 0.0:
+        law_d, dlaw_d_de, dlaw_d_dsoc = -e * law, -(law + e * dlaw_de), -e * dlaw_dsoc
     share_c, dshare_c, share_d, dshare_d = soc_taper(soc, s, feeding)
     window_c, dwindow_c, window_d, dwindow_d = command_window(e, s, feeding)
     limit = feeding.storage_max_power_W[s]
-    full_c = share_c * limit * window_c  # P_c at charge_command = 1
-    full_d = share_d * limit * window_d
-    charging = charge_command * full_c
-    discharging = discharge_command * full_d
+    room_c = share_c * limit - law_c  # >= 0: the law keeps within the tapered limit
+    room_d = share_d * limit - law_d
+    charging = law_c + charge_command * window_c * room_c
+    discharging = law_d + discharge_command * window_d * room_d
     current = (charging - discharging) / e
-    dcharging_de = charge_command * share_c * limit * dwindow_c
-    ddischarging_de = discharge_command * share_d * limit * dwindow_d
-    dcharging_dsoc = charge_command * dshare_c * limit * window_c
-    ddischarging_dsoc = discharge_command * dshare_d * limit * window_d
+    dcharging_de = dlaw_c_de + charge_command * (dwindow_c * room_c - window_c * dlaw_c_de)
+    ddischarging_de = dlaw_d_de + discharge_command * (dwindow_d * room_d - window_d * dlaw_d_de)
+    dcharging_dsoc = dlaw_c_dsoc + charge_command * window_c * (dshare_c * limit - dlaw_c_dsoc)
+    ddischarging_dsoc = dlaw_d_dsoc + discharge_command * window_d * (dshare_d * limit - dlaw_d_dsoc)
     return StorageExchange(
         current, charging, discharging, eta_c * charging - discharging / eta_d,
         (dcharging_de - ddischarging_de - current) / e, (dcharging_dsoc - ddischarging_dsoc) / e,
-        full_c / e, -full_d / e,
+        window_c * room_c / e, -window_d * room_d / e,
         eta_c * dcharging_de - ddischarging_de / eta_d, eta_c * dcharging_dsoc - ddischarging_dsoc / eta_d,
-        eta_c * full_c, -full_d / eta_d)
+        eta_c * window_c * room_c, -window_d * room_d / eta_d)
 
 
 @inline_kernel

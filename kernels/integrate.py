@@ -367,15 +367,3 @@ def hold(traj, j, k, power):
     traj.resistance_force_N[j, k] = 0.0
     traj.grade_force_N[j, k] = 0.0
 
-
-@leaf_kernel
-def storage_power_limits(feeding, traj, out_charging, out_discharging):
-    """The power each storage's charging and discharging path would carry at
-    command 1, at the voltage and SOC of every step of ``traj`` (its tapered
-    power limit through the command window; for a storage on its voltage
-    law, the power it drew), (S, K) each. [W]"""
-    for s in range(feeding.storage_position_m.shape[0]):
-        for k in range(traj.storage_voltage_V.shape[1]):
-            ex = storage_exchange(traj.storage_voltage_V[s, k], traj.storage_soc[s, k], 1.0, 1.0, s, feeding)
-            out_charging[s, k] = ex.charging
-            out_discharging[s, k] = ex.discharging

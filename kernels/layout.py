@@ -98,9 +98,9 @@ def no_inverters(n: int) -> Inverters:
 # - e) / droop_ohm into it, each capped at max_power_W / e and tapered to zero
 # over the last taper_soc before its SOC bound. Charge efficiency applies on
 # the way in, discharge efficiency on the way out. A storage with commanded
-# = 1 (control: optimised) follows the schedule Trajectory.storage_charge_command
-# and storage_discharge_command instead of its thresholds
-# (kernels.circuit.commanded_storage_power), its power faded to zero over
+# = 1 (control: optimised) keeps that law and follows, on top of it, the
+# schedule Trajectory.storage_charge_command and storage_discharge_command
+# (kernels.circuit.storage_exchange), the scheduled part faded to zero over
 # command_fade_V before the line reaches the opposite threshold.
 Storages = namedtuple("Storages", [
     "position_m", "capacity_J", "soc_min", "soc_max", "initial_soc", "max_power_W", "charge_efficiency",
@@ -186,7 +186,7 @@ Trajectory = namedtuple(
         "storage_voltage_V",       # (S, K) [V]
         "storage_current_A",       # (S, K) drawn from the line, > 0 charging [A]
         "storage_soc",             # (S, K + 1) state of charge at the start of each step [-]
-        "storage_charge_command",  # (S, K) in [0, 1]: share of the (tapered) power limit to charge at [-]
+        "storage_charge_command",  # (S, K) in [0, 1]: share of the room above the law's charging, to its limit [-]
         "storage_discharge_command",  # (S, K) in [0, 1]: the same for discharging; read only where commanded
         "storage_charging_W",      # (S, K) power drawn through its charging path [W]
         "storage_discharging_W",   # (S, K) power fed through its discharging path; charging - this = e I [W]

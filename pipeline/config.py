@@ -226,11 +226,12 @@ class Storage(Strict):
     taper_soc: Annotated[float, Field(gt=0, le=1)] = Field(0.05, description=(
         "Width of the SOC band before each bound over which its current tapers to zero [-]."))
     control: Literal["rule", "optimised"] = Field("rule", description=(
-        "rule: by its voltage thresholds; optimised: its charge and discharge power set-points are "
-        "optimised jointly with the trains' controls, one per time step (lbfgsb, exact_cg) [-]."))
+        "rule: by its voltage thresholds alone; optimised: on top of them, a schedule of charge and "
+        "discharge commands, one each per time step, optimised jointly with the trains' controls "
+        "(lbfgsb, exact_cg), each raising its path from what the thresholds ask towards its power limit [-]."))
     command_fade_V: Positive = Field(50.0, description=(
-        "Optimised control only: its charging fades to zero over this band as the line falls to "
-        "discharge_below_V, its discharging as the line rises to charge_above_V [V]."))
+        "Optimised control only: its scheduled charging fades to zero over this band as the line falls "
+        "to discharge_below_V, its scheduled discharging as the line rises to charge_above_V [V]."))
 
     @model_validator(mode="after")
     def _consistent(self):
@@ -247,8 +248,8 @@ class Storage(Strict):
             problems.append(f"charge_above_V must be > discharge_below_V, or it charges and discharges at "
                             f"once (got {self.charge_above_V} <= {self.discharge_below_V})")
         elif self.control == "optimised" and self.command_fade_V > self.charge_above_V - self.discharge_below_V:
-            # Wider, and the fades would reach where the voltage law works: a
-            # schedule could no longer do what the law does there.
+            # Wider, and the two fades would overlap: somewhere in between
+            # neither path could be scheduled at full power.
             problems.append(f"command_fade_V must be <= charge_above_V - discharge_below_V = "
                             f"{self.charge_above_V - self.discharge_below_V:g} (got {self.command_fade_V})")
         if problems:

@@ -40,7 +40,6 @@ import scipy.optimize
 
 from kernels import layout
 from kernels.costate import integrate_train_frozen, objective_value, price_current, sweep_adjoint, sweep_costate_frozen
-from kernels.integrate import storage_power_limits
 from pipeline import baseline, config, energy, simulation
 from pipeline.model import CaseModel
 
@@ -75,9 +74,9 @@ class OptimizationResult:
     rule_storage_energy_MJ: float = float("nan")  # J of the first stage with storages on their voltage law
 
     def warm_start(self) -> WarmStart:
-        """The optimum as the start of a neighbouring scenario's run (the
-        trains' commands: a storage schedule starts from its neighbour's
-        own voltage law, see joint)."""
+        """The optimum as the start of a neighbouring scenario's run: the
+        trains' commands (a storage's schedule starts at 0, on its own
+        voltage law: see joint)."""
         trains = 2 * sum(self.intervals_per_train)
         return WarmStart(self.commands[:trains].copy(), self.intervals_per_train, self.terminal)
 
@@ -104,7 +103,7 @@ class WarmStart:
     intervals_per_train: tuple
     terminal: layout.Terminal
     # The commanded storages' (charge, discharge) commands, flat as in
-    # Problem; empty: start them idle.
+    # Problem; empty: start them at 0 (on their voltage law alone).
     storage_commands: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
@@ -112,9 +111,8 @@ class Problem:
     """J' of a case as a function of interval commands x = (a, b, c, d), and
     its gradients, counting evaluations: each train's traction and brake
     commands per control interval, then each optimised storage's charge
-    commands c and discharge commands d, one per time step (a storage's
-    converter follows a set-point each step; one per step also lets a
-    schedule reproduce the voltage law's run exactly, see joint)."""
+    commands c and discharge commands d, one per time step (its converter
+    takes a set-point each step; kernels.circuit.storage_exchange)."""
 
     def __init__(self, case: CaseModel):
         self.case = case
@@ -166,23 +164,6 @@ class Problem:
         charge[self.storage_rows] = own[:self.storage_size].reshape(-1, self.shape[1])
         discharge[self.storage_rows] = own[self.storage_size:].reshape(-1, self.shape[1])
         return charge, discharge
-
-    def fit_storage_commands(self, traj: layout.Trajectory) -> np.ndarray:
-        """The commands that make the optimised storages draw what they drew
-        in ``traj`` (a run on their voltage law), step by step: the power
-        through each path over what it carries at command 1 there. Where the
-        law charged (above charge_above_V) or discharged (below
-        discharge_below_V) the command window is fully open
-        (command_fade_V is validated narrower than the gap between the
-        thresholds), so the fitted run is that run. Flat, as in x."""
-        full_charge = np.zeros_like(traj.storage_charging_W)
-        full_discharge = np.zeros_like(full_charge)
-        storage_power_limits(self.feeding, traj, full_charge, full_discharge)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            charge = np.where(full_charge > 0.0, traj.storage_charging_W / full_charge, 0.0)
-            discharge = np.where(full_discharge > 0.0, traj.storage_discharging_W / full_discharge, 0.0)
-        rows = self.storage_rows
-        return np.clip(np.concatenate([charge[rows].ravel(), discharge[rows].ravel()]), 0.0, 1.0)
 
     def reduce(self, grad_a: np.ndarray, grad_b: np.ndarray) -> np.ndarray:
         """Per-step gradients (N, K) -> the gradient by the interval commands."""
@@ -662,16 +643,15 @@ def joint(case: CaseModel, warm: WarmStart) -> OptimizationResult:
     """The trains and the optimised storages' schedules together, in two
     stages by the case's method: first the trains with every storage on its
     voltage law (from ``warm``); then everything at once, from that optimum
-    and the schedule that reproduces its storages' run step by step
-    (Problem.fit_storage_commands). The second stage starts where the rule
-    left off and only descends, so its J is the voltage law's optimum or
-    below (a result above its start is not converged: _result). Iterations,
-    evaluations and wall time count both stages."""
+    and idle schedules, where a commanded storage is its voltage law
+    exactly (kernels.circuit.storage_exchange). The second stage starts at
+    the voltage law's optimum and only descends, so its J is that optimum's
+    or below (a result above its start is not converged: _result).
+    Iterations, evaluations and wall time count both stages."""
     started = time.perf_counter()
     method = METHODS[case.optimizer.method]
     rule = method(case.with_rule_storages(), warm)
-    fitted = Problem(case).fit_storage_commands(rule.trajectory)
-    both = method(case, WarmStart(rule.commands, rule.intervals_per_train, rule.terminal, fitted))
+    both = method(case, WarmStart(rule.commands, rule.intervals_per_train, rule.terminal))
     return dataclasses.replace(
         both, iterations=rule.iterations + both.iterations,
         function_evaluations=rule.function_evaluations + both.function_evaluations,

@@ -2,17 +2,18 @@
 name: storage_joint
 description: >
   The storages of storage_sweep (the t_s = 65 s paper case; 3 positions x 3
-  sizes), each run twice: on its voltage law (control: rule), and with its
-  charge and discharge power set-points optimised jointly with the trains'
-  controls, one per time step (control: optimised, MODEL.md sec. 6). The
-  optimised run starts from the rule's optimum and the schedule that
-  reproduces its storage's run, so its J is that optimum's or below
-  (pipeline.optimize.joint; the summary's rule_storage_energy_MJ is the
-  first stage's J). Its converter fades its charging over 50 V as the line
-  falls to discharge_below_V (1450 V) and its discharging as the line rises
-  to charge_above_V (1600 V). What the run leaves the storage holding less
-  than at the start is priced into J at the discharge efficiency, as in
-  storage_sweep.
+  sizes), each run twice: on its voltage law (control: rule), and with a
+  schedule of charge and discharge commands on top of that law, one each
+  per time step, optimised jointly with the trains' controls (control:
+  optimised, MODEL.md sec. 6). Each command raises its path from what the
+  law asks towards the storage's power limit; the scheduled part fades
+  over 50 V as the line falls to discharge_below_V (1450 V) or rises to
+  charge_above_V (1600 V). The optimised run starts from the rule's
+  optimum with the commands at 0, where it is that optimum exactly, so its
+  J is that optimum's or below (pipeline.optimize.joint; the summary's
+  rule_storage_energy_MJ is the first stage's J). What the run leaves the
+  storage holding less than at the start is priced into J at the discharge
+  efficiency, as in storage_sweep.
 base: base/ko_miyatake_2006.yaml
 
 trains:

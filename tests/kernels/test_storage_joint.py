@@ -1,13 +1,13 @@
-"""A storage whose control is optimised (commanded): its schedule against
-closed forms, its energy identity and SOC bounds, the schedule that
-reproduces a voltage-law run, and the exact gradient by its commands
+"""A storage whose control is optimised (commanded): its schedule on top of
+its voltage law against closed forms, idle commands as the law exactly,
+its energy identity and SOC bounds, and the exact gradient by its commands
 (Taylor test and central differences)."""
 import numpy as np
 import pytest
 
 from kernels.circuit import CIRCUIT_OK
 from kernels.costate import objective_value
-from kernels.integrate import simulate, storage_power_limits
+from kernels.integrate import simulate
 
 from .conftest import NUMERICS, circuit_at, level_line, make_trains
 from .test_costate import SPEED_PENALTY, STEPS, TERMINAL, exact_gradient, slope
@@ -26,10 +26,11 @@ def commanded(**kw):
 
 @pytest.mark.parametrize("soc, share", [(0.5, 1.0), (0.12, 0.4)])
 def test_a_discharge_command_feeds_its_share_of_the_tapered_power_limit_into_a_load(soc, share):
-    """Storage, substation and a standing 3 MW load at one node: the storage
-    feeds d share P_max (taper: (soc - 0.1) / 0.05), the substation the
-    rest, e (E - e) / R = P - d share P_max."""
-    load_W, limit_W, d = 3.0e6, 2.0e6, 0.6
+    """Storage, substation and a standing 1.5 MW load at one node, the line
+    above discharge_below_V (the law idle): the storage feeds d share P_max
+    (taper: (soc - 0.1) / 0.05), the substation the rest, e (E - e) / R =
+    P - d share P_max."""
+    load_W, limit_W, d = 1.5e6, 2.0e6, 0.6
     current = np.empty(1)
     status, voltage, sub_current, _, _ = circuit_at(
         constant_power(load_W), commanded(position_m=0.0, max_power_W=limit_W), [0.0], [0.0], [0.0],
@@ -37,6 +38,7 @@ def test_a_discharge_command_feeds_its_share_of_the_tapered_power_limit_into_a_l
     assert status == CIRCUIT_OK
     fed = d * share * limit_W
     e = (E + np.sqrt(E * E - 4 * R_SUB * (load_W - fed))) / 2
+    assert e > 1450.0
     assert voltage[0] == pytest.approx(e, rel=REL)
     assert -current[0] * voltage[2] == pytest.approx(fed, rel=REL)
     assert sub_current[0] == pytest.approx((E - e) / R_SUB, rel=1e-7)
@@ -92,7 +94,7 @@ def test_energy_identity_with_a_commanded_storage_at_every_step_and_over_the_run
     np.testing.assert_allclose(traj.storage_charging_W[0] - traj.storage_discharging_W[0], at_storage,
                                atol=1e-9 * scale)
     both = (traj.storage_charging_W[0] > 1e4) & (traj.storage_discharging_W[0] > 1e4)
-    assert both.sum() > 500
+    assert both.sum() > 300
     charged = traj.storage_charging_W[0].sum() * NUMERICS.dt_s
     discharged = traj.storage_discharging_W[0].sum() * NUMERICS.dt_s
     held = 40e6 * (traj.storage_soc[0, -1] - traj.storage_soc[0, 0])
@@ -119,23 +121,33 @@ def test_full_commands_keep_the_soc_within_its_bounds():
     assert np.all(traj.storage_discharging_W[0] <= share_d * 2e6 * (1 + 1e-12))
 
 
-def test_the_fitted_schedule_reproduces_a_voltage_law_run():
-    """The commands fitted to a run on the voltage law (its power over the
-    path's power at command 1) make a commanded storage draw the same
-    current at the same voltage, step by step, and end at the same SOC."""
+def test_idle_commands_are_the_voltage_law_exactly():
+    """A commanded storage at commands 0 draws what the voltage law draws,
+    step by step, at the same voltages, to the same SOC: the joint stage
+    starts at the rule's optimum."""
     trains, rule_feeding, rule = braking_into_storage(capacity_J=8e6, max_power_W=2e6)
     assert (rule.storage_current_A[0] > 0).sum() > 50 and (rule.storage_current_A[0] < 0).sum() > 50
     feeding = commanded(position_m=1950.0, capacity_J=8e6, max_power_W=2e6)
-    full_charge, full_discharge = np.zeros((2, 1, rule.storage_soc.shape[1] - 1))
-    storage_power_limits(feeding, rule, full_charge, full_discharge)
-    charge = np.divide(rule.storage_charging_W, full_charge, out=np.zeros_like(full_charge), where=full_charge > 0)
-    discharge = np.divide(rule.storage_discharging_W, full_discharge, out=np.zeros_like(full_charge),
-                          where=full_discharge > 0)
-    assert charge.max() <= 1.0 + 1e-12 and discharge.max() <= 1.0 + 1e-12
-    traj = scheduled_run(feeding, charge[0], discharge[0], trains=trains, coast_speed_mps=25.0)
-    np.testing.assert_allclose(traj.storage_current_A, rule.storage_current_A, rtol=1e-9, atol=1e-6)
-    np.testing.assert_allclose(traj.storage_soc, rule.storage_soc, rtol=1e-12, atol=1e-12)
-    np.testing.assert_allclose(traj.voltage_V, rule.voltage_V, rtol=1e-11)
+    traj = scheduled_run(feeding, 0.0, 0.0, trains=trains, coast_speed_mps=25.0)
+    for name in ("storage_current_A", "storage_soc", "voltage_V", "substation_current_A", "storage_charging_W"):
+        # (e I_law) / e against I_law: round-off only
+        np.testing.assert_allclose(getattr(traj, name), getattr(rule, name), rtol=1e-13, atol=1e-9, err_msg=name)
+
+
+def test_the_schedule_raises_the_voltage_laws_charging_towards_the_power_limit():
+    """Train braking into the storage (the law charging on its droop line):
+    a charge command of 0.5 takes half of the room between the law's power
+    and the limit, at the same step's voltage; the SOC still within bounds."""
+    trains, _, rule = braking_into_storage(capacity_J=500e6, max_power_W=2e6)
+    feeding = commanded(position_m=1950.0, capacity_J=500e6, max_power_W=2e6)
+    traj = scheduled_run(feeding, 0.5, 0.0, trains=trains, coast_speed_mps=25.0)
+    e, current = traj.storage_voltage_V[0], traj.storage_current_A[0]
+    law = np.clip((e - 1600.0) / 0.05, 0.0, 2e6 / e)  # away from the taper: share 1
+    above = e > 1600.0
+    assert above.sum() > 50
+    np.testing.assert_allclose(e[above] * current[above],
+                               e[above] * law[above] + 0.5 * (2e6 - e[above] * law[above]), rtol=1e-12)
+    assert traj.storage_soc[0, -1] > rule.storage_soc[0, -1]  # it stored more
 
 
 def joint_problem():
@@ -148,8 +160,10 @@ def joint_problem():
     # its window closes (charge_above_V) and hold it there, the line
     # floating above, and J' kinked (one-sided in the commands) at every such step.
     trains = trains._replace(aux_power_W=np.full(2, 2e5))
+    # Its law acts only at the extremes (discharging below 1250 V, charging
+    # above 1700 V), so the schedule has room most of the time.
     feeding = commanded(position_m=1000.0, capacity_J=20e6, soc_min=0.3, soc_max=0.7, initial_soc=0.5,
-                        max_power_W=2e6, charge_above_V=1580.0, discharge_below_V=1480.0, droop_ohm=0.05,
+                        max_power_W=2e6, charge_above_V=1700.0, discharge_below_V=1250.0, droop_ohm=0.05,
                         taper_soc=0.1, command_fade_V=40.0)
     rng = np.random.default_rng(11)
     t = np.arange(commands.shape[2]) * NUMERICS.dt_s
@@ -190,12 +204,12 @@ def test_the_joint_problem_exercises_the_commanded_storage(joint):
     assert singular == 0 and not traj.step_flags.any()
     soc, e = traj.storage_soc[0, :-1], traj.storage_voltage_V[0]
     assert ((soc > 0.6) | (soc < 0.4)).sum() > 200            # tapered
-    assert ((e < 1480.0 + 40.0) | (e > 1580.0 - 40.0)).sum() > 50  # faded
+    assert (((1250.0 < e) & (e < 1250.0 + 40.0)) | ((1700.0 - 40.0 < e) & (e < 1700.0))).sum() > 50  # faded
+    assert (e > 1700.0).sum() > 50 and (e < 1250.0).sum() > 0  # the law charging, and discharging
     assert (traj.storage_current_A[0] > 0).sum() > 50 and (traj.storage_current_A[0] < 0).sum() > 50
     assert abs(traj.storage_soc[0, -1] - 0.5) > 0.01
-    # Each command moves J' where its window is open (charging closes below
-    # 1480 V, two thirds of this run as the trains draw; discharging above 1580 V).
-    assert np.all((storage_grad[:, 0] != 0.0).sum(axis=1) > 500)
+    # Each command moves J' where its window is open and there is room above the law.
+    assert np.all((np.abs(storage_grad[:, 0]) > 1.0).sum(axis=1) > 1000)
 
 
 def test_taylor_remainders_by_the_storage_commands_fall_at_slopes_one_and_two(joint):
@@ -231,15 +245,15 @@ def test_the_gradient_along_all_commands_at_once_matches_central_differences(joi
 
 
 @pytest.mark.parametrize("which", ["charge", "discharge"])
-@pytest.mark.parametrize("phase_s", [(0.0, 100.0), (100.0, 130.0), (130.0, 230.0)],
-                         ids=["train 1 alone", "both trains", "train 2 alone"])
+@pytest.mark.parametrize("phase_s", [(0.0, 100.0), (100.0, 160.0), (160.0, 230.0)],
+                         ids=["train 1 alone", "train 1 braking, train 2 leaving", "train 2 alone"])
 def test_the_gradient_by_a_block_of_storage_commands_matches_central_differences(joint, which, phase_s):
     """dJ'/dc summed over 2 s of one command (20 steps, the first block of
-    the phase where that command moves J' at every step), against (J'(c +
+    the phase where that command moves J' by > 1 J at every step), against (J'(c +
     h) - J'(c - h)) / 2h at h = 1e-3."""
     trains, feeding, commands, _, schedule, _, _, _, _, storage_grad, _ = joint
     row = 0 if which == "charge" else 1
-    live = storage_grad[row, 0] != 0.0
+    live = np.abs(storage_grad[row, 0]) > 1.0
     first, last = (int(t / NUMERICS.dt_s) for t in phase_s)
     start = next(k for k in range(first, last - 20) if live[k:k + 20].all())
     block = slice(start, start + 20)

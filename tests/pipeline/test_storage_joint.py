@@ -1,6 +1,6 @@
 """Joint optimisation of a storage's schedule with the trains' controls
 (pipeline.optimize.joint): it starts exactly at the voltage law's optimum
-and ends at or below it."""
+and ends below it where the law leaves something to gain."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -13,17 +13,19 @@ from pipeline import optimize, study
 BASE = Path(__file__).resolve().parents[2] / "studies" / "base" / "ko_miyatake_2006.yaml"
 
 
-def paper_case(tmp_path: Path, method: str, max_iterations: int):
+def paper_case(tmp_path: Path, method: str, max_iterations: int, charge_above_V: float = 1600.0,
+               discharge_below_V: float = 1450.0, droop_ohm: float = 0.02):
     """The t_s = 65 s paper case on a coarse grid, a 10 MJ / 2 MW storage
-    at the substation whose control is optimised."""
+    at the substation whose control is optimised, on the given voltage law
+    (by default storage_sweep's)."""
     path = tmp_path / "joint.yaml"
     path.write_text(f"""base: {BASE}
 numerics: {{time_step_s: 0.5}}
 optimizer: {{control_interval_s: 2.0, max_iterations: {max_iterations}, method: {method}}}
 feeding:
   storages:
-    - {{position_m: 0.0, capacity_MJ: 10.0, max_power_W: 2.0e+6, charge_above_V: 1600.0,
-       discharge_below_V: 1450.0, droop_ohm: 0.02, taper_soc: 0.12, control: optimised}}
+    - {{position_m: 0.0, capacity_MJ: 10.0, max_power_W: 2.0e+6, charge_above_V: {charge_above_V},
+       discharge_below_V: {discharge_below_V}, droop_ohm: {droop_ohm}, taper_soc: 0.12, control: optimised}}
 trains:
   - {{name: train_1, origin_m: 0.0, destination_m: 2180.0, departure_s: 0.0}}
   - {{name: train_2, origin_m: 2180.0, destination_m: 0.0, departure_s: 65.0}}
@@ -31,33 +33,36 @@ trains:
     return study.load(path).scenarios[0].case
 
 
-def test_the_optimised_storage_ends_below_the_voltage_laws_optimum(tmp_path):
-    """lbfgsb: the first stage (the storage on its voltage law) converges;
-    the second starts from the schedule that reproduces that run, so at
-    its J exactly, and lowers J by more than the stopping tolerances could
-    explain (0.41 MJ measured of 272 MJ), the SOC within its bounds.
+WEAK_LAW = {"charge_above_V": 1700.0, "discharge_below_V": 1400.0, "droop_ohm": 0.5}
 
-    Most of that gain (0.37 MJ, measured with the storage's gradient
-    zeroed) is the trains' once the storage follows a schedule instead of
-    reacting to their voltage; restarting the first stage from its own
-    optimum gains nothing. The storage gradient itself is checked by
-    tests/kernels/test_storage_joint.py and test_network_cases."""
-    case = paper_case(tmp_path, "lbfgsb", 3000)
+
+def test_the_schedule_lowers_j_below_a_weak_voltage_laws_optimum(tmp_path):
+    """lbfgsb on a storage whose law charges only above 1700 V along a 0.5
+    ohm droop (2 MW would need 1700 V + 590 V): the first stage converges;
+    the second starts at its J exactly (commands 0 are the law) and lowers
+    it by scheduling more charging while the trains brake and more
+    discharging while they draw (0.66 MJ measured of 271 MJ), the SOC
+    within its bounds. Restarting the first stage from its own optimum
+    gains 0.0003 MJ (measured), so the gain is the schedule's."""
+    case = paper_case(tmp_path, "lbfgsb", 3000,
+                      **WEAK_LAW)
     result = optimize.optimize(case)
     assert "voltage law first: converged" in result.stop_reason
-    assert result.start_energy_MJ == pytest.approx(result.rule_storage_energy_MJ, rel=1e-9)
+    assert result.start_energy_MJ == pytest.approx(result.rule_storage_energy_MJ, rel=1e-12)
     assert result.status == "converged"
-    assert result.energy_MJ < result.rule_storage_energy_MJ - 0.1
+    assert result.energy_MJ < result.rule_storage_energy_MJ - 0.2
     soc = result.trajectory.storage_soc
     assert soc.min() >= 0.1 and soc.max() <= 0.9
     charge, discharge = result.trajectory.storage_charge_command, result.trajectory.storage_discharge_command
-    assert charge.max() > 0.5 and discharge.max() > 0.5  # the schedule does both
+    assert charge.max() > 0.05 and discharge.max() > 0.05  # the schedule does both
 
 
 def test_exact_cg_descends_from_the_voltage_laws_run_too(tmp_path):
-    """exact_cg on the same variables and bounds, a short budget: its
-    second stage starts at the first's J and lowers it."""
-    case = paper_case(tmp_path, "exact_cg", 60)
+    """exact_cg on the same variables and bounds (the weak law of the test
+    above), a short budget: its second stage starts at the first's J and
+    lowers it."""
+    case = paper_case(tmp_path, "exact_cg", 60,
+                      **WEAK_LAW)
     result = optimize.optimize(case)
     assert result.start_energy_MJ == pytest.approx(result.rule_storage_energy_MJ, rel=1e-9)
     assert result.energy_MJ < result.start_energy_MJ
