@@ -5,7 +5,7 @@ its energy identity and SOC bounds, and the exact gradient by its commands
 import numpy as np
 import pytest
 
-from kernels.circuit import CIRCUIT_OK
+from kernels.circuit import CIRCUIT_OK, storage_exchange
 from kernels.costate import objective_value
 from kernels.integrate import simulate
 
@@ -266,3 +266,37 @@ def test_the_gradient_by_a_block_of_storage_commands_matches_central_differences
     assert abs(exact) > 1e3
     # Newton leaves ~1e-2 J of noise in each J': over 2 h that is 10 J.
     assert exact == pytest.approx((up - down) / (2 * h), rel=1e-3, abs=10.0)
+
+
+@pytest.mark.parametrize("variable", ["e", "soc", "charge", "discharge"])
+def test_every_partial_of_the_commanded_exchange_matches_central_differences(variable):
+    """dI and d(stored-energy rate) by e, SOC and each command, at 3000
+    random points over the law's droop lines, its cap, the taper bands and
+    the command windows' fades, against central differences (rel 1e-6
+    where a kink is not within the difference's step)."""
+    feeding = commanded(capacity_J=20e6, soc_min=0.2, soc_max=0.8, max_power_W=3e6, charge_above_V=1600.0,
+                        discharge_below_V=1460.0, droop_ohm=0.05, taper_soc=0.1, command_fade_V=50.0)
+    index = ["e", "soc", "charge", "discharge"].index(variable)
+    h = [1e-5, 1e-8, 1e-7, 1e-7][index]
+    # The corners: thresholds, window fades' ends, and where each droop
+    # line meets the power cap, e |e - V| = droop x P_max; the taper's ends.
+    caps = [(1600.0 + np.sqrt(1600.0**2 + 4 * 0.05 * 3e6)) / 2, (1460.0 + np.sqrt(1460.0**2 - 4 * 0.05 * 3e6)) / 2]
+    kinks = [np.array([1460.0, 1510.0, 1550.0, 1600.0, *caps]), np.array([0.2, 0.3, 0.7, 0.8])]
+    rng = np.random.default_rng(index)
+    checked = 0
+    for _ in range(3000):
+        point = [rng.uniform(1350.0, 1800.0), rng.uniform(0.2, 0.8), rng.uniform(0.0, 1.0), rng.uniform(0.0, 1.0)]
+        if index < 2 and np.min(np.abs(kinks[index] - point[index])) < 10 * h:
+            continue
+        x = storage_exchange(*point, 0, feeding)
+        up, down = list(point), list(point)
+        up[index] += h
+        down[index] -= h
+        xu, xd = storage_exchange(*up, 0, feeding), storage_exchange(*down, 0, feeding)
+        for name, exact in (("current", [x.di_de, x.di_dsoc, x.di_dcharge, x.di_ddischarge][index]),
+                            ("rate", [x.drate_de, x.drate_dsoc, x.drate_dcharge, x.drate_ddischarge][index])):
+            difference = (getattr(xu, name) - getattr(xd, name)) / (2 * h)
+            scale = {"current": 1e-3, "rate": 1.0}[name]  # round-off of the differences [A, W per unit]
+            assert exact == pytest.approx(difference, rel=1e-6, abs=scale), (name, point)
+        checked += 1
+    assert checked > 2500
