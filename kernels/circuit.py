@@ -104,6 +104,16 @@ def first_order(order, n_sub, n_trains, n_store):
 
 
 @inline_kernel
+def unit_ramp(share, dshare):
+    """clip(share, 0, 1) and its derivative, given share's (dshare)."""
+    if share >= 1.0:
+        return 1.0, 0.0
+    if share <= 0.0:
+        return 0.0, 0.0
+    return share, dshare
+
+
+@inline_kernel
 def soc_taper(soc, s, feeding):
     """Shares of a storage's charging and discharging current it keeps at
     state of charge soc [-], and their derivatives by soc: 1 away from the
@@ -111,18 +121,8 @@ def soc_taper(soc, s, feeding):
     (charging) or soc_min (discharging). Continuous, so the current, and J',
     move continuously as the SOC reaches a bound (a cut-off would jump)."""
     width = feeding.storage_taper_soc[s]
-    charge = (feeding.storage_soc_max[s] - soc) / width
-    dcharge = -1.0 / width
-    if charge >= 1.0:
-        charge, dcharge = 1.0, 0.0
-    elif charge <= 0.0:
-        charge, dcharge = 0.0, 0.0
-    discharge = (soc - feeding.storage_soc_min[s]) / width
-    ddischarge = 1.0 / width
-    if discharge >= 1.0:
-        discharge, ddischarge = 1.0, 0.0
-    elif discharge <= 0.0:
-        discharge, ddischarge = 0.0, 0.0
+    charge, dcharge = unit_ramp((feeding.storage_soc_max[s] - soc) / width, -1.0 / width)
+    discharge, ddischarge = unit_ramp((soc - feeding.storage_soc_min[s]) / width, 1.0 / width)
     return charge, dcharge, discharge, ddischarge
 
 
@@ -175,18 +175,8 @@ def command_window(e, s, feeding):
     where the law charges (a constant-power source with no taker would
     leave the circuit without a solution)."""
     fade = feeding.storage_command_fade_V[s]
-    charge = (e - feeding.storage_discharge_below_V[s]) / fade
-    dcharge = 1.0 / fade
-    if charge >= 1.0:
-        charge, dcharge = 1.0, 0.0
-    elif charge <= 0.0:
-        charge, dcharge = 0.0, 0.0
-    discharge = (feeding.storage_charge_above_V[s] - e) / fade
-    ddischarge = -1.0 / fade
-    if discharge >= 1.0:
-        discharge, ddischarge = 1.0, 0.0
-    elif discharge <= 0.0:
-        discharge, ddischarge = 0.0, 0.0
+    charge, dcharge = unit_ramp((e - feeding.storage_discharge_below_V[s]) / fade, 1.0 / fade)
+    discharge, ddischarge = unit_ramp((feeding.storage_charge_above_V[s] - e) / fade, -1.0 / fade)
     return charge, dcharge, discharge, ddischarge
 
 

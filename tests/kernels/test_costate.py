@@ -99,6 +99,13 @@ def slope(h, remainder):
     return np.polyfit(np.log10(h), np.log10(remainder), 1)[0]
 
 
+def taylor_remainders(objective_at, value, derivative):
+    """|J'(h) - J'(0)| and |J'(h) - J'(0) - h dJ'| at each of STEPS, with
+    objective_at(h) giving J'(h) along the direction dJ' is taken on."""
+    shifted = np.array([objective_at(h) for h in STEPS])
+    return np.abs(shifted - value), np.abs(shifted - value - STEPS * derivative)
+
+
 def test_taylor_remainders_of_the_exact_gradient_fall_at_slopes_one_and_two(problem):
     trains, feeding, line, commands, direction = problem
     value, traj = run(trains, feeding, line, commands)

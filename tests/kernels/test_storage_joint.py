@@ -10,7 +10,7 @@ from kernels.costate import objective_value
 from kernels.integrate import simulate
 
 from .conftest import NUMERICS, circuit_at, level_line, make_trains
-from .test_costate import SPEED_PENALTY, STEPS, TERMINAL, exact_gradient, slope
+from .test_costate import SPEED_PENALTY, STEPS, TERMINAL, exact_gradient, slope, taylor_remainders
 from .test_integrate import driver_for, empty_trajectory
 from .test_storage import braking_into_storage, constant_power, storage_problem, with_storage
 
@@ -216,12 +216,9 @@ def test_taylor_remainders_by_the_storage_commands_fall_at_slopes_one_and_two(jo
     """J'(c + h dc) - J'(c): slope 1 in h; less h dc . dJ'/dc: slope 2 (the
     trains' commands held)."""
     trains, feeding, commands, _, schedule, storage_direction, value, _, _, storage_grad, _ = joint
-    derivative = np.sum(storage_grad * storage_direction)
-    first, second = [], []
-    for h in STEPS:
-        shifted, _ = run_joint(trains, feeding, commands, schedule + h * storage_direction)
-        first.append(abs(shifted - value))
-        second.append(abs(shifted - value - h * derivative))
+    first, second = taylor_remainders(
+        lambda h: run_joint(trains, feeding, commands, schedule + h * storage_direction)[0], value,
+        np.sum(storage_grad * storage_direction))
     assert slope(STEPS, first) == pytest.approx(1.0, abs=0.05)
     # As in test_storage's Taylor test: the second-order remainder is read
     # over the three larger steps, above the Newton-noise floor of J'.
