@@ -7,7 +7,9 @@ inverter that takes current above its start voltage (a droop line up to a
 cap) and returns its efficiency of that power to the grid; trains are
 voltage-dependent loads i = P(e) / e (sources when regenerating); wayside
 storages draw or feed current by their voltage thresholds (storage_current),
-at the state of charge they hold at the start of the step.
+raised where their control is optimised by their schedule
+(storage_exchange), at the state of charge they hold at the start of the
+step.
 
 Newton linearises every node into a Norton equivalent (current J into the
 node, conductance G to ground) and solves the path network exactly. The
@@ -16,6 +18,8 @@ folding the left part of the line into one equivalent and passing it through
 a segment of resistance R maps (G, J) to (G, J) / (1 + G R), which stays exact
 when two nodes coincide (R = 0), as a train at a substation's station does.
 """
+
+from collections import namedtuple
 
 from kernels._jit import inline_kernel, leaf_kernel
 from kernels.train import step_train
@@ -100,6 +104,16 @@ def first_order(order, n_sub, n_trains, n_store):
 
 
 @inline_kernel
+def unit_ramp(share, dshare):
+    """clip(share, 0, 1) and its derivative, given share's (dshare)."""
+    if share >= 1.0:
+        return 1.0, 0.0
+    if share <= 0.0:
+        return 0.0, 0.0
+    return share, dshare
+
+
+@inline_kernel
 def soc_taper(soc, s, feeding):
     """Shares of a storage's charging and discharging current it keeps at
     state of charge soc [-], and their derivatives by soc: 1 away from the
@@ -107,18 +121,8 @@ def soc_taper(soc, s, feeding):
     (charging) or soc_min (discharging). Continuous, so the current, and J',
     move continuously as the SOC reaches a bound (a cut-off would jump)."""
     width = feeding.storage_taper_soc[s]
-    charge = (feeding.storage_soc_max[s] - soc) / width
-    dcharge = -1.0 / width
-    if charge >= 1.0:
-        charge, dcharge = 1.0, 0.0
-    elif charge <= 0.0:
-        charge, dcharge = 0.0, 0.0
-    discharge = (soc - feeding.storage_soc_min[s]) / width
-    ddischarge = 1.0 / width
-    if discharge >= 1.0:
-        discharge, ddischarge = 1.0, 0.0
-    elif discharge <= 0.0:
-        discharge, ddischarge = 0.0, 0.0
+    charge, dcharge = unit_ramp((feeding.storage_soc_max[s] - soc) / width, -1.0 / width)
+    discharge, ddischarge = unit_ramp((soc - feeding.storage_soc_min[s]) / width, 1.0 / width)
     return charge, dcharge, discharge, ddischarge
 
 
@@ -158,6 +162,87 @@ def stored_power(power, e, s, feeding):
     if charging:
         return feeding.storage_charge_efficiency[s] * power, feeding.storage_charge_efficiency[s]
     return power / feeding.storage_discharge_efficiency[s], 1.0 / feeding.storage_discharge_efficiency[s]
+
+
+@inline_kernel
+def command_window(e, s, feeding):
+    """Shares of a commanded storage's scheduled charging and discharging
+    (beyond its voltage law's) its converter lets through at node voltage e
+    [V], and their derivatives by e [1/V]: charging fades linearly to 0 over
+    command_fade_V as the line falls to discharge_below_V, discharging as
+    it rises to charge_above_V. So scheduled charging never pulls the line
+    down to where the law discharges, nor scheduled discharging lifts it to
+    where the law charges (a constant-power source with no taker would
+    leave the circuit without a solution)."""
+    fade = feeding.storage_command_fade_V[s]
+    charge, dcharge = unit_ramp((e - feeding.storage_discharge_below_V[s]) / fade, 1.0 / fade)
+    discharge, ddischarge = unit_ramp((feeding.storage_charge_above_V[s] - e) / fade, -1.0 / fade)
+    return charge, dcharge, discharge, ddischarge
+
+
+# What storage_exchange returns: the current storage s draws from the line
+# [A] (> 0 charging), the power through its charging and its discharging
+# path [W] (e I = charging - discharging), the rate its stored energy grows
+# [W], and the partials of the current and of that rate by the node voltage
+# e, the state of charge and the two commands.
+StorageExchange = namedtuple("StorageExchange", [
+    "current", "charging", "discharging", "rate",
+    "di_de", "di_dsoc", "di_dcharge", "di_ddischarge",
+    "drate_de", "drate_dsoc", "drate_dcharge", "drate_ddischarge",
+])
+
+
+@inline_kernel
+def storage_exchange(e, soc, charge_command, discharge_command, s, feeding):
+    """Storage s at node voltage e [V] and state of charge soc [-] over a
+    step: by its voltage law (storage_current) and, where commanded, by its
+    schedule on top of it.
+
+    A commanded storage keeps its voltage law, which regulates the line
+    where the law acts (a storage on power set-points alone leaves the line
+    voltage undetermined, or with two solutions, when it is the only taker
+    of a regenerating train's surplus), and its schedule raises each path
+    towards the tapered power limit: P_c = L_c + a w_c(e) (share_c(SOC)
+    P_max - L_c), P_d = L_d + b w_d(e) (share_d(SOC) P_max - L_d), with L_c,
+    L_d what the law charges or discharges, a, b the charge and discharge
+    commands in [0, 1] and w_c, w_d the command window. I = (P_c - P_d) /
+    e; the stored energy grows at eta_c P_c - P_d / eta_d. At a = b = 0 it
+    is the voltage law exactly. Raising both paths at once only circulates
+    power through both losses (as traction and brake at once do for a
+    train), so an optimum uses one at a time; J' is smooth in each command."""
+    eta_c = feeding.storage_charge_efficiency[s]
+    eta_d = feeding.storage_discharge_efficiency[s]
+    law, dlaw_de, dlaw_dsoc = storage_current(e, soc, s, feeding)
+    if feeding.storage_commanded[s] == 0.0:
+        power = e * law
+        rate, drate_dp = stored_power(power, e, s, feeding)
+        return StorageExchange(law, max(power, 0.0), max(-power, 0.0), rate,
+                               dlaw_de, dlaw_dsoc, 0.0, 0.0,
+                               drate_dp * (law + e * dlaw_de), drate_dp * e * dlaw_dsoc, 0.0, 0.0)
+    # What the law charges (L_c) or discharges (L_d) [W], and their partials.
+    law_c = law_d = dlaw_c_de = dlaw_d_de = dlaw_c_dsoc = dlaw_d_dsoc = 0.0
+    if law > 0.0:
+        law_c, dlaw_c_de, dlaw_c_dsoc = e * law, law + e * dlaw_de, e * dlaw_dsoc
+    elif law < 0.0:
+        law_d, dlaw_d_de, dlaw_d_dsoc = -e * law, -(law + e * dlaw_de), -e * dlaw_dsoc
+    share_c, dshare_c, share_d, dshare_d = soc_taper(soc, s, feeding)
+    window_c, dwindow_c, window_d, dwindow_d = command_window(e, s, feeding)
+    limit = feeding.storage_max_power_W[s]
+    room_c = share_c * limit - law_c  # >= 0: the law keeps within the tapered limit
+    room_d = share_d * limit - law_d
+    charging = law_c + charge_command * window_c * room_c
+    discharging = law_d + discharge_command * window_d * room_d
+    current = (charging - discharging) / e
+    dcharging_de = dlaw_c_de + charge_command * (dwindow_c * room_c - window_c * dlaw_c_de)
+    ddischarging_de = dlaw_d_de + discharge_command * (dwindow_d * room_d - window_d * dlaw_d_de)
+    dcharging_dsoc = dlaw_c_dsoc + charge_command * window_c * (dshare_c * limit - dlaw_c_dsoc)
+    ddischarging_dsoc = dlaw_d_dsoc + discharge_command * window_d * (dshare_d * limit - dlaw_d_dsoc)
+    return StorageExchange(
+        current, charging, discharging, eta_c * charging - discharging / eta_d,
+        (dcharging_de - ddischarging_de - current) / e, (dcharging_dsoc - ddischarging_dsoc) / e,
+        window_c * room_c / e, -window_d * room_d / e,
+        eta_c * dcharging_de - ddischarging_de / eta_d, eta_c * dcharging_dsoc - ddischarging_dsoc / eta_d,
+        eta_c * window_c * room_c, -window_d * room_d / eta_d)
 
 
 @inline_kernel
@@ -285,7 +370,8 @@ def record_motion(work, node, r):
 @leaf_kernel
 def solve_circuit(train_x, train_traction, train_brake, train_v, train_state, traction_scale,
                   trains, feeding, line, numerics, voltage, order, n_active, work,
-                  out_substation_current, out_train_current, storage_soc, out_storage_current):
+                  out_substation_current, out_train_current, storage_soc, storage_charge, storage_discharge,
+                  out_storage_current):
     """Node voltages of the feeding circuit at one step.
 
     Parameters
@@ -312,6 +398,8 @@ def solve_circuit(train_x, train_traction, train_brake, train_v, train_state, tr
         Current drawn by each train, < 0 when regenerating. [A]
     storage_soc : (S,) float array
         Each storage's state of charge at the start of the step. [-]
+    storage_charge, storage_discharge : (S,) float arrays
+        Each storage's commands at the step, read where it is commanded. [-]
     out_storage_current : (S,) float array
         Current drawn by each storage, > 0 charging. [A]
 
@@ -372,9 +460,9 @@ def solve_circuit(train_x, train_traction, train_brake, train_v, train_state, tr
                         node_j[p] = current - slope * e
                 elif node >= n_fixed:
                     s = node - n_fixed
-                    drawn, slope, _ = storage_current(e, storage_soc[s], s, feeding)
-                    node_g[p] = slope
-                    node_j[p] = slope * e - drawn
+                    ex = storage_exchange(e, storage_soc[s], storage_charge[s], storage_discharge[s], s, feeding)
+                    node_g[p] = ex.di_de
+                    node_j[p] = ex.di_de * e - ex.current
                 else:
                     j = node - n_sub
                     if train_state[j] == RUNNING:
@@ -444,7 +532,8 @@ def solve_circuit(train_x, train_traction, train_brake, train_v, train_state, tr
             branch += current
         elif node >= n_fixed:
             s = node - n_fixed
-            drawn, _, _ = storage_current(e, storage_soc[s], s, feeding)
+            drawn = storage_exchange(e, storage_soc[s], storage_charge[s], storage_discharge[s], s,
+                                     feeding).current
             out_storage_current[s] = drawn
             branch -= drawn
         else:

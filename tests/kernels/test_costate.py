@@ -84,14 +84,26 @@ def run(trains, feeding, line, commands):
     return objective_value(trains, feeding, line, NUMERICS, traj, TERMINAL, SPEED_PENALTY), traj
 
 
-def exact_gradient(trains, feeding, line, traj):
+def exact_gradient(trains, feeding, line, traj, storage_grad=None):
+    """dJ'/da and dJ'/db (2, N, K), and the adjoint's singular steps; the
+    storages' dJ'/d(charge, discharge command) into storage_grad (2, S, K) if given."""
     grad = np.zeros((2,) + traj.traction_command.shape)
-    singular = sweep_adjoint(trains, feeding, line, NUMERICS, traj, TERMINAL, SPEED_PENALTY, grad[0], grad[1])
+    if storage_grad is None:
+        storage_grad = np.zeros((2,) + traj.storage_charge_command.shape)
+    singular = sweep_adjoint(trains, feeding, line, NUMERICS, traj, TERMINAL, SPEED_PENALTY, grad[0], grad[1],
+                             storage_grad[0], storage_grad[1])
     return grad, singular
 
 
 def slope(h, remainder):
     return np.polyfit(np.log10(h), np.log10(remainder), 1)[0]
+
+
+def taylor_remainders(objective_at, value, derivative):
+    """|J'(h) - J'(0)| and |J'(h) - J'(0) - h dJ'| at each of STEPS, with
+    objective_at(h) giving J'(h) along the direction dJ' is taken on."""
+    shifted = np.array([objective_at(h) for h in STEPS])
+    return np.abs(shifted - value), np.abs(shifted - value - STEPS * derivative)
 
 
 def test_taylor_remainders_of_the_exact_gradient_fall_at_slopes_one_and_two(problem):
