@@ -170,13 +170,18 @@ def command_window(e, s, feeding):
     (beyond its voltage law's) its converter lets through at node voltage e
     [V], and their derivatives by e [1/V]: charging fades linearly to 0 over
     command_fade_V as the line falls to discharge_below_V, discharging as
-    it rises to charge_above_V. So scheduled charging never pulls the line
-    down to where the law discharges, nor scheduled discharging lifts it to
-    where the law charges (a constant-power source with no taker would
-    leave the circuit without a solution)."""
+    it rises to the highest substation EMF. So scheduled charging never
+    pulls the line down to where the law discharges, and scheduled
+    discharging feeds only a sagging line: above the EMFs no substation
+    draws, so nothing but a train could take it. Faded there, a schedule
+    cannot lift a line at rest (no taker), where the circuit would have no
+    solution or J' a corner the adjoint cannot see: with the window up to
+    charge_above_V, the discharge commands' gradient at a line at rest was
+    1.7x what central differences gave, and L-BFGS-B stalled at the law's
+    optimum."""
     fade = feeding.storage_command_fade_V[s]
     charge, dcharge = unit_ramp((e - feeding.storage_discharge_below_V[s]) / fade, 1.0 / fade)
-    discharge, ddischarge = unit_ramp((feeding.storage_charge_above_V[s] - e) / fade, -1.0 / fade)
+    discharge, ddischarge = unit_ramp((feeding.substation_emf_V.max() - e) / fade, -1.0 / fade)
     return charge, dcharge, discharge, ddischarge
 
 

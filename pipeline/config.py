@@ -231,7 +231,8 @@ class Storage(Strict):
         "(lbfgsb, exact_cg), each raising its path from what the thresholds ask towards its power limit [-]."))
     command_fade_V: Positive = Field(50.0, description=(
         "Optimised control only: its scheduled charging fades to zero over this band as the line falls "
-        "to discharge_below_V, its scheduled discharging as the line rises to charge_above_V [V]."))
+        "to discharge_below_V, its scheduled discharging as the line rises to the highest substation "
+        "emf_V [V]."))
 
     @model_validator(mode="after")
     def _consistent(self):
@@ -247,11 +248,6 @@ class Storage(Strict):
         if self.charge_above_V <= self.discharge_below_V:
             problems.append(f"charge_above_V must be > discharge_below_V, or it charges and discharges at "
                             f"once (got {self.charge_above_V} <= {self.discharge_below_V})")
-        elif self.control == "optimised" and self.command_fade_V > self.charge_above_V - self.discharge_below_V:
-            # Wider, and the two fades would overlap: somewhere in between
-            # neither path could be scheduled at full power.
-            problems.append(f"command_fade_V must be <= charge_above_V - discharge_below_V = "
-                            f"{self.charge_above_V - self.discharge_below_V:g} (got {self.command_fade_V})")
         if problems:
             raise ValueError("; ".join(problems))
         return self
@@ -456,6 +452,13 @@ def substation_problems(scenario: Scenario) -> list[str]:
             problems.append(f"{where}.charge_above_V: must be > the highest substation emf_V ({highest_emf} V), "
                             f"or the storage charges from the substations, not from regeneration "
                             f"(got {storage.charge_above_V})")
+        gap = highest_emf - storage.discharge_below_V
+        if storage.control == "optimised" and storage.command_fade_V > gap:
+            # Wider, and the two fades would overlap: somewhere in between
+            # neither path could be scheduled at full power.
+            problems.append(f"{where}.command_fade_V: must be <= the highest substation emf_V - "
+                            f"discharge_below_V = {gap:g} V, the band both scheduled paths fade in "
+                            f"(got {storage.command_fade_V})")
         if storage.control == "optimised" and scenario.optimizer.method == "algorithm3":
             problems.append(f"{where}.control: optimised needs an exact method (optimizer.method lbfgsb or "
                             f"exact_cg): algorithm3 freezes the voltages and optimises each train alone, "

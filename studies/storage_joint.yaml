@@ -8,7 +8,7 @@ description: >
   optimised, MODEL.md sec. 6). Each command raises its path from what the
   law asks towards the storage's power limit; the scheduled part fades
   over 50 V as the line falls to discharge_below_V (1450 V) or rises to
-  charge_above_V (1600 V). The optimised run starts from the rule's
+  the substation's EMF (1500 V). The optimised run starts from the rule's
   optimum with the commands at 0, where it is that optimum exactly, so its
   J is that optimum's or below (pipeline.optimize.joint; the summary's
   rule_storage_energy_MJ is the first stage's J). What the run leaves the

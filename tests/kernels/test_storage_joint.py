@@ -27,18 +27,21 @@ def commanded(**kw):
 @pytest.mark.parametrize("soc, share", [(0.5, 1.0), (0.12, 0.4)])
 def test_a_discharge_command_feeds_its_share_of_the_tapered_power_limit_into_a_load(soc, share):
     """Storage, substation and a standing 1.5 MW load at one node, the line
-    above discharge_below_V (the law idle): the storage feeds d share P_max
-    (taper: (soc - 0.1) / 0.05), the substation the rest, e (E - e) / R =
-    P - d share P_max."""
+    above discharge_below_V (the law idle) and within 50 V below E (the
+    command window w = (E - e) / 50 fading): the storage feeds
+    d share P_max w (taper: (soc - 0.1) / 0.05), the substation the rest,
+    e (E - e) / R = P - d share P_max (E - e) / 50, a quadratic in E - e."""
     load_W, limit_W, d = 1.5e6, 2.0e6, 0.6
     current = np.empty(1)
     status, voltage, sub_current, _, _ = circuit_at(
         constant_power(load_W), commanded(position_m=0.0, max_power_W=limit_W), [0.0], [0.0], [0.0],
         [False], soc=[soc], storage_current=current, storage_discharge=[d])
     assert status == CIRCUIT_OK
-    fed = d * share * limit_W
-    e = (E + np.sqrt(E * E - 4 * R_SUB * (load_W - fed))) / 2
-    assert e > 1450.0
+    k = d * share * limit_W / 50.0
+    sag = ((E + R_SUB * k) - np.sqrt((E + R_SUB * k) ** 2 - 4 * R_SUB * load_W)) / 2
+    e = E - sag
+    fed = k * sag
+    assert 0.0 < sag < 50.0 and e > 1450.0
     assert voltage[0] == pytest.approx(e, rel=REL)
     assert -current[0] * voltage[2] == pytest.approx(fed, rel=REL)
     assert sub_current[0] == pytest.approx((E - e) / R_SUB, rel=1e-7)

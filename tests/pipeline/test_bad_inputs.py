@@ -154,9 +154,9 @@ KINDS = {
                                 ["feeding.storages[0].control", "'rule' or 'optimised'", "smart"]),
     "optimised storage with algorithm3": ("optimizer: {method: algorithm3}\n" + storage(", control: optimised"),
                                           ["feeding.storages[0].control", "lbfgsb or exact_cg", "algorithm3"]),
-    "storage command fade wider than its thresholds' gap": (
+    "storage command fade wider than the band below the EMF": (
         storage(", control: optimised, command_fade_V: 200.0"),
-        ["feeding.storages[0]", "command_fade_V must be <= charge_above_V - discharge_below_V = 150", "200.0"]),
+        ["feeding.storages[0].command_fade_V", "highest substation emf_V - discharge_below_V = 50 V", "200.0"]),
     "misspelt storage key": (storage(", capacity_kWh: 5.0"),
                              ["feeding.storages[0].capacity_kWh", "did you mean 'capacity_MJ'?"]),
 }

@@ -53,15 +53,15 @@ trains:
     # commands are variables of J' too (both inside (0, 1) at every step);
     # large enough (100 MJ) that its SOC stays off its bounds, where the
     # taper's corner (share 0) would put J' on a kink at every step; its
-    # command window fades over the whole 140 V between its thresholds (at
-    # 50 V the window's corners are sharp enough that central differences
-    # at h = 1e-5 straddle them: 0.3 % off, 3e-10 at h = 1e-6).
+    # command window fades over the whole 100 V between discharge_below_V
+    # and the EMF (at 50 V the window's corners are sharp enough that central
+    # differences at h = 1e-5 straddle them: 0.3 % off, 3e-10 at h = 1e-6).
     "an optimised storage": """
 feeding:
   storages:
     - {position_m: 1800.0, capacity_MJ: 100.0, soc_min: 0.2, soc_max: 0.8, initial_soc: 0.5, max_power_W: 3.0e+6,
-       charge_above_V: 1600.0, discharge_below_V: 1460.0, droop_ohm: 0.05, taper_soc: 0.1, control: optimised,
-       command_fade_V: 140.0}
+       charge_above_V: 1600.0, discharge_below_V: 1400.0, droop_ohm: 0.05, taper_soc: 0.1, control: optimised,
+       command_fade_V: 100.0}
 trains:
   - {name: a, origin_m: 0.0, destination_m: 2180.0, departure_s: 0.0}
   - {name: c, origin_m: 2180.0, destination_m: 0.0, departure_s: 110.0}
