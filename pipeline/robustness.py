@@ -27,6 +27,9 @@ ROOT = Path(__file__).resolve().parent.parent
 TARGET = ROOT / "studies" / "robustness.yaml"
 TIME_STEP_S = 0.2
 CONTROL_INTERVAL_S = 2.0
+# Enough for every line drawn to converge: at 3000, 12 of the 24 stopped on
+# target and still descending (three of them converged at 3567-7557).
+MAX_ITERATIONS = 10000
 
 
 def draw_line(rng: np.random.Generator, length_m: float) -> dict:
@@ -126,7 +129,7 @@ def build(count: int, seed: int) -> dict:
         "base": "base/ko_miyatake_2006.yaml",
         "trains": trains[0],
         "numerics": {"time_step_s": TIME_STEP_S},
-        "optimizer": {"method": "lbfgsb", "control_interval_s": CONTROL_INTERVAL_S, "max_iterations": 3000},
+        "optimizer": {"method": "lbfgsb", "control_interval_s": CONTROL_INTERVAL_S, "max_iterations": MAX_ITERATIONS},
         "sweep": {"zip": {"line": lines, "feeding.substations": feedings, "trains": trains}},
     }
 
