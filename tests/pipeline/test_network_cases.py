@@ -17,6 +17,11 @@ from pipeline import baseline, energy, optimize, study
 
 BASE = Path(__file__).resolve().parents[2] / "studies" / "base" / "ko_miyatake_2006.yaml"
 HEAD = f"base: {BASE}\nnumerics: {{time_step_s: 0.5}}\noptimizer: {{control_interval_s: 2.0}}\n"
+# Train a runs 0 -> 2180 m; train c leaves 2180 m as a brakes.
+OUT_AND_BACK = """trains:
+  - {name: a, origin_m: 0.0, destination_m: 2180.0, departure_s: 0.0}
+  - {name: c, origin_m: 2180.0, destination_m: 0.0, departure_s: 110.0}
+"""
 CASES = {
     # Train 1 brakes into 1200 m while train 2 leaves 2180 m: with the
     # substation at 0 m blocked, train 1's surplus lifts the line into the
@@ -34,10 +39,7 @@ feeding:
   substations:
     - {position_m: 0.0, emf_V: 1500.0, resistance_ohm: 0.05,
        inverter: {start_V: 1650.0, droop_ohm: 0.05, efficiency: 0.95, max_power_W: 3.0e6, credit: 0.8}}
-trains:
-  - {name: a, origin_m: 0.0, destination_m: 2180.0, departure_s: 0.0}
-  - {name: c, origin_m: 2180.0, destination_m: 0.0, departure_s: 110.0}
-""",
+""" + OUT_AND_BACK,
     # Train 1 brakes into a 20 MJ storage at 1800 m (filling it into its
     # taper band) while train 2 starts from 2180 m and draws it down.
     "a storage": """
@@ -45,10 +47,7 @@ feeding:
   storages:
     - {position_m: 1800.0, capacity_MJ: 20.0, soc_min: 0.2, soc_max: 0.8, initial_soc: 0.5, max_power_W: 3.0e+6,
        charge_above_V: 1600.0, discharge_below_V: 1460.0, droop_ohm: 0.05, taper_soc: 0.1}
-trains:
-  - {name: a, origin_m: 0.0, destination_m: 2180.0, departure_s: 0.0}
-  - {name: c, origin_m: 2180.0, destination_m: 0.0, departure_s: 110.0}
-""",
+""" + OUT_AND_BACK,
     # A storage with its control optimised: its charge and discharge
     # commands are variables of J' too (both inside (0, 1) at every step);
     # large enough (100 MJ) that its SOC stays off its bounds, where the
@@ -62,10 +61,7 @@ feeding:
     - {position_m: 1800.0, capacity_MJ: 100.0, soc_min: 0.2, soc_max: 0.8, initial_soc: 0.5, max_power_W: 3.0e+6,
        charge_above_V: 1600.0, discharge_below_V: 1400.0, droop_ohm: 0.05, taper_soc: 0.1, control: optimised,
        command_fade_V: 100.0}
-trains:
-  - {name: a, origin_m: 0.0, destination_m: 2180.0, departure_s: 0.0}
-  - {name: c, origin_m: 2180.0, destination_m: 0.0, departure_s: 110.0}
-""",
+""" + OUT_AND_BACK,
     "a stop and a dwell": """
 line:
   stations: [{name: A, position_m: 0.0}, {name: B, position_m: 1200.0}, {name: C, position_m: 2180.0}]
