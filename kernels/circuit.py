@@ -454,6 +454,8 @@ def solve_circuit(train_x, train_traction, train_brake, train_v, train_state, tr
             force_conducting = attempt == 1
             for p in range(n):
                 node = order[p]
+                if force_conducting and node >= n_sub:
+                    continue  # trains and storages as in the first attempt: only the diodes change
                 e = voltage[node]
                 if node < n_sub:
                     if force_conducting:

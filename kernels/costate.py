@@ -417,10 +417,10 @@ def price_current(trains, feeding, traj, out_price):
                 st = node - n_fixed
                 e = traj.storage_voltage_V[st, k]
                 current, slope, _ = storage_current(e, traj.storage_soc[st, k], st, feeding)
-                _, rate = stored_power(e * current, e, st, feeding)
+                _, drate_dp = stored_power(e * current, e, st, feeding)
                 if feeding.storage_commanded[st] == 0.0 and slope > 0.0:
                     node_g[p] = slope
-                    node_j[p] = -storage_end_price(st, feeding) * rate / feeding.storage_capacity_J[st] * e * slope
+                    node_j[p] = -storage_end_price(st, feeding) * drate_dp / feeding.storage_capacity_J[st] * e * slope
                     conducting += 1
         if conducting == 0 or not solve_path_network(node_g, node_j, seg_r, seg_g, seg_j, voltage, branch, False,
                                                      n_active):
