@@ -103,9 +103,6 @@ class WarmStart:
     commands: np.ndarray
     intervals_per_train: tuple
     terminal: layout.Terminal
-    # The commanded storages' (charge, discharge) commands, flat as in
-    # Problem; empty: start them at 0 (on their voltage law alone).
-    storage_commands: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
 class Problem:
@@ -565,9 +562,8 @@ def _exact(case: CaseModel, start: WarmStart, method: str, inner: _InnerSolver) 
     mu_v = start.terminal.speed_multiplier_J_per_mps.copy()
     rho_s = start.terminal.position_weight_J_per_m2.copy()
     rho_v = start.terminal.speed_weight_J_per_mps2.copy()
-    storage = start.storage_commands if start.storage_commands.size == 2 * problem.storage_size else \
-        np.zeros(2 * problem.storage_size)
-    x = np.clip(np.concatenate([start.commands, storage]), 0.0, 1.0)
+    # A commanded storage's schedule starts at 0: on its voltage law alone (joint).
+    x = np.clip(np.concatenate([start.commands, np.zeros(2 * problem.storage_size)]), 0.0, 1.0)
     traj = problem.run(x)
     start_energy = energy_MJ(problem, traj)
     start_on_target = problem.terminal_met(traj)

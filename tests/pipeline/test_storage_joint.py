@@ -79,5 +79,4 @@ def test_a_warm_start_carries_the_trains_commands_only(tmp_path):
     result = optimize.optimize(case)
     warm = result.warm_start()
     assert warm.commands.size == 2 * optimize.Problem(case).size
-    assert warm.storage_commands.size == 0
     assert optimize.warm_start_fits(case, warm)
