@@ -148,7 +148,7 @@ Numerics = namedtuple(
         "newton_tolerance_V",      # stop when no node voltage moves more [V]
         "newton_max_iterations",   # per circuit solve [-]
         "newton_max_step_V",       # largest voltage change per iteration [V]
-        "fallback_bisections",     # bisections of the traction cut [-]
+        "fallback_bisections",     # the traction cut is found to 2^-n [-]
     ],
 )
 

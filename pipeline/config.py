@@ -320,7 +320,8 @@ class Numerics(Strict):
         "Most Newton iterations per circuit solve [-]."))
     newton_max_step_V: Positive = Field(100.0, description="Largest node-voltage change per Newton iteration [V].")
     fallback_bisections: Annotated[int, Field(ge=1)] = Field(30, description=(
-        "Bisections of the traction cut when the line cannot carry the full demand [-]."))
+        "When the line cannot carry the full demand, the traction cut is found to "
+        "2^-n of it (or to newton_tolerance_V of min_voltage_V), by regula falsi [-]."))
 
 
 class BaselineDriver(Strict):

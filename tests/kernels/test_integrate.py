@@ -134,9 +134,10 @@ def test_fallback_cuts_traction_to_hold_the_minimum_voltage():
     assert not np.any(traj.step_flags & STEP_NO_SOLUTION)
     assert np.all(traj.traction_scale[limited] < 1.0)
     assert np.all(traj.traction_scale[~limited] == 1.0)
-    # Bisection to 2^-30 of the demand: the binding train sits on the limit.
+    # The cut is found to the circuit's own precision: the binding train sits
+    # on the limit, not only near it.
     assert traj.voltage_V.min() >= 900.0
-    assert np.min(traj.voltage_V[:, limited], axis=0) == pytest.approx(900.0, abs=0.5)
+    np.testing.assert_allclose(np.min(traj.voltage_V[:, limited], axis=0), 900.0, atol=1e-6)
 
 
 @pytest.mark.parametrize("brake", [2.2250738585e-311, 1e-300, 1e-200])
