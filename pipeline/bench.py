@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from pipeline import baseline, optimize, runner, scale, simulation, study
+from pipeline.retry import NEIGHBOUR_RTOL, above_neighbours
 
 ROOT = Path(__file__).resolve().parent.parent
 PAPER_CASES = ROOT / "studies" / "paper_cases.yaml"
@@ -83,18 +84,6 @@ def paper_cases(records: list, repeats: int) -> None:
                         "evaluations": row.get("function_evaluations"), "energy_MJ": row["energy_MJ"],
                         "baseline_energy_MJ": row["baseline_energy_MJ"],
                         "converged": row["status"] == "converged", "status": row["status"]})
-
-
-NEIGHBOUR_RTOL = 0.002  # issue 8: no offset more than 0.2 % above the line through its two neighbours
-
-
-def above_neighbours(energy_MJ: np.ndarray, rtol: float = NEIGHBOUR_RTOL) -> np.ndarray:
-    """Indices of the interior points of a sweep (in axis order) whose energy
-    lies more than ``rtol`` above the mean of its two neighbours': an
-    optimum a neighbour's run shows to be beatable nearby."""
-    energy_MJ = np.asarray(energy_MJ, dtype=float)
-    line = 0.5 * (energy_MJ[:-2] + energy_MJ[2:])
-    return np.flatnonzero(energy_MJ[1:-1] > line * (1.0 + rtol)) + 1
 
 
 def whole_study(records: list, path: Path, name: str, along: str | None = None) -> None:

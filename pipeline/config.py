@@ -660,7 +660,8 @@ def study_json_schema() -> dict:
                for kind, text in sweep_kinds.items()},
             "warm_start": {"type": "string", "description": (
                 "A swept numeric path: scenarios differing only in it run in chains ordered by it "
-                "(16 each), each optimised from the optimum of the one before.")}},
+                "(16 each), each optimised from the optimum of the one before; a run that did not "
+                "converge, or ended above its neighbours' line, is run again from a converged neighbour.")}},
             "description": "Values to vary over the study's scenarios (grid and zip combine as a product)."},
         "calibration": {"$ref": "#/$defs/Calibration",
                         "description": "Fit parameters so that cases' optimal energies match their targets."},

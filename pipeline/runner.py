@@ -2,7 +2,8 @@
 
 One task per scenario (:func:`run_warm`, a top-level function so it
 pickles to processes and Dask workers); a study with ``sweep.warm_start``
-runs its chains of scenarios in order, each from its neighbour's optimum. A failing scenario becomes a row with
+runs its chains of scenarios in order, each from its neighbour's optimum,
+then runs again what pipeline.retry picks. A failing scenario becomes a row with
 status ``error`` and its message, never a crashed study. Each finished
 scenario is written at once under ``<study dir>/scenarios/<id>/`` (its
 summary last, as the completion mark), so a study killed half-way and run
@@ -18,6 +19,7 @@ import json
 import logging
 import multiprocessing
 import os
+import shutil
 import time
 import traceback
 from collections.abc import Callable, Iterator
@@ -30,7 +32,7 @@ from tqdm import tqdm
 
 from kernels import layout
 from kernels.integrate import STEP_NO_SOLUTION
-from pipeline import baseline, config, energy, io, optimize, study, tables
+from pipeline import baseline, config, energy, io, optimize, retry, study, tables
 from pipeline.sweep import ScenarioSpec
 
 log = logging.getLogger(__name__)
@@ -171,9 +173,18 @@ def scenario_dir(study_dir: Path, scenario_id: str) -> Path:
 OPTIMUM = "optimum.npz"  # a part's interval commands and terminal terms: the next scenario of its chain starts there
 
 
-def _write_parts(study_dir: Path, loaded: study.Study, spec: ScenarioSpec, outcome: _Outcome) -> None:
+# A scenario's run again from a neighbour's run: <its part>/retry_from_<that run's key>/,
+# the key being the run's folder under scenarios/ with '+' for '/'.
+RETRY = "retry_from_"
+
+
+def run_key(study_dir: Path, folder: Path) -> str:
+    """Which run a folder holds: '<id>' for a first run, '<id>+retry_from_<key>' for a run again."""
+    return folder.relative_to(study_dir / PARTS).as_posix().replace("/", "+")
+
+
+def _write_parts(folder: Path, loaded: study.Study, spec: ScenarioSpec, outcome: _Outcome) -> None:
     row, frames, optimum = outcome
-    folder = scenario_dir(study_dir, spec.scenario_id)
     record = io.provenance(loaded.name, {spec.scenario_id: spec.resolved}, parameters=loaded.parameters)
     for table in tables.STEP_TABLES:
         if table.name in frames:
@@ -187,11 +198,11 @@ def _write_parts(study_dir: Path, loaded: study.Study, spec: ScenarioSpec, outco
     tables.SUMMARY.write(tables.summary_frame([row], list(spec.parameters)), folder, record)  # last: marks it done
 
 
-def stored_optimum(study_dir: Path, scenario_id: str) -> optimize.WarmStart | None:
-    """A stored scenario's optimum, or None if it has none (it failed) or it
-    cannot be read: the next scenario then starts cold."""
+def stored_optimum(folder: Path) -> optimize.WarmStart | None:
+    """The optimum of the run stored in ``folder``, or None if it has none
+    (it failed) or it cannot be read: the next scenario then starts cold."""
     try:
-        with np.load(scenario_dir(study_dir, scenario_id) / OPTIMUM) as stored:
+        with np.load(folder / OPTIMUM) as stored:
             terminal = layout.Terminal(*(stored[name] for name in layout.Terminal._fields))
             return optimize.WarmStart(stored["commands"], tuple(int(i) for i in stored["intervals_per_train"]),
                                       terminal)
@@ -228,7 +239,11 @@ def part_done(study_dir: Path, spec: ScenarioSpec) -> bool:
     """Whether a scenario's stored part can be trusted: every table it wrote
     reads whole, and says it holds this scenario. A truncated or foreign part
     is reported and will be computed again."""
-    folder = scenario_dir(study_dir, spec.scenario_id)
+    return folder_done(scenario_dir(study_dir, spec.scenario_id), spec)
+
+
+def folder_done(folder: Path, spec: ScenarioSpec) -> bool:
+    """part_done for the run stored in ``folder`` (a part, or a run again inside it)."""
     if not tables.SUMMARY.exists(folder):
         return False
     try:
@@ -308,7 +323,7 @@ def _finished(executor: concurrent.futures.Executor, loaded: study.Study, pendin
         earlier = warm_from.get(spec.scenario_id)
         if earlier is None:
             return None
-        optimum = optima[earlier] if earlier in optima else stored_optimum(study_dir, earlier)
+        optimum = optima[earlier] if earlier in optima else stored_optimum(scenario_dir(study_dir, earlier))
         return (earlier, optimum) if optimum is not None else None
 
     queues = [[by_id[i] for i in chain if i in by_id] for chain in loaded.chains]
@@ -363,6 +378,9 @@ def run_study(loaded: study.Study, study_dir: Path, executor: concurrent.futures
     study_dir = Path(study_dir)
     claim(study_dir, loaded)
     with exclusive(study_dir):
+        if force:  # runs again rest on the first runs being recomputed
+            for stale in study_dir.glob(f"{PARTS}/*/{RETRY}*"):
+                shutil.rmtree(stale)
         pending = [s for s in loaded.scenarios if force or not part_done(study_dir, s)]
         log.info("%s: %d scenario(s), %d to run", loaded.name, len(loaded.scenarios), len(pending))
         if pending:
@@ -370,7 +388,7 @@ def run_study(loaded: study.Study, study_dir: Path, executor: concurrent.futures
 
             def store(spec: ScenarioSpec, outcome: _Outcome) -> None:
                 if spec.scenario_id not in stored:
-                    _write_parts(study_dir, loaded, spec, outcome)
+                    _write_parts(scenario_dir(study_dir, spec.scenario_id), loaded, spec, outcome)
                     stored.add(spec.scenario_id)
 
             futures: dict = {}
@@ -387,12 +405,96 @@ def run_study(loaded: study.Study, study_dir: Path, executor: concurrent.futures
                 for spec, outcome in _drain(futures):
                     store(spec, outcome)
                 raise Interrupted(len(stored), len(pending), study_dir) from None
+        run_again(executor, loaded, study_dir, progress)
         return assemble(loaded, study_dir)
+
+
+MAX_ROUNDS = 3  # of runs again: a run mended in one round can show its neighbour beatable in the next
+
+
+def run_again(executor: concurrent.futures.Executor, loaded: study.Study, study_dir: Path,
+              progress: bool = True) -> None:
+    """Along a warm-started sweep, run again what pipeline.retry picks, in
+    rounds: each from a converged neighbour's run (the one the tables hold)
+    that the scenario has not started from yet, side by side, each stored
+    in its part as it ends. A round rests on the rounds before it alone, so
+    a rerun computes only what is missing and ends with the same tables."""
+    if all(len(line) < 2 for line in loaded.lines):
+        return
+    by_id = {s.scenario_id: s for s in loaded.scenarios}
+    first = {sid: tables.SUMMARY.read(scenario_dir(study_dir, sid)).iloc[0].to_dict() for sid in by_id}
+    tried = {(sid, row["warm_start_from"]) for sid, row in first.items() if row["warm_start_from"]}
+    for _ in range(MAX_ROUNDS):
+        chosen = {sid: chosen_part(study_dir, spec) for sid, spec in by_id.items()}
+        rows = {sid: tables.SUMMARY.read(folder).iloc[0].to_dict() for sid, folder in chosen.items()}
+        todo, new = [], False
+        for line in loaded.lines:
+            for target, neighbour in retry.retries([rows[i] for i in line]):
+                key = run_key(study_dir, chosen[neighbour])
+                if (target, key) in tried:
+                    continue
+                tried.add((target, key))
+                new = True
+                folder = scenario_dir(study_dir, target) / f"{RETRY}{key}"
+                optimum = stored_optimum(chosen[neighbour])
+                if optimum is not None and not folder_done(folder, by_id[target]):
+                    todo.append((by_id[target], neighbour, folder, optimum))
+        if not new:
+            return
+        _run_all_again(executor, loaded, todo, first, progress)
+
+
+def _run_all_again(executor: concurrent.futures.Executor, loaded: study.Study, todo: list, first: dict,
+                   progress: bool) -> None:
+    """Run each (spec, neighbour id, folder, optimum) of ``todo`` from that
+    optimum, storing each in its folder as it ends."""
+    if not todo:
+        return
+    warm_up([spec for spec, _, _, _ in todo])
+    futures: dict = {}  # future -> its entry of todo
+    stored: set = set()
+
+    def store(future: concurrent.futures.Future) -> None:
+        spec, neighbour, folder, _ = futures[future]
+        row, frames, optimum = _outcome(future, spec)
+        was = first[spec.scenario_id]
+        row["message"] = (f"{row['message']} (run again from neighbour {neighbour}: the first run was "
+                          f"{was['status']}, {was['energy_MJ']:.3f} MJ)")
+        _write_parts(folder, loaded, spec, (row, frames, optimum))
+        stored.add(future)
+
+    try:
+        for entry in todo:  # the serial executor runs each here
+            spec, neighbour, _, optimum = entry
+            futures[executor.submit(run_warm, spec, (neighbour, optimum))] = entry
+        with tqdm(total=len(futures), desc=f"{loaded.name}: runs again", unit="scenario",
+                  disable=not progress) as bar:
+            for future in concurrent.futures.as_completed(futures):
+                store(future)
+                bar.update()
+    except KeyboardInterrupt:
+        for future in futures:
+            if not future.cancel() and future.done() and future not in stored and future.exception() is None:
+                store(future)
+        raise
+
+
+def chosen_part(study_dir: Path, spec: ScenarioSpec) -> Path:
+    """The folder of a scenario's run the tables hold: its first run, or a
+    run again that is better (pipeline.retry.better)."""
+    part = folder = scenario_dir(study_dir, spec.scenario_id)
+    best = tables.SUMMARY.read(folder).iloc[0].to_dict()
+    for again in sorted(part.glob(f"{RETRY}*")):
+        if folder_done(again, spec):
+            row = tables.SUMMARY.read(again).iloc[0].to_dict()
+            if retry.better(row, best):
+                folder, best = again, row
+    return folder
 
 
 def assemble(loaded: study.Study, study_dir: Path) -> pd.DataFrame:
     """The study's tables from its scenarios' parts, in the study's order."""
-    parts = [scenario_dir(study_dir, s.scenario_id) for s in loaded.scenarios]
+    parts = [chosen_part(study_dir, s) for s in loaded.scenarios]
     summary = pd.concat([tables.SUMMARY.read(p) for p in parts], ignore_index=True)
     record = io.provenance(loaded.name, {s.scenario_id: s.resolved for s in loaded.scenarios},
                            source=loaded.source, parameters=loaded.parameters,

@@ -30,9 +30,14 @@ class Study:
     source: str
     scenarios: tuple[sweep.ScenarioSpec, ...]
     reference: config.Reference | None = None
-    # Scenario ids in the order they run, each chain warm-started along
-    # ``sweep.warm_start`` (sweep.warm_chains); one chain per scenario without it.
-    chains: tuple[tuple[str, ...], ...] = ()
+    # Scenario ids along ``sweep.warm_start``, each line ordered by it
+    # (sweep.warm_lines); one line per scenario without it.
+    lines: tuple[tuple[str, ...], ...] = ()
+
+    @property
+    def chains(self) -> list[list[str]]:
+        """Scenario ids in the order they run, each warm-started from the one before it."""
+        return sweep.warm_chains([list(line) for line in self.lines])
 
     def warm_from(self) -> dict[str, str]:
         """The scenario each warm-started scenario starts from, by id."""
@@ -154,9 +159,9 @@ def load(path: str | Path, smoke: bool = False) -> Study:
     if problems:
         raise config.StudyError(problems)
     along = (raw.get("sweep") or {}).get("warm_start")
-    chains = tuple(tuple(specs[i].scenario_id for i in chain)
-                   for chain in sweep.warm_chains([p for p, _ in expanded], along))
-    return Study(name, source, tuple(specs), reference, chains)
+    lines = tuple(tuple(specs[i].scenario_id for i in line)
+                  for line in sweep.warm_lines([p for p, _ in expanded], along))
+    return Study(name, source, tuple(specs), reference, lines)
 
 
 def spec_of(study_name: str, parameters: dict, swept: dict) -> sweep.ScenarioSpec:

@@ -194,19 +194,21 @@ def expand(raw: dict, source: str) -> list[tuple[dict, dict]]:
 CHAIN_LENGTH = 16  # scenarios per warm-start chain: a constant, so results never depend on the worker count
 
 
-def warm_chains(parameters: list[dict], along: str | None) -> list[list[int]]:
-    """The scenarios (by index) cut into chains that run in order, each
-    scenario warm-started from the optimum of the one before it: scenarios
-    that differ only in ``along`` form a line ordered by its value, cut into
-    pieces of CHAIN_LENGTH. Without ``along`` every scenario is a chain of its own."""
+def warm_lines(parameters: list[dict], along: str | None) -> list[list[int]]:
+    """The scenarios (by index) that differ only in ``along``, each line
+    ordered by its value: a scenario's neighbours on its line are the
+    scenarios next to it along that axis. Without ``along`` every scenario
+    is a line of its own."""
     if along is None:
         return [[i] for i in range(len(parameters))]
     lines: dict[str, list[int]] = {}
     for i, values in enumerate(parameters):
         others = json.dumps({k: v for k, v in values.items() if k != along}, sort_keys=True, default=str)
         lines.setdefault(others, []).append(i)
-    chains = []
-    for members in lines.values():
-        members.sort(key=lambda i: parameters[i][along])
-        chains += [members[i:i + CHAIN_LENGTH] for i in range(0, len(members), CHAIN_LENGTH)]
-    return chains
+    return [sorted(members, key=lambda i: parameters[i][along]) for members in lines.values()]
+
+
+def warm_chains(lines: list[list]) -> list[list]:
+    """The lines cut into chains of CHAIN_LENGTH that run in order, each
+    scenario warm-started from the optimum of the one before it."""
+    return [line[i:i + CHAIN_LENGTH] for line in lines for i in range(0, len(line), CHAIN_LENGTH)]

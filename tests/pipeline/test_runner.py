@@ -302,7 +302,7 @@ def test_a_warm_chain_starts_each_scenario_from_its_neighbour(warm_run):
     assert ordered["warm_start_from"].tolist() == [
         "", *[earlier if ok else "" for earlier, ok in zip(ordered["scenario_id"].iloc[:-1], converged[:-1])]]
     assert (summary["status"] != "error").all()
-    assert loaded.chains == (tuple(ordered["scenario_id"]),)
+    assert loaded.chains == [list(ordered["scenario_id"])]
 
 
 def test_a_warm_chain_gives_the_same_tables_on_processes_and_after_a_resume(warm_run):
@@ -320,3 +320,39 @@ def test_a_warm_chain_gives_the_same_tables_on_processes_and_after_a_resume(warm
     with runner.make_executor("serial", 1) as executor:
         runner.run_study(loaded, tmp / "out", executor, progress=False)
     assert_same_tables(expected, tables(tmp / "out"))
+
+
+def test_a_scenario_whose_first_run_stalled_is_run_again_from_its_other_neighbour(warm_run, tmp_path):
+    """pipeline.retry along a chain: a first run marked stalled (its stored
+    summary edited, so that the chain's real optima are its neighbours') is
+    run again from the converged neighbour it did not start from; the
+    tables hold that run, a rerun computes nothing, and --force starts over."""
+    tmp, loaded, summary = warm_run
+    ordered = summary.sort_values(AXIS).reset_index(drop=True)
+    assert (ordered["status"] == "converged").all(), ordered[["status", "message"]]
+    out = tmp_path / "out"
+    shutil.copytree(tmp / "out", out)
+    target, after = ordered["scenario_id"].iloc[1], ordered["scenario_id"].iloc[2]
+    part = runner.scenario_dir(out, target)
+    first = SUMMARY.read(part).assign(status="stalled", energy_MJ=lambda f: f["energy_MJ"] + 1.0)
+    SUMMARY.write(first, part, io.read_record(part / SUMMARY.file))
+    with runner.make_executor("serial", 1) as executor:
+        again = runner.run_study(loaded, out, executor, progress=False).set_index("scenario_id")
+    assert again.loc[target, "status"] == "converged"
+    assert again.loc[target, "warm_start_from"] == after
+    assert f"run again from neighbour {after}: the first run was stalled" in again.loc[target, "message"]
+    assert again.loc[target, "energy_MJ"] == pytest.approx(ordered["energy_MJ"].iloc[1], rel=1e-3)
+    trains = pd.read_parquet(out / TRAINS.file)
+    assert (trains["scenario_id"] == target).any()
+    others = again.drop(index=target)
+    pd.testing.assert_frame_equal(others.drop(columns="wall_s"),
+                                  summary.set_index("scenario_id").loc[others.index].drop(columns="wall_s"))
+    stored = runner.scenario_dir(out, target) / f"{runner.RETRY}{after}" / SUMMARY.file
+    mark = stored.stat().st_mtime_ns
+    with runner.make_executor("serial", 1) as executor:
+        runner.run_study(loaded, out, executor, progress=False)
+    assert stored.stat().st_mtime_ns == mark
+    with runner.make_executor("serial", 1) as executor:
+        forced = runner.run_study(loaded, out, executor, force=True, progress=False)
+    assert not stored.exists()
+    pd.testing.assert_frame_equal(forced.drop(columns="wall_s"), summary.drop(columns="wall_s"))

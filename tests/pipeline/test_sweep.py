@@ -9,7 +9,7 @@ from types import SimpleNamespace
 import pytest
 import yaml
 
-from pipeline import config, study, sweep
+from pipeline import config, retry, study, sweep
 from pipeline.config import StudyError
 
 SOURCE = "studies/test.yaml"
@@ -335,8 +335,11 @@ def test_warm_chains_follow_one_axis_within_each_line_of_the_others(monkeypatch)
     it, cut into chains of CHAIN_LENGTH; without the axis each is alone."""
     monkeypatch.setattr(sweep, "CHAIN_LENGTH", 2)
     parameters = [{"d": d, "r": r} for r in (1.0, 2.0) for d in (30.0, 10.0, 20.0)]
-    assert sweep.warm_chains(parameters, "d") == [[1, 2], [0], [4, 5], [3]]
-    assert sweep.warm_chains(parameters, None) == [[i] for i in range(6)]
+    lines = sweep.warm_lines(parameters, "d")
+    assert lines == [[1, 2, 0], [4, 5, 3]]
+    assert sweep.warm_chains(lines) == [[1, 2], [0], [4, 5], [3]]
+    assert sweep.warm_lines(parameters, None) == [[i] for i in range(6)]
+    assert sweep.warm_chains(sweep.warm_lines(parameters, None)) == [[i] for i in range(6)]
 
 
 @pytest.mark.parametrize(("warm_start", "message"), [
@@ -355,9 +358,39 @@ def test_warm_start_needs_a_numeric_axis():
                                warm_start="optimizer.method"), SOURCE)
 
 
-def test_bench_finds_the_points_above_their_neighbours_line():
-    from pipeline import bench
+def test_the_points_above_their_neighbours_line_are_found():
     energies = [100.0, 101.0, 102.0, 103.5, 104.5, 105.5, 106.5]
     # 103.5 lies 0.24 % above (102 + 104.5) / 2 = 103.25; the rest are on or below their lines
-    assert bench.above_neighbours(energies).tolist() == [3]
-    assert bench.above_neighbours(energies, rtol=0.01).tolist() == []
+    assert retry.above_neighbours(energies).tolist() == [3]
+    assert retry.above_neighbours(energies, rtol=0.01).tolist() == []
+
+
+def _line(*runs: tuple[str, float, str]) -> list[dict]:
+    """First-run rows of a line in axis order: (status, energy, started from) each, ids a, b, c, ..."""
+    return [{"scenario_id": chr(97 + i), "status": status, "energy_MJ": energy, "warm_start_from": start}
+            for i, (status, energy, start) in enumerate(runs)]
+
+
+def test_a_run_that_did_not_converge_is_run_again_from_each_converged_neighbour():
+    line = _line(("stalled", 10.0, ""), ("max_iterations", 9.0, ""), ("converged", 8.0, ""),
+                 ("stalled", 7.0, "c"), ("converged", 6.0, ""), ("error", 0.0, ""), ("converged", 5.0, ""))
+    # a's neighbour did not converge; an error stays one (no neighbour's start mends it)
+    assert retry.retries(line) == [("b", "c"), ("d", "c"), ("d", "e")]
+
+
+def test_an_optimum_above_its_converged_neighbours_line_is_run_again_from_both():
+    line = _line(("converged", 100.0, ""), ("converged", 100.5, "a"), ("converged", 100.0, "b"),
+                 ("converged", 100.1, "c"), ("converged", 100.0, "d"))
+    # b lies 0.5 % above its neighbours' line, d 0.1 % (within 0.2 %)
+    assert retry.retries(line) == [("b", "a"), ("b", "c")]
+    assert retry.retries(_line(("converged", 100.0, ""), ("converged", 101.0, ""), ("stalled", 50.0, ""))) \
+        == [("c", "b")]  # b is no outlier beside a run that did not converge
+
+
+def test_a_run_again_replaces_the_first_only_when_it_converged_and_is_better():
+    stalled, converged = {"status": "stalled", "energy_MJ": 90.0}, {"status": "converged", "energy_MJ": 100.0}
+    assert retry.better(converged, stalled)
+    assert not retry.better(stalled, converged)
+    assert not retry.better({"status": "stalled", "energy_MJ": 80.0}, stalled)
+    assert retry.better({"status": "converged", "energy_MJ": 99.0}, converged)
+    assert not retry.better({"status": "converged", "energy_MJ": 100.0}, converged)
