@@ -173,13 +173,21 @@ def scenario_dir(study_dir: Path, scenario_id: str) -> Path:
 OPTIMUM = "optimum.npz"  # a part's interval commands and terminal terms: the next scenario of its chain starts there
 
 
-# A scenario's run again from a neighbour's run: <its part>/retry_from_<that run's key>/,
-# the key being the run's folder under scenarios/ with '+' for '/'.
-RETRY = "retry_from_"
+# A scenario's run again in round r from a neighbour's run: <its part>/retry<r>_from_<that
+# run's key>/, the key being the run's folder under scenarios/ with '+' for '/'.
+RETRY = "retry*_from_*"
+
+
+def retry_name(round_: int, key: str) -> str:
+    return f"retry{round_}_from_{key}"
+
+
+def retry_round(folder: Path) -> int:
+    return int(folder.name.removeprefix("retry").split("_", 1)[0])
 
 
 def run_key(study_dir: Path, folder: Path) -> str:
-    """Which run a folder holds: '<id>' for a first run, '<id>+retry_from_<key>' for a run again."""
+    """Which run a folder holds: '<id>' for a first run, '<id>+retry<r>_from_<key>' for a run again."""
     return folder.relative_to(study_dir / PARTS).as_posix().replace("/", "+")
 
 
@@ -379,7 +387,7 @@ def run_study(loaded: study.Study, study_dir: Path, executor: concurrent.futures
     claim(study_dir, loaded)
     with exclusive(study_dir):
         if force:  # runs again rest on the first runs being recomputed
-            for stale in study_dir.glob(f"{PARTS}/*/{RETRY}*"):
+            for stale in study_dir.glob(f"{PARTS}/*/{RETRY}"):
                 shutil.rmtree(stale)
         pending = [s for s in loaded.scenarios if force or not part_done(study_dir, s)]
         log.info("%s: %d scenario(s), %d to run", loaded.name, len(loaded.scenarios), len(pending))
@@ -417,15 +425,17 @@ def run_again(executor: concurrent.futures.Executor, loaded: study.Study, study_
     """Along a warm-started sweep, run again what pipeline.retry picks, in
     rounds: each from a converged neighbour's run (the one the tables hold)
     that the scenario has not started from yet, side by side, each stored
-    in its part as it ends. A round rests on the rounds before it alone, so
-    a rerun computes only what is missing and ends with the same tables."""
+    in its part as it ends. Round r rests on the runs of the rounds before
+    it alone (a run of round r is not seen until round r + 1, even where a
+    resumed study finds it stored), so a rerun computes only what is
+    missing and ends with the same tables."""
     if all(len(line) < 2 for line in loaded.lines):
         return
     by_id = {s.scenario_id: s for s in loaded.scenarios}
     first = {sid: tables.SUMMARY.read(scenario_dir(study_dir, sid)).iloc[0].to_dict() for sid in by_id}
     tried = {(sid, row["warm_start_from"]) for sid, row in first.items() if row["warm_start_from"]}
-    for _ in range(MAX_ROUNDS):
-        chosen = {sid: chosen_part(study_dir, spec) for sid, spec in by_id.items()}
+    for round_ in range(1, MAX_ROUNDS + 1):
+        chosen = {sid: chosen_part(study_dir, spec, before_round=round_) for sid, spec in by_id.items()}
         rows = {sid: tables.SUMMARY.read(folder).iloc[0].to_dict() for sid, folder in chosen.items()}
         todo, new = [], False
         for line in loaded.lines:
@@ -435,7 +445,7 @@ def run_again(executor: concurrent.futures.Executor, loaded: study.Study, study_
                     continue
                 tried.add((target, key))
                 new = True
-                folder = scenario_dir(study_dir, target) / f"{RETRY}{key}"
+                folder = scenario_dir(study_dir, target) / retry_name(round_, key)
                 optimum = stored_optimum(chosen[neighbour])
                 if optimum is not None and not folder_done(folder, by_id[target]):
                     todo.append((by_id[target], neighbour, folder, optimum))
@@ -479,13 +489,14 @@ def _run_all_again(executor: concurrent.futures.Executor, loaded: study.Study, t
         raise
 
 
-def chosen_part(study_dir: Path, spec: ScenarioSpec) -> Path:
+def chosen_part(study_dir: Path, spec: ScenarioSpec, before_round: int | None = None) -> Path:
     """The folder of a scenario's run the tables hold: its first run, or a
-    run again that is better (pipeline.retry.better)."""
+    run again (of a round before ``before_round``) that is better
+    (pipeline.retry.better; the first of equals in name order)."""
     part = folder = scenario_dir(study_dir, spec.scenario_id)
     best = tables.SUMMARY.read(folder).iloc[0].to_dict()
-    for again in sorted(part.glob(f"{RETRY}*")):
-        if folder_done(again, spec):
+    for again in sorted(part.glob(RETRY)):
+        if (before_round is None or retry_round(again) < before_round) and folder_done(again, spec):
             row = tables.SUMMARY.read(again).iloc[0].to_dict()
             if retry.better(row, best):
                 folder, best = again, row

@@ -347,7 +347,7 @@ def test_a_scenario_whose_first_run_stalled_is_run_again_from_its_other_neighbou
     others = again.drop(index=target)
     pd.testing.assert_frame_equal(others.drop(columns="wall_s"),
                                   summary.set_index("scenario_id").loc[others.index].drop(columns="wall_s"))
-    stored = runner.scenario_dir(out, target) / f"{runner.RETRY}{after}" / SUMMARY.file
+    stored = runner.scenario_dir(out, target) / runner.retry_name(1, after) / SUMMARY.file
     mark = stored.stat().st_mtime_ns
     with runner.make_executor("serial", 1) as executor:
         runner.run_study(loaded, out, executor, progress=False)
