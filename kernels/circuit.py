@@ -165,6 +165,18 @@ def stored_power(power, e, s, feeding):
 
 
 @inline_kernel
+def highest(values):
+    """The largest entry. A loop, not values.max(): numpy's max compiled
+    first inside a leaf kernel (no NRT) fails to type (its implementation
+    takes a 0-d array), which made which test ran first decide whether the
+    storage tests compiled."""
+    top = values[0]
+    for i in range(1, values.shape[0]):
+        top = max(top, values[i])
+    return top
+
+
+@inline_kernel
 def command_window(e, s, feeding):
     """Shares of a commanded storage's scheduled charging and discharging
     (beyond its voltage law's) its converter lets through at node voltage e
@@ -181,7 +193,7 @@ def command_window(e, s, feeding):
     optimum."""
     fade = feeding.storage_command_fade_V[s]
     charge, dcharge = unit_ramp((e - feeding.storage_discharge_below_V[s]) / fade, 1.0 / fade)
-    discharge, ddischarge = unit_ramp((feeding.substation_emf_V.max() - e) / fade, -1.0 / fade)
+    discharge, ddischarge = unit_ramp((highest(feeding.substation_emf_V) - e) / fade, -1.0 / fade)
     return charge, dcharge, discharge, ddischarge
 
 

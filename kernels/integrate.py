@@ -29,6 +29,7 @@ from kernels.circuit import (
     RUNNING,
     first_order,
     gather_nodes,
+    highest,
     solve_circuit,
     standing_power,
     storage_exchange,
@@ -208,8 +209,8 @@ def simulate_into(trains, feeding, line, numerics, driver, traj, voltage, order,
         traj.storage_soc[s, 0] = feeding.storage_initial_soc[s]
     n_steps = traj.traction_command.shape[1]
     dt = numerics.dt_s
-    no_load_voltage = feeding.substation_emf_V.max()
-    highest_squeeze_start = trains.squeeze_start_V.max()
+    no_load_voltage = highest(feeding.substation_emf_V)
+    highest_squeeze_start = highest(trains.squeeze_start_V)
     train_x = scratch[0]
     train_a = scratch[1]
     train_b = scratch[2]
