@@ -18,7 +18,9 @@ wayside storage (capacity C_s, state of charge SOC) as if the substations
 had delivered it at the storage's discharge efficiency eta_d (and credits
 what it leaves in at the same rate), so no run gains by draining a storage.
 The controls are the traction and brake commands (kernels.train), and each
-sweep writes dJ'/da and dJ'/db.
+sweep writes dJ'/da and dJ'/db. Where the simulator cut traction to hold
+min_voltage_V, the exact adjoint follows the share it kept as it moves
+(traction_cut_multipliers); Algorithm III's costates take it as fixed.
 """
 import numpy as np
 
@@ -119,6 +121,67 @@ def overspeed_mean(v, x, ds, direction, line):
     return mean, dintegral_dv / ds, (excess * excess - first * first) / ds, (excess * excess - mean) / ds
 
 
+# A cut step whose lowest node is this close to min_voltage_V is held by it
+# (the simulator finds the share to 1e-8 V of it, kernels.integrate).
+_CUT_AT_LIMIT_V = 1e-3
+
+
+@inline_kernel
+def traction_cut_multipliers(k, scale, trains, feeding, traj, states, order, slot, n_active, n_sub,
+                             node_g, seg_r, seg_g, seg_j, scratch, pi, adjoint_branch,
+                             unit, binding_pi, binding_branch):
+    """Corrects pi and the adjoint branch currents of a step whose traction the
+    simulator cut to the share ``scale`` that holds the lowest node at
+    min_voltage_V (kernels.integrate): the share then moves with every
+    command and state, so J sees them through it too.
+
+    With w the circuit's response of that node's voltage e_b to injections
+    (the KCL Jacobian solved for a unit at b), every train's traction moves
+    by a_j d(scale) (so dX/dscale = (a_j / scale) dX/da_j), and the share
+    holds e_b: dscale/dtheta = -(w . dh/dtheta) / (w . dh/dscale), with h
+    the nodes' injections. J's total derivative is then that of the
+    uncut step with pi - sigma w for pi, sigma = (dJ/dscale) / (w . dh/dscale).
+    """
+    n_trains = trains.mass_kg.shape[0]
+    n_fixed = n_sub + n_trains
+    bound = -1
+    lowest = np.inf
+    for p in range(n_active):
+        node = order[p]
+        if node < n_sub:
+            continue
+        e = traj.voltage_V[node - n_sub, k] if node < n_fixed else traj.storage_voltage_V[node - n_fixed, k]
+        if e < lowest:
+            lowest = e
+            bound = p
+    if bound < 0 or lowest - feeding.min_voltage_V > _CUT_AT_LIMIT_V:
+        return  # a cut held by the line's collapse, not by min_voltage_V: not differentiated
+    for p in range(n_active):
+        unit[p] = 0.0
+    unit[bound] = 1.0
+    if not solve_path_network(node_g, unit, seg_r, seg_g, seg_j, binding_pi, binding_branch, True, n_active):
+        return
+    dj_dscale = 0.0  # dJ/dscale at fixed commands and states, the voltages following
+    de_dscale = 0.0  # w . dh/dscale
+    for j in range(n_trains):
+        a = traj.traction_command[j, k]
+        if states[j] != RUNNING or a == 0.0:
+            continue
+        p = slot[n_sub + j]
+        e = traj.voltage_V[j, k]
+        per_scale = a / scale
+        dp_da = scratch[j, _DP_DA]
+        dj_dscale += per_scale * (scratch[j, _GRAD_A] - pi[p] / e * dp_da)
+        de_dscale -= per_scale * binding_pi[p] / e * dp_da
+    if de_dscale == 0.0:
+        return
+    sigma = dj_dscale / de_dscale
+    for p in range(n_active):
+        pi[p] -= sigma * binding_pi[p]
+    for p in range(n_active - 1):
+        adjoint_branch[p] -= sigma * binding_branch[p]
+
+
 @kernel
 def sweep_adjoint(trains, feeding, line, numerics, traj, terminal, speed_penalty,
                   out_grad_traction, out_grad_brake, out_grad_charge, out_grad_discharge):
@@ -175,11 +238,12 @@ def sweep_adjoint(trains, feeding, line, numerics, traj, terminal, speed_penalty
     n_active = first_order(order, n_sub, n_trains, n_store)
     train_x = np.empty(n_trains)
     scratch = np.zeros((n_trains, _SCRATCH))
-    work = np.empty((CIRCUIT_WORK_ROWS + 3, n))
+    work = np.empty((CIRCUIT_WORK_ROWS + 6, n))
     # Rows by index, not by unpacking: unpacked rows lose their contiguous layout.
     position, node_g, node_j, seg_r = work[0], work[1], work[2], work[3]
     seg_g, seg_j, pi, adjoint_branch, branch = work[4], work[5], work[6], work[7], work[8]
     brake_pi, brake_branch = work[9], work[10]
+    unit, binding_pi, binding_branch = work[11], work[12], work[13]
     out_grad_traction[:, :] = 0.0
     out_grad_brake[:, :] = 0.0
     out_grad_charge[:, :] = 0.0
@@ -262,6 +326,12 @@ def sweep_adjoint(trains, feeding, line, numerics, traj, terminal, speed_penalty
                 pi[:] = 0.0
                 adjoint_branch[:] = 0.0
             floating = True
+
+        scale = traj.traction_scale[k]
+        if not floating and 0.0 < scale < 1.0:
+            traction_cut_multipliers(k, scale, trains, feeding, traj, states, order, slot, n_active, n_sub,
+                                     node_g, seg_r, seg_g, seg_j, scratch, pi, adjoint_branch,
+                                     unit, binding_pi, binding_branch)
 
         # A substation just at E carrying nothing (a network at rest) is
         # conducting for more consumption but blocked for more regeneration:
