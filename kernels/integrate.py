@@ -280,10 +280,11 @@ def simulate_into(trains, feeding, line, numerics, driver, traj, voltage, order,
             # traction that holds every train at or above min_voltage_V.
             # Regula falsi on the lowest node's margin over min_voltage_V
             # (Illinois, so both ends of the bracket move), halving where a
-            # trial has no solution, each trial's Newton from the last one's
-            # voltages: a few solves a step where bisection took 31 (a
-            # forward run 3.8x faster on a line whose feeding limits 657 of
-            # its 2880 steps).
+            # trial has no solution: a few solves a step where bisection took
+            # 31 (a forward run 2.8x faster on a line whose feeding limits 657
+            # of its 2880 steps). Each trial's Newton starts from no load:
+            # started from the last trial's voltages, it could end on another
+            # branch, and the share jumped by 0.04 between commands 1e-7 apart.
             flags |= STEP_TRACTION_LIMITED
             low = 0.0
             high = 1.0
@@ -306,8 +307,7 @@ def simulate_into(trains, feeding, line, numerics, driver, traj, voltage, order,
                         secant = low + (high - low) * weight_low / (weight_low - weight_high)
                         if low < secant < high:
                             trial = secant
-                    if status != CIRCUIT_OK:
-                        voltage[:] = no_load_voltage
+                    voltage[:] = no_load_voltage
                     status, more, loss = solve_circuit(
                         train_x, train_a, train_b, train_v, state, trial, trains, feeding, line,
                         numerics, voltage, order, n_active, work, sub_current, train_current,

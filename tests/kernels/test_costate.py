@@ -40,6 +40,11 @@ FEEDINGS = {"level": make_feeding(), "rugged": make_feeding(positions=(0.0, 2000
                                                             resistance=(0.05, 0.05))}
 
 
+# One 0.1 ohm substation, 0.2 mohm/m, min_voltage_V 1100 V: driven_run's
+# trains are cut on 530 steps (kernels.integrate's fallback).
+WEAK = make_feeding(resistance=(0.1,), line=2e-4, min_voltage=1100.0)
+
+
 def driven_run(line, feeding):
     """Train 1 runs 0 -> 2000 m from t = 0; train 2 runs 2000 -> 0 m from
     t = 100 s, as train 1 brakes; both have 130 s, driven by the baseline rule."""
@@ -139,13 +144,11 @@ def test_taylor_remainders_of_the_exact_gradient_fall_at_slopes_one_and_two(prob
 
 
 def test_the_gradient_follows_the_traction_cut_of_a_weak_line():
-    """One 0.1 ohm substation, 0.2 mohm/m and min_voltage_V 1100 V: on 530
-    steps the simulator cuts traction to the share that holds the lowest
-    train at min_voltage_V. That share moves with every command and state,
+    """On the weak line's 530 cut steps the simulator cuts traction to the
+    share that holds the lowest train at min_voltage_V. That share moves with every command and state,
     and the gradient must see it: without it, the second remainder falls at
     slope 1.0 and is 1.5 times the first."""
-    trains, feeding, line, commands, direction = noisy_commands(
-        LINES["level"], make_feeding(resistance=(0.1,), line=2e-4, min_voltage=1100.0))
+    trains, feeding, line, commands, direction = noisy_commands(LINES["level"], WEAK)
     value, traj = run(trains, feeding, line, commands)
     cut = traj.traction_scale < 1.0
     assert cut.sum() >= 300 and np.all(traj.traction_scale[cut] > 0.0)
@@ -191,20 +194,53 @@ def test_j_prime_has_no_jumps_along_a_line_in_the_controls(problem):
     crossed a break; what is allowed here is 1 % of the largest change
     between neighbours, and the kinks of diodes and squeezing stay below it."""
     trains, feeding, line, commands, direction = problem
-    # Commands inside (0.05, 0.95) move, by up to 0.04 over the 400 samples,
-    # so none leaves [0, 1]; the trains' positions move by metres.
+    direction, spacing = moving_inside(commands, direction)
+    change, predicted = changes_along_a_line(trains, feeding, line, commands, direction, spacing)
+    assert np.abs(change).min() > 1e4  # J' does move along the line, by more than a jump
+    assert np.abs(change - predicted).max() < 1e-2 * np.abs(change).max()
+
+
+@pytest.mark.skipif(os.environ.get("NUMBA_DISABLE_JIT") == "1",
+                    reason="800 simulations and gradients take many minutes as plain Python; "
+                    "the jitted run checks the same code")
+def test_j_prime_has_no_jumps_through_the_traction_cut():
+    """The same along the weak line's 530 cut steps: the share the simulator
+    keeps moves continuously with the commands (its search once started
+    each trial from the last trial's voltages, and Newton could then end on
+    another branch: the share jumped by 0.04 between commands 1e-7 apart)."""
+    trains, feeding, line, commands, direction = noisy_commands(LINES["level"], WEAK)
+    direction, spacing = moving_inside(commands, direction)
+    change, predicted = changes_along_a_line(trains, feeding, line, commands, direction, spacing)
+    assert np.median(np.abs(change)) > 1e5  # J' passes a minimum on this line, so not every change is large
+    allowed = 1e-2 * np.abs(change).max()
+    # A step entering or leaving the cut is a kink of J' that can exceed
+    # that: an interval beyond it is cut in ten, where a kink's error
+    # shrinks tenfold and a jump's does not.
+    for i in np.flatnonzero(np.abs(change - predicted) > allowed):
+        finer, finer_predicted = changes_along_a_line(trains, feeding, line, commands + i * spacing * direction,
+                                                      direction, spacing / 10, samples=11)
+        assert np.abs(finer - finer_predicted).max() < allowed, i
+
+
+def moving_inside(commands, direction):
+    """The direction with only the commands inside (0.05, 0.95) moving, and
+    the spacing that moves them by up to 0.04 over 400 samples (none leaves
+    [0, 1]; the trains' positions move by metres)."""
     direction = direction * ((commands > 0.05) & (commands < 0.95))
-    spacing = 0.04 / 400 / np.abs(direction).max()
+    return direction, 0.04 / 400 / np.abs(direction).max()
+
+
+def changes_along_a_line(trains, feeding, line, commands, direction, spacing, samples=400):
+    """J' at ``samples`` points ``spacing`` apart along ``direction``: its
+    changes between neighbours, and those the gradients at both ends
+    predict (trapezoid rule)."""
     values, slopes = [], []
-    for i in range(400):
+    for i in range(samples):
         value, traj = run(trains, feeding, line, commands + i * spacing * direction)
         grad, _ = exact_gradient(trains, feeding, line, traj)
         values.append(value)
         slopes.append(np.sum(grad * direction))
-    change = np.diff(values)
-    predicted = 0.5 * (np.array(slopes[1:]) + np.array(slopes[:-1])) * spacing
-    assert np.abs(change).min() > 1e4  # J' does move along the line, by more than a jump
-    assert np.abs(change - predicted).max() < 1e-2 * np.abs(change).max()
+    return np.diff(values), 0.5 * (np.array(slopes[1:]) + np.array(slopes[:-1])) * spacing
 
 
 def test_taylor_remainders_of_the_frozen_voltage_costates(problem):

@@ -93,3 +93,23 @@ def test_a_warm_start_at_the_optimum_stays_there_and_one_that_does_not_fit_is_re
     assert not optimize.warm_start_fits(case, misfit)
     with pytest.raises(ValueError, match="does not fit"):
         optimize.optimize(case, warm=misfit)
+
+
+# Interval commands where the lbfgsb run of robustness line 50cfa740e843 (6
+# trains, a weak feeding) ended when the traction cut's search started each
+# trial from the last trial's voltages: there Newton could end on another
+# branch, and step 78's share was 0.5608 or 0.5236 for commands 1e-7 apart.
+CUT_SHARE_JUMP = HERE / "cut_share_jump_commands.npy"
+
+
+def test_the_traction_cut_share_moves_continuously_where_it_once_jumped():
+    spec = next(s for s in study.load(HERE.parents[1] / "studies" / "robustness.yaml").scenarios
+                if s.scenario_id == "50cfa740e843")
+    problem = optimize.Problem(study.case_of(spec))
+    x = np.load(CUT_SHARE_JUMP)
+    inside = (x > 1e-6) & (x < 1.0 - 1e-6)
+    direction = np.random.default_rng(0).standard_normal(x.size) * inside
+    up, down = problem.run(x + 1e-7 * direction), problem.run(x - 1e-7 * direction)
+    cut = (up.traction_scale < 1.0) | (down.traction_scale < 1.0)
+    assert cut.sum() > 100
+    assert np.abs(up.traction_scale - down.traction_scale).max() < 1e-4
