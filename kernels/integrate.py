@@ -150,22 +150,21 @@ def driver_control(j, phase, reached, distance, v, x, e_prev, trains, line, driv
 
 
 @leaf_kernel
-def circuit_acceptable(status, voltage, n_sub, min_voltage):
+def solved_margin(status, voltage, n_sub, min_voltage):
+    """The lowest train or storage voltage over min_voltage [V] of a
+    converged solve; nan if the solve did not converge."""
     if status != CIRCUIT_OK:
-        return False
+        return np.nan
+    lowest = np.inf
     for node in range(n_sub, voltage.shape[0]):
-        if voltage[node] < min_voltage:
-            return False
-    return True
+        if voltage[node] < lowest:
+            lowest = voltage[node]
+    return lowest - min_voltage
 
 
 @leaf_kernel
-def node_margin(voltage, n_sub, min_voltage):
-    """The lowest train or storage voltage over min_voltage. [V]"""
-    lowest = np.inf
-    for node in range(n_sub, voltage.shape[0]):
-        lowest = min(lowest, voltage[node])
-    return lowest - min_voltage
+def circuit_acceptable(status, voltage, n_sub, min_voltage):
+    return solved_margin(status, voltage, n_sub, min_voltage) >= 0.0
 
 
 @kernel
@@ -288,14 +287,14 @@ def simulate_into(trains, feeding, line, numerics, driver, traj, voltage, order,
             flags |= STEP_TRACTION_LIMITED
             low = 0.0
             high = 1.0
-            weight_high = node_margin(voltage, n_sub, feeding.min_voltage_V) if status == CIRCUIT_OK else np.nan
+            weight_high = solved_margin(status, voltage, n_sub, feeding.min_voltage_V)  # nan: no solution
             voltage[:] = no_load_voltage
             status, iterations, line_loss = solve_circuit(
                 train_x, train_a, train_b, train_v, state, 0.0, trains, feeding, line,
                 numerics, voltage, order, n_active, work, sub_current, train_current,
                 storage_soc, storage_charge, storage_discharge, storage_current)
-            if circuit_acceptable(status, voltage, n_sub, feeding.min_voltage_V):
-                margin_low = node_margin(voltage, n_sub, feeding.min_voltage_V)
+            margin_low = solved_margin(status, voltage, n_sub, feeding.min_voltage_V)
+            if margin_low >= 0.0:
                 weight_low = margin_low  # the secant's, halved when low sticks (Illinois)
                 width = 0.5 ** numerics.fallback_bisections
                 moved_last = 0  # +1: low moved last, -1: high did
@@ -312,16 +311,16 @@ def simulate_into(trains, feeding, line, numerics, driver, traj, voltage, order,
                         train_x, train_a, train_b, train_v, state, trial, trains, feeding, line,
                         numerics, voltage, order, n_active, work, sub_current, train_current,
                         storage_soc, storage_charge, storage_discharge, storage_current)
-                    if circuit_acceptable(status, voltage, n_sub, feeding.min_voltage_V):
+                    margin = solved_margin(status, voltage, n_sub, feeding.min_voltage_V)
+                    if margin >= 0.0:
                         low, iterations, line_loss = trial, more, loss
-                        margin_low = weight_low = node_margin(voltage, n_sub, feeding.min_voltage_V)
+                        margin_low = weight_low = margin
                         if moved_last == 1:
                             weight_high *= 0.5
                         moved_last = 1
                     else:
                         high = trial
-                        weight_high = node_margin(voltage, n_sub, feeding.min_voltage_V) \
-                            if status == CIRCUIT_OK else np.nan
+                        weight_high = margin
                         if moved_last == -1:
                             weight_low *= 0.5
                         moved_last = -1
