@@ -432,11 +432,11 @@ def run_again(executor: concurrent.futures.Executor, loaded: study.Study, study_
     if all(len(line) < 2 for line in loaded.lines):
         return
     by_id = {s.scenario_id: s for s in loaded.scenarios}
-    first = {sid: tables.SUMMARY.read(scenario_dir(study_dir, sid)).iloc[0].to_dict() for sid in by_id}
+    first = {sid: stored_row(scenario_dir(study_dir, sid)) for sid in by_id}
     tried = {(sid, row["warm_start_from"]) for sid, row in first.items() if row["warm_start_from"]}
     for round_ in range(1, MAX_ROUNDS + 1):
         chosen = {sid: chosen_part(study_dir, spec, before_round=round_) for sid, spec in by_id.items()}
-        rows = {sid: tables.SUMMARY.read(folder).iloc[0].to_dict() for sid, folder in chosen.items()}
+        rows = {sid: stored_row(folder) for sid, folder in chosen.items()}
         todo, new = [], False
         for line in loaded.lines:
             for target, neighbour in retry.retries([rows[i] for i in line]):
@@ -489,15 +489,20 @@ def _run_all_again(executor: concurrent.futures.Executor, loaded: study.Study, t
         raise
 
 
+def stored_row(folder: Path) -> dict:
+    """The summary row of the run stored in ``folder``."""
+    return tables.SUMMARY.read(folder).iloc[0].to_dict()
+
+
 def chosen_part(study_dir: Path, spec: ScenarioSpec, before_round: int | None = None) -> Path:
     """The folder of a scenario's run the tables hold: its first run, or a
     run again (of a round before ``before_round``) that is better
     (pipeline.retry.better; the first of equals in name order)."""
     part = folder = scenario_dir(study_dir, spec.scenario_id)
-    best = tables.SUMMARY.read(folder).iloc[0].to_dict()
+    best = stored_row(folder)
     for again in sorted(part.glob(RETRY)):
         if (before_round is None or retry_round(again) < before_round) and folder_done(again, spec):
-            row = tables.SUMMARY.read(again).iloc[0].to_dict()
+            row = stored_row(again)
             if retry.better(row, best):
                 folder, best = again, row
     return folder
