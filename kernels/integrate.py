@@ -179,7 +179,7 @@ def simulate(trains, feeding, line, numerics, driver, traj):
     n = n_trains + n_sub + n_store
     scratch = np.empty((SIMULATE_ROWS, n_trains))
     return simulate_into(trains, feeding, line, numerics, driver, traj,
-                         np.full(n, feeding.substation_emf_V.max()), np.arange(n),
+                         np.full(n, feeding.substation_emf_V.max()), np.empty(n), np.arange(n),
                          np.empty((CIRCUIT_WORK_ROWS, n)), scratch, np.empty(n_sub),
                          np.zeros(n_trains, dtype=np.int64), np.zeros(n_trains, dtype=np.bool_),
                          np.zeros(n_trains, dtype=np.int64), np.zeros(n_trains, dtype=np.bool_),
@@ -191,11 +191,12 @@ SIMULATE_ROWS = 6
 
 
 @leaf_kernel
-def simulate_into(trains, feeding, line, numerics, driver, traj, voltage, order, work, scratch,
+def simulate_into(trains, feeding, line, numerics, driver, traj, voltage, last_voltage, order, work, scratch,
                   sub_current, phase, reached, state, present, storage_scratch):
     """simulate() on work space the caller allocated (no allocation here, so
     it compiles without reference counting: see kernels._jit).
-    ``storage_scratch`` (4, S) holds the storages' SOC at the step's start,
+    ``last_voltage`` holds the last step's node voltages where a step starts
+    from no load. ``storage_scratch`` (4, S) holds the storages' SOC at the step's start,
     the currents they draw and their two commands at the step."""
     n_trains = trains.mass_kg.shape[0]
     n_sub = feeding.substation_emf_V.shape[0]
@@ -228,6 +229,7 @@ def simulate_into(trains, feeding, line, numerics, driver, traj, voltage, order,
     n_active = first_order(order, n_sub, n_trains, n_store)
     for j in range(n_trains):
         present[j] = False
+    cold_start = True
     for k in range(n_steps):
         for s in range(n_store):
             storage_soc[s] = traj.storage_soc[s, k]
@@ -255,6 +257,21 @@ def simulate_into(trains, feeding, line, numerics, driver, traj, voltage, order,
             train_a[j] = traj.traction_command[j, k] if running else 0.0
             train_b[j] = traj.brake_command[j, k] if running else 0.0
 
+        # Each step's Newton starts from the last step's voltages, except
+        # after a step whose substations were blocked (or at their corner) or
+        # whose traction was cut: there the step can have two stable
+        # solutions, the substations feeding just below E or a regenerating
+        # train's surplus holding the line up in its squeezing band with the
+        # substations blocked (the line loss is lower up there). Started from
+        # the last step, Newton kept whichever branch that step was on, so
+        # commands 1e-9 apart ran 270 V apart for many steps (robustness line
+        # b1ea87dfda9d). From no load it takes the feeding branch wherever it
+        # exists, a choice that depends on the step's own inputs alone.
+        # Costs a forward run 25 % (paper case: 219 -> 273 ns per train-step).
+        if cold_start:
+            for node in range(voltage.shape[0]):
+                last_voltage[node] = voltage[node]
+                voltage[node] = no_load_voltage
         status, iterations, line_loss = solve_circuit(
             train_x, train_a, train_b, train_v, state, 1.0, trains, feeding, line, numerics,
             voltage, order, n_active, work, sub_current, train_current, storage_soc, storage_charge,
@@ -264,9 +281,15 @@ def simulate_into(trains, feeding, line, numerics, driver, traj, voltage, order,
                 break
             # Newton can stall at a blocked diode, a regenerating train's
             # surplus lifting the line towards the squeezing band that it
-            # cannot see from below: once more from that band, then from no load.
+            # cannot see from below: once more from that band, then from where
+            # this step did not start (no load, or the last step's voltages:
+            # an island of trains floating just above E, whose conductances
+            # nearly cancel, is found from there alone).
             for node in range(voltage.shape[0]):
-                voltage[node] = highest_squeeze_start if start == 0 else no_load_voltage
+                if start == 0:
+                    voltage[node] = highest_squeeze_start
+                else:
+                    voltage[node] = last_voltage[node] if cold_start else no_load_voltage
             status, more, line_loss = solve_circuit(
                 train_x, train_a, train_b, train_v, state, 1.0, trains, feeding, line, numerics,
                 voltage, order, n_active, work, sub_current, train_current, storage_soc, storage_charge,
@@ -339,6 +362,10 @@ def simulate_into(trains, feeding, line, numerics, driver, traj, voltage, order,
         if flags != 0:
             flagged += 1
         traj.step_flags[k] = flags
+        cold_start = flags != 0  # see the start of the step
+        for m in range(n_sub):
+            if voltage[m] >= feeding.substation_emf_V[m] - numerics.newton_tolerance_V:
+                cold_start = True
         traj.traction_scale[k] = scale
         traj.newton_iterations[k] = iterations
         traj.line_loss_W[k] = line_loss

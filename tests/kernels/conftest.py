@@ -99,11 +99,16 @@ def trains1():
 def newton_floor_W(feeding, trains=None, traj=None, k=None):
     """Power a circuit solve may leave unbalanced [W]: it stops within
     newton_tolerance_V of its root, where each node passes dP/de times that.
-    Summed over the nodes: the substations (E / R) and, at step k of a run,
+    Summed over the nodes: the substations (E / R, or e / R_droop where the
+    inverter takes current, up to its cap) and, at step k of a run,
     each train, regenerating in its squeezing band (eta_b capacity v / (end -
     start), some 5e4 W/V for a 400 t train braking at 20 m/s) or with its
     voltage-scaled force (|P| / e)."""
-    stiffness = np.sum(feeding.substation_emf_V / feeding.substation_resistance_ohm)
+    inverter = np.isfinite(feeding.inverter_start_V)  # layout.no_inverters starts at inf
+    inverting_top_V = np.where(inverter, feeding.inverter_start_V, 0.0) + \
+        feeding.inverter_max_current_A * feeding.inverter_droop_ohm
+    stiffness = np.sum(np.maximum(feeding.substation_emf_V / feeding.substation_resistance_ohm,
+                                  inverting_top_V / feeding.inverter_droop_ohm))
     if traj is not None:
         squeeze = (trains.eta_braking * traj.electric_brake_capacity_N[:, k] * traj.mean_speed_mps[:, k]
                    / (trains.squeeze_end_V - trains.squeeze_start_V))

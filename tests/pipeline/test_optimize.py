@@ -113,3 +113,26 @@ def test_the_traction_cut_share_moves_continuously_where_it_once_jumped():
     cut = (up.traction_scale < 1.0) | (down.traction_scale < 1.0)
     assert cut.sum() > 100
     assert np.abs(up.traction_scale - down.traction_scale).max() < 1e-4
+
+
+ISLAND_BRANCH = HERE / "island_branch_commands.npy"
+
+
+def test_the_circuit_takes_the_same_branch_for_neighbouring_commands():
+    """Where robustness line b1ea87dfda9d's run stalled, step 670 has two
+    solutions: the substations feeding at E, or the trains 250-270 V higher
+    with the substations blocked and the braking train squeezing. Newton
+    started from the last step's voltages kept either branch, and commands
+    1e-9 apart ran on different ones for many steps."""
+    spec = next(s for s in study.load(HERE.parents[1] / "studies" / "robustness.yaml").scenarios
+                if s.scenario_id == "b1ea87dfda9d")
+    problem = optimize.Problem(study.case_of(spec))
+    x = np.load(ISLAND_BRANCH)
+    inside = (x > 1e-6) & (x < 1.0 - 1e-6)
+    direction = np.random.default_rng(0).standard_normal(x.size) * inside
+    up, down = problem.run(x + 1e-9 * direction), problem.run(x - 1e-9 * direction)
+    blocked = (up.substation_voltage_V >= problem.case.kernels.feeding.substation_emf_V[:, None]).all(axis=0)
+    regenerating = (up.power_W < 0.0).any(axis=0)
+    assert (blocked & regenerating).sum() > 100
+    assert np.abs(up.voltage_V - down.voltage_V).max() < 1e-3
+    assert np.abs(up.speed_mps[:, -1] - down.speed_mps[:, -1]).max() < 1e-6
