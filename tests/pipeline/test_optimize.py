@@ -102,19 +102,27 @@ def test_a_warm_start_at_the_optimum_stays_there_and_one_that_does_not_fit_is_re
 CUT_SHARE_JUMP = HERE / "cut_share_jump_commands.npy"
 
 
-def test_the_traction_cut_share_moves_continuously_where_it_once_jumped():
+def runs_either_side(scenario_id, stored, h):
+    """The forward runs of a robustness line at stored commands moved by +-h
+    along a random direction of the commands inside their bounds."""
     spec = next(s for s in study.load(HERE.parents[1] / "studies" / "robustness.yaml").scenarios
-                if s.scenario_id == "50cfa740e843")
+                if s.scenario_id == scenario_id)
     problem = optimize.Problem(study.case_of(spec))
-    x = np.load(CUT_SHARE_JUMP)
+    x = np.load(stored)
     inside = (x > 1e-6) & (x < 1.0 - 1e-6)
     direction = np.random.default_rng(0).standard_normal(x.size) * inside
-    up, down = problem.run(x + 1e-7 * direction), problem.run(x - 1e-7 * direction)
+    return problem, problem.run(x + h * direction), problem.run(x - h * direction)
+
+
+def test_the_traction_cut_share_moves_continuously_where_it_once_jumped():
+    _, up, down = runs_either_side("50cfa740e843", CUT_SHARE_JUMP, 1e-7)
     cut = (up.traction_scale < 1.0) | (down.traction_scale < 1.0)
     assert cut.sum() > 100
     assert np.abs(up.traction_scale - down.traction_scale).max() < 1e-4
 
 
+# Interval commands where the lbfgsb run of robustness line b1ea87dfda9d (4
+# trains, two substations side by side) stalled off target on its speed.
 ISLAND_BRANCH = HERE / "island_branch_commands.npy"
 
 
@@ -124,13 +132,7 @@ def test_the_circuit_takes_the_same_branch_for_neighbouring_commands():
     with the substations blocked and the braking train squeezing. Newton
     started from the last step's voltages kept either branch, and commands
     1e-9 apart ran on different ones for many steps."""
-    spec = next(s for s in study.load(HERE.parents[1] / "studies" / "robustness.yaml").scenarios
-                if s.scenario_id == "b1ea87dfda9d")
-    problem = optimize.Problem(study.case_of(spec))
-    x = np.load(ISLAND_BRANCH)
-    inside = (x > 1e-6) & (x < 1.0 - 1e-6)
-    direction = np.random.default_rng(0).standard_normal(x.size) * inside
-    up, down = problem.run(x + 1e-9 * direction), problem.run(x - 1e-9 * direction)
+    problem, up, down = runs_either_side("b1ea87dfda9d", ISLAND_BRANCH, 1e-9)
     blocked = (up.substation_voltage_V >= problem.case.kernels.feeding.substation_emf_V[:, None]).all(axis=0)
     regenerating = (up.power_W < 0.0).any(axis=0)
     assert (blocked & regenerating).sum() > 100
