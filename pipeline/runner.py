@@ -435,8 +435,9 @@ def run_again(executor: concurrent.futures.Executor, loaded: study.Study, study_
     first = {sid: stored_row(scenario_dir(study_dir, sid)) for sid in by_id}
     tried = {(sid, row["warm_start_from"]) for sid, row in first.items() if row["warm_start_from"]}
     for round_ in range(1, MAX_ROUNDS + 1):
-        chosen = {sid: chosen_part(study_dir, spec, before_round=round_) for sid, spec in by_id.items()}
-        rows = {sid: stored_row(folder) for sid, folder in chosen.items()}
+        runs = {sid: chosen_run(study_dir, spec, before_round=round_) for sid, spec in by_id.items()}
+        chosen = {sid: folder for sid, (folder, _) in runs.items()}
+        rows = {sid: row for sid, (_, row) in runs.items()}
         todo, new = [], False
         for line in loaded.lines:
             for target, neighbour in retry.retries([rows[i] for i in line]):
@@ -494,10 +495,10 @@ def stored_row(folder: Path) -> dict:
     return tables.SUMMARY.read(folder).iloc[0].to_dict()
 
 
-def chosen_part(study_dir: Path, spec: ScenarioSpec, before_round: int | None = None) -> Path:
-    """The folder of a scenario's run the tables hold: its first run, or a
-    run again (of a round before ``before_round``) that is better
-    (pipeline.retry.better; the first of equals in name order)."""
+def chosen_run(study_dir: Path, spec: ScenarioSpec, before_round: int | None = None) -> tuple[Path, dict]:
+    """The folder and summary row of a scenario's run the tables hold: its
+    first run, or a run again (of a round before ``before_round``) that is
+    better (pipeline.retry.better; the first of equals in name order)."""
     part = folder = scenario_dir(study_dir, spec.scenario_id)
     best = stored_row(folder)
     for again in sorted(part.glob(RETRY)):
@@ -505,12 +506,12 @@ def chosen_part(study_dir: Path, spec: ScenarioSpec, before_round: int | None = 
             row = stored_row(again)
             if retry.better(row, best):
                 folder, best = again, row
-    return folder
+    return folder, best
 
 
 def assemble(loaded: study.Study, study_dir: Path) -> pd.DataFrame:
     """The study's tables from its scenarios' parts, in the study's order."""
-    parts = [chosen_part(study_dir, s) for s in loaded.scenarios]
+    parts = [chosen_run(study_dir, s)[0] for s in loaded.scenarios]
     summary = pd.concat([tables.SUMMARY.read(p) for p in parts], ignore_index=True)
     record = io.provenance(loaded.name, {s.scenario_id: s.resolved for s in loaded.scenarios},
                            source=loaded.source, parameters=loaded.parameters,
