@@ -513,7 +513,9 @@ def _lbfgsb_inner(problem: Problem, x: np.ndarray, terminal: layout.Terminal, se
     and from the point kink_descent finds across the kink when one does not.
     """
     cache = {}
-    scale = [1.0]  # J' is handed over relative to its start, so gtol is stationarity_rtol
+    # J' is handed over relative to its value where each L-BFGS-B run starts,
+    # so its gtol is stationarity_rtol there (see the loop).
+    scale = [1.0]
 
     def fun(z: np.ndarray) -> tuple[float, np.ndarray]:
         traj = problem.run(z)
@@ -523,12 +525,16 @@ def _lbfgsb_inner(problem: Problem, x: np.ndarray, terminal: layout.Terminal, se
         return value / scale[0], grad / scale[0]
 
     fun(x)
-    scale[0] = max(abs(cache["value"]), 1e-300)
     used = 0
     reason = "max_iterations"
     bounds = [(0.0, 1.0)] * x.size
     while used < budget:
         before = cache["value"]
+        # Rescaled at every restart: a start far off target has a J' many
+        # times its optimum's, and a gtol relative to that start let
+        # L-BFGS-B stop at a projected gradient of 0.14 of J' (robustness
+        # line 97b4f0657fce from a perturbed start, then misread as a kink).
+        scale[0] = max(abs(before), 1e-300)
         outcome = scipy.optimize.minimize(
             fun, cache["z"], jac=True, method="L-BFGS-B", bounds=bounds,
             options={"maxiter": budget - used, "ftol": 1e-12, "gtol": settings.stationarity_rtol,

@@ -138,3 +138,21 @@ def test_the_circuit_takes_the_same_branch_for_neighbouring_commands():
     assert (blocked & regenerating).sum() > 100
     assert np.abs(up.voltage_V - down.voltage_V).max() < 1e-3
     assert np.abs(up.speed_mps[:, -1] - down.speed_mps[:, -1]).max() < 1e-6
+
+
+def test_a_start_far_off_target_is_optimised_to_below_the_baseline_driver():
+    """From the baseline driver's commands plus noise (sd 0.05), robustness
+    line 97b4f0657fce starts 1.7 m and more off target, where J' is some
+    1600 times its optimum's. L-BFGS-B's gtol was relative to that start, so
+    it stopped after 19 iterations at a projected gradient of 0.14 of J',
+    and the run was "converged" at 218 MJ, above the baseline's 203 MJ."""
+    spec = next(s for s in study.load(HERE.parents[1] / "studies" / "robustness.yaml").scenarios
+                if s.scenario_id == "97b4f0657fce")
+    case = study.case_of(spec)
+    problem = optimize.Problem(case)
+    driven = baseline.tune(case).trajectory
+    x = problem.average(driven.traction_command, driven.brake_command)
+    noisy = np.clip(x + 0.05 * np.random.default_rng(3).standard_normal(x.size), 0.0, 1.0)
+    result = optimize.optimize(case, warm=optimize.WarmStart(noisy, problem.intervals_per_train, problem.penalty))
+    assert result.converged, result.stop_reason
+    assert result.energy_MJ < energy.substation_energy_MJ(case, driven)
