@@ -6,8 +6,8 @@ methods, chosen by ``optimizer.method``:
 
 - ``lbfgsb`` (the default): scipy's L-BFGS-B on the exact gradient of J'
   through the circuit (Algorithm I, kernels.costate.sweep_adjoint), on a and
-  b within [0, 1]. Using both at once only wastes energy, so the kink of the
-  paper's u at coasting is two bounds here and J' is smooth in each.
+  b within [0, 1]. The trains apply the net u = a - b (Problem.expand), so
+  the kink of the paper's u at coasting is two bounds at a = b = 0.
 - ``exact_cg``: the paper's conjugate gradients with clipping-off on the same
   exact gradient and the same bounds.
 - ``algorithm3``: the paper's simplified parallel method. Each outer
@@ -145,12 +145,24 @@ class Problem:
         self.function_evaluations = 0
         self.gradient_evaluations = 0
 
+    def net(self, x: np.ndarray) -> np.ndarray:
+        """Commands x with each interval's traction and brake netted into
+        one of them, u = a - b: the same point of J', since a train applies
+        only the net command (expand)."""
+        u = x[:self.size] - x[self.size:2 * self.size]
+        return np.concatenate([np.maximum(u, 0.0), np.maximum(-u, 0.0), x[2 * self.size:]])
+
     def expand(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Commands x -> the trains' per-step (a, b), (N, K) each."""
+        """Commands x -> the trains' per-step (a, b), (N, K) each, netted:
+        a driver's one lever never powers and brakes at once. Left free to
+        do both, L-BFGS-B ended its graded lines with both on in most
+        intervals, at points far above the netted optimum (robustness line
+        97b4f0657fce: 135 against 107 MJ)."""
+        z = self.net(x)
         a = np.zeros(self.shape)
         b = np.zeros(self.shape)
-        a[self._rows, self._cols] = np.repeat(x[:self.size], self.interval_length)
-        b[self._rows, self._cols] = np.repeat(x[self.size:2 * self.size], self.interval_length)
+        a[self._rows, self._cols] = np.repeat(z[:self.size], self.interval_length)
+        b[self._rows, self._cols] = np.repeat(z[self.size:2 * self.size], self.interval_length)
         return a, b
 
     def storage_commands(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -190,8 +202,19 @@ class Problem:
         grad_discharge = np.zeros_like(grad_charge)
         sweep_adjoint(self.trains, self.feeding, self.line, self.numerics, traj, terminal,
                       self.settings.overspeed_penalty_J_per_mps2_s, grad_a, grad_b, grad_charge, grad_discharge)
-        return np.concatenate([self.reduce(grad_a, grad_b), grad_charge[self.storage_rows].ravel(),
-                               grad_discharge[self.storage_rows].ravel()])
+        return np.concatenate([self.through_net(traj, self.reduce(grad_a, grad_b)),
+                               grad_charge[self.storage_rows].ravel(), grad_discharge[self.storage_rows].ravel()])
+
+    def through_net(self, traj: layout.Trajectory, by_applied: np.ndarray) -> np.ndarray:
+        """dJ'/d(applied a, b) -> dJ'/dx through the netting, u = a - b.
+        While an interval powers, x's a and b move J' by +-its applied
+        traction's slope; while it brakes, by -+its brake's; at u = 0 each
+        by its own (the one-sided slopes into powering and braking)."""
+        n = self.size
+        applied = self.average(traj.traction_command, traj.brake_command)
+        powering, braking = applied[:n] > 0.0, applied[n:] > 0.0
+        by_a, by_b = by_applied[:n], by_applied[n:]
+        return np.concatenate([np.where(braking, -by_b, by_a), np.where(powering, -by_a, by_b)])
 
     def terminal_gaps(self, traj: layout.Trajectory) -> tuple[np.ndarray, np.ndarray]:
         """S - L [m] and v [m/s] of every train at its arrival, (N,) each."""
@@ -337,6 +360,7 @@ def _result(problem: Problem, method: str, x: np.ndarray, traj: layout.Trajector
             status: str, reason: str, iterations: int, dv: float, started: float, history: list[float],
             start_energy: float, start_on_target: bool, stationary: float) -> OptimizationResult:
     gap, speed = problem.terminal_gaps(traj)
+    x = problem.net(x)
     a, b = problem.expand(x)
     value = energy_MJ(problem, traj)
     # A start off target (a neighbour's optimum, warm_start) is no bound: meeting the
