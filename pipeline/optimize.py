@@ -521,7 +521,9 @@ def _cg_inner(problem: Problem, x: np.ndarray, terminal: layout.Terminal, settin
                 continue
             g_previous, step_previous = None, 0.0  # restart with steepest descent
             continue
-        x, traj, value = x_next, traj_next, value_next
+        # Netted (the same J'), so CG meets the coasting kink at the bounds a = b = 0
+        # (paper t_s = 90 s: 249.0 MJ, against 251.3 MJ left free on the diagonal a = b).
+        x, traj, value = problem.net(x_next), traj_next, value_next
         grad = problem.gradient(traj, terminal)
         g_previous, d_previous, step_previous = g, d, step
     return x, traj, value, grad, budget, "max_iterations"
