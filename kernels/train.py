@@ -8,8 +8,8 @@ balance to round-off within the step. Equation numbers are the paper's.
 
 The control is a traction command a and a brake command b, both in [0, 1]
 (the paper's u is a - b, Table 1). Taking them apart makes the step smooth in
-each: the kink of u = 0 becomes two bounds, and using both at once only wastes
-energy, so an optimum never does.
+each: the kink of u = 0 becomes two bounds. A step takes both at once as
+given; the optimiser hands it only their net (pipeline.optimize.Problem.expand).
 """
 import math
 from collections import namedtuple
