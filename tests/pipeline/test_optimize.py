@@ -52,6 +52,20 @@ def test_one_train_on_a_stiff_supply_has_the_classic_structure(stiff, method):
     assert np.all(u[first_brake:] < 0.05)
 
 
+def test_a_train_applies_only_the_net_of_its_traction_and_brake_commands(stiff):
+    """Commands that power and brake at once in the same interval run as
+    their net u = a - b, so they are the same point of J' as the netted
+    commands, and no step applies both."""
+    case, _ = stiff
+    problem = optimize.Problem(case)
+    x = np.random.default_rng(2).random(2 * problem.size)
+    netted = problem.net(x)
+    assert np.all(np.minimum(netted[:problem.size], netted[problem.size:]) == 0.0)
+    together, apart = problem.run(x), problem.run(netted)
+    assert problem.objective(together, problem.penalty) == problem.objective(apart, problem.penalty)
+    assert not ((together.traction_command > 0.0) & (together.brake_command > 0.0)).any()
+
+
 def test_every_method_lowers_the_paper_case_energy_from_the_baseline():
     """t_s = 90 s on a coarse grid: a short budget must still improve J by
     several percent with every method, on target. (How the methods compare
