@@ -165,6 +165,16 @@ class Problem:
         b[self._rows, self._cols] = np.repeat(z[self.size:2 * self.size], self.interval_length)
         return a, b
 
+    def blocks(self) -> list[np.ndarray]:
+        """The indices into x of each train's commands (a and b), then of
+        each optimised storage's (charge and discharge)."""
+        trains = [np.r_[part, self.size + np.arange(part.start, part.stop)] for part in self.train_slices]
+        steps = self.shape[1]
+        storages = [2 * self.size + np.r_[np.arange(r * steps, (r + 1) * steps),
+                                          self.storage_size + np.arange(r * steps, (r + 1) * steps)]
+                    for r in range(len(self.storage_rows))]
+        return trains + storages
+
     def storage_commands(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Commands x -> the storages' per-step (charge, discharge) commands, (S, K) each
         (zero for storages on their voltage law)."""
@@ -258,7 +268,8 @@ def kink_descent(problem: Problem, x: np.ndarray, terminal: layout.Terminal, val
                  steps: tuple[float, ...] = (1e-2, 1e-3, 1e-4)) -> np.ndarray | None:
     """A point that lowers J' where the gradient's solver found none, or
     None if J' is stationary there: neither the projected steepest-descent
-    direction (moving the largest command by each of ``steps``) nor each of
+    direction nor its part for each train or storage alone (moving the
+    largest command by each of ``steps``) nor each of
     the ``probes`` commands with the largest projected gradient (moved by
     1e-3) lowers J' by more than stationarity_rtol of itself per unit of
     command moved. Optima sit on kinks of J' (a substation's current just at
@@ -272,10 +283,18 @@ def kink_descent(problem: Problem, x: np.ndarray, terminal: layout.Terminal, val
         return moved > 0.0 and value - problem.objective(problem.run(trial), terminal) > tolerance * moved
 
     descent = -projected_gradient(x, grad)
-    largest = float(np.max(np.abs(descent), initial=0.0))
-    if largest > 0.0:
+    # The whole direction, then each train's and each storage's part of it
+    # alone: a kink in one train's commands stops the whole direction, not
+    # another's descent (the storage schedule of test_storage_joint, whose
+    # projected gradient is 8e-4 of J', behind a train's kink at 0.054).
+    for block in (slice(None), *problem.blocks()):
+        part = np.zeros_like(descent)
+        part[block] = descent[block]
+        largest = float(np.max(np.abs(part), initial=0.0))
+        if largest <= 0.0:
+            continue
         for step in steps:
-            trial = np.clip(x + step * descent / largest, 0.0, 1.0)
+            trial = np.clip(x + step * part / largest, 0.0, 1.0)
             if lowers(trial):
                 return trial
     measure = projected_steps(x, grad, value)
