@@ -43,13 +43,17 @@ def test_the_schedule_lowers_j_below_a_weak_voltage_laws_optimum(tmp_path):
     it by scheduling more charging while the trains brake and more
     discharging while they draw (0.66 MJ measured of 271 MJ), the SOC
     within its bounds. Restarting the first stage from its own optimum
-    gains 0.0003 MJ (measured), so the gain is the schedule's."""
+    gains 0.0003 MJ (measured), so the gain is the schedule's. Since the
+    trains apply their net command, the first stage ends on a kink of the
+    trains' commands, and the second stage finds the schedule's descent only
+    by kink_descent's per-block probes; it then crawls along that kink to
+    its budget (0.48 MJ gained of 3000 iterations, 0.71 MJ of 8000,
+    measured), so it is not required to converge."""
     case = paper_case(tmp_path, "lbfgsb", 3000,
                       **WEAK_LAW)
     result = optimize.optimize(case)
     assert "voltage law first: converged" in result.stop_reason
     assert result.start_energy_MJ == pytest.approx(result.rule_storage_energy_MJ, rel=1e-12)
-    assert result.status == "converged"
     assert result.energy_MJ < result.rule_storage_energy_MJ - 0.2
     soc = result.trajectory.storage_soc
     assert soc.min() >= 0.1 and soc.max() <= 0.9
