@@ -287,7 +287,8 @@ def kink_descent(problem: Problem, x: np.ndarray, terminal: layout.Terminal, val
     # alone: a kink in one train's commands stops the whole direction, not
     # another's descent (the storage schedule of test_storage_joint, whose
     # projected gradient is 8e-4 of J', behind a train's kink at 0.054).
-    for block in (slice(None), *problem.blocks()):
+    blocks = problem.blocks()
+    for block in (slice(None), *(blocks if len(blocks) > 1 else ())):  # one train alone is the whole
         part = np.zeros_like(descent)
         part[block] = descent[block]
         largest = float(np.max(np.abs(part), initial=0.0))
