@@ -116,12 +116,16 @@ def test_a_warm_start_at_the_optimum_stays_there_and_one_that_does_not_fit_is_re
 CUT_SHARE_JUMP = HERE / "cut_share_jump_commands.npy"
 
 
+def robustness_line(scenario_id):
+    """The case of one scenario of studies/robustness.yaml."""
+    return next(s.case for s in study.load(HERE.parents[1] / "studies" / "robustness.yaml").scenarios
+                if s.scenario_id == scenario_id)
+
+
 def runs_either_side(scenario_id, stored, h):
     """The forward runs of a robustness line at stored commands moved by +-h
     along a random direction of the commands inside their bounds."""
-    spec = next(s for s in study.load(HERE.parents[1] / "studies" / "robustness.yaml").scenarios
-                if s.scenario_id == scenario_id)
-    problem = optimize.Problem(study.case_of(spec))
+    problem = optimize.Problem(robustness_line(scenario_id))
     x = np.load(stored)
     inside = (x > 1e-6) & (x < 1.0 - 1e-6)
     direction = np.random.default_rng(0).standard_normal(x.size) * inside
@@ -160,9 +164,7 @@ def test_a_start_far_off_target_is_optimised_to_below_the_baseline_driver():
     1600 times its optimum's. L-BFGS-B's gtol was relative to that start, so
     it stopped after 19 iterations at a projected gradient of 0.14 of J',
     and the run was "converged" at 218 MJ, above the baseline's 203 MJ."""
-    spec = next(s for s in study.load(HERE.parents[1] / "studies" / "robustness.yaml").scenarios
-                if s.scenario_id == "97b4f0657fce")
-    case = study.case_of(spec)
+    case = robustness_line("97b4f0657fce")
     problem = optimize.Problem(case)
     driven = baseline.tune(case).trajectory
     x = problem.average(driven.traction_command, driven.brake_command)
