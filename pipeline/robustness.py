@@ -27,9 +27,10 @@ ROOT = Path(__file__).resolve().parent.parent
 TARGET = ROOT / "studies" / "robustness.yaml"
 TIME_STEP_S = 0.2
 CONTROL_INTERVAL_S = 2.0
-# Enough for every line drawn to converge: at 3000, 12 of the 24 stopped on
-# target and still descending (three of them converged at 3567-7557).
-MAX_ITERATIONS = 10000
+# Enough for every line drawn to converge. At 3000, 12 of the 24 stopped on
+# target and still descending; at 10 000, three did. Those three converged
+# at 18 783, 30 656 and 38 090 iterations, 0.7-8 % lower than at 10 000.
+MAX_ITERATIONS = 40000
 
 
 def draw_line(rng: np.random.Generator, length_m: float) -> dict:

@@ -22,7 +22,7 @@ numerics:
 optimizer:
   method: lbfgsb
   control_interval_s: 2.0
-  max_iterations: 10000
+  max_iterations: 40000
 sweep:
   zip:
     line:

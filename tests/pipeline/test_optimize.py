@@ -109,23 +109,24 @@ def test_a_warm_start_at_the_optimum_stays_there_and_one_that_does_not_fit_is_re
         optimize.optimize(case, warm=misfit)
 
 
-# Interval commands where the lbfgsb run of robustness line 50cfa740e843 (6
-# trains, a weak feeding) ended when the traction cut's search started each
-# trial from the last trial's voltages: there Newton could end on another
-# branch, and step 78's share was 0.5608 or 0.5236 for commands 1e-7 apart.
+# Interval commands where the lbfgsb run of robustness line 6 (6 trains, a
+# weak feeding; scenario 50cfa740e843 under its old 10 000-iteration cap)
+# ended when the traction cut's search started each trial from the last
+# trial's voltages: there Newton could end on another branch, and step 78's
+# share was 0.5608 or 0.5236 for commands 1e-7 apart.
 CUT_SHARE_JUMP = HERE / "cut_share_jump_commands.npy"
 
 
-def robustness_line(scenario_id):
-    """The case of one scenario of studies/robustness.yaml."""
-    return next(s.case for s in study.load(HERE.parents[1] / "studies" / "robustness.yaml").scenarios
-                if s.scenario_id == scenario_id)
+def robustness_line(number):
+    """The case of line ``number`` (from 0) of studies/robustness.yaml: by
+    its place, since a scenario id changes with anything in its config."""
+    return study.load(HERE.parents[1] / "studies" / "robustness.yaml").scenarios[number].case
 
 
-def runs_either_side(scenario_id, stored, h):
+def runs_either_side(number, stored, h):
     """The forward runs of a robustness line at stored commands moved by +-h
     along a random direction of the commands inside their bounds."""
-    problem = optimize.Problem(robustness_line(scenario_id))
+    problem = optimize.Problem(robustness_line(number))
     x = np.load(stored)
     inside = (x > 1e-6) & (x < 1.0 - 1e-6)
     direction = np.random.default_rng(0).standard_normal(x.size) * inside
@@ -133,24 +134,25 @@ def runs_either_side(scenario_id, stored, h):
 
 
 def test_the_traction_cut_share_moves_continuously_where_it_once_jumped():
-    _, up, down = runs_either_side("50cfa740e843", CUT_SHARE_JUMP, 1e-7)
+    _, up, down = runs_either_side(6, CUT_SHARE_JUMP, 1e-7)
     cut = (up.traction_scale < 1.0) | (down.traction_scale < 1.0)
     assert cut.sum() > 100
     assert np.abs(up.traction_scale - down.traction_scale).max() < 1e-4
 
 
-# Interval commands where the lbfgsb run of robustness line b1ea87dfda9d (4
-# trains, two substations side by side) stalled off target on its speed.
+# Interval commands where the lbfgsb run of robustness line 2 (4 trains, two
+# substations side by side; b1ea87dfda9d under the old cap) stalled off
+# target on its speed.
 ISLAND_BRANCH = HERE / "island_branch_commands.npy"
 
 
 def test_the_circuit_takes_the_same_branch_for_neighbouring_commands():
-    """Where robustness line b1ea87dfda9d's run stalled, step 670 has two
-    solutions: the substations feeding at E, or the trains 250-270 V higher
-    with the substations blocked and the braking train squeezing. Newton
+    """Where robustness line 2's run stalled, step 670 has two solutions:
+    the substations feeding at E, or the trains 250-270 V higher with the
+    substations blocked and the braking train squeezing. Newton
     started from the last step's voltages kept either branch, and commands
     1e-9 apart ran on different ones for many steps."""
-    problem, up, down = runs_either_side("b1ea87dfda9d", ISLAND_BRANCH, 1e-9)
+    problem, up, down = runs_either_side(2, ISLAND_BRANCH, 1e-9)
     blocked = (up.substation_voltage_V >= problem.case.kernels.feeding.substation_emf_V[:, None]).all(axis=0)
     regenerating = (up.power_W < 0.0).any(axis=0)
     assert (blocked & regenerating).sum() > 100
@@ -160,11 +162,12 @@ def test_the_circuit_takes_the_same_branch_for_neighbouring_commands():
 
 def test_a_start_far_off_target_is_optimised_to_below_the_baseline_driver():
     """From the baseline driver's commands plus noise (sd 0.05), robustness
-    line 97b4f0657fce starts 1.7 m and more off target, where J' is some
-    1600 times its optimum's. L-BFGS-B's gtol was relative to that start, so
-    it stopped after 19 iterations at a projected gradient of 0.14 of J',
-    and the run was "converged" at 218 MJ, above the baseline's 203 MJ."""
-    case = robustness_line("97b4f0657fce")
+    line 14 (97b4f0657fce under the old cap) starts 1.7 m and more off
+    target, where J' is some 1600 times its optimum's. L-BFGS-B's gtol was
+    relative to that start, so it stopped after 19 iterations at a projected
+    gradient of 0.14 of J', and the run was "converged" at 218 MJ, above the
+    baseline's 203 MJ."""
+    case = robustness_line(14)
     problem = optimize.Problem(case)
     driven = baseline.tune(case).trajectory
     x = problem.average(driven.traction_command, driven.brake_command)
