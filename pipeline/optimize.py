@@ -622,6 +622,7 @@ def _exact(case: CaseModel, start: WarmStart, method: str, inner: _InnerSolver) 
     history = [start_energy]
     iterations = 0
     previous_violation = np.inf
+    ran_out = False
     status, reason = "max_iterations", "max_iterations"
     previous = None
     terminal = problem.penalty
@@ -632,8 +633,10 @@ def _exact(case: CaseModel, start: WarmStart, method: str, inner: _InnerSolver) 
             break
         terminal = layout.Terminal(mu_s.copy(), rho_s.copy(), mu_v.copy(), rho_v.copy())
         previous = traj
-        x, traj, value, grad, used, reason = inner(problem, x, terminal, settings, max(1, remaining // 2))
+        budget = max(1, remaining // 2)
+        x, traj, value, grad, used, reason = inner(problem, x, terminal, settings, budget)
         iterations += used
+        ran_out = used >= budget
         history.append(energy_MJ(problem, traj))
         gap, speed = problem.terminal_gaps(traj)
         violation = max(np.max(np.abs(gap)) / settings.position_tolerance_m,
@@ -650,6 +653,13 @@ def _exact(case: CaseModel, start: WarmStart, method: str, inner: _InnerSolver) 
             rho_v *= 10.0
         previous_violation = violation
         status, reason = "stalled", f"terminal conditions not met ({reason})"
+    if status != "converged" and ran_out:
+        # Said plainly: on graded lines with many trains the optimum can take
+        # 10^4 iterations and more (the robustness lines took up to 38 090).
+        status = "max_iterations"
+        reason = (f"{iterations} of {settings.max_iterations} iterations used, J' still falling"
+                  f"{'' if violation <= 1.0 else ' and the terminal conditions not met'}: "
+                  "raise optimizer.max_iterations")
     dv = max_voltage_change(previous, traj, settings.voltage_check_min_current_A)
     return _result(problem, method, x, traj, terminal, status=status, reason=reason, iterations=iterations,
                    dv=dv, started=started, history=history, start_energy=start_energy,

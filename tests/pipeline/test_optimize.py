@@ -52,6 +52,20 @@ def test_one_train_on_a_stiff_supply_has_the_classic_structure(stiff, method):
     assert np.all(u[first_brake:] < 0.05)
 
 
+@pytest.mark.parametrize("method", ["exact_cg", "lbfgsb"])
+def test_a_run_its_budget_stops_says_so_and_what_to_raise(stiff, method):
+    """A run stopped by its iteration budget is max_iterations, never
+    stalled: the stiff line needs hundreds of iterations, not 40. Each
+    subproblem takes half of what is left, so two outer iterations leave a
+    quarter of the budget unspent; the run still ended for want of them."""
+    case, tuned = stiff
+    short = case.with_optimizer(method=method, max_iterations=40, max_outer_iterations=2)
+    result = optimize.optimize(short, start=tuned.trajectory)
+    assert result.status == "max_iterations", result.stop_reason
+    assert result.iterations <= 40
+    assert "raise optimizer.max_iterations" in result.stop_reason
+
+
 def test_a_train_applies_only_the_net_of_its_traction_and_brake_commands(stiff):
     """Commands that power and brake at once in the same interval run as
     their net u = a - b, so they are the same point of J' as the netted
