@@ -654,8 +654,8 @@ def _exact(case: CaseModel, start: WarmStart, method: str, inner: _InnerSolver) 
         previous_violation = violation
         status, reason = "stalled", f"terminal conditions not met ({reason})"
     if status != "converged" and ran_out:
-        # Said plainly: on graded lines with many trains the optimum can take
-        # 10^4 iterations and more (the robustness lines took up to 38 090).
+        # Graded lines with several trains can need 10^4 iterations and more
+        # (robustness lines: up to 39 687), so say which budget to raise.
         status = "max_iterations"
         reason = (f"{iterations} of {settings.max_iterations} iterations used, J' still falling"
                   f"{'' if violation <= 1.0 else ' and the terminal conditions not met'}: "
