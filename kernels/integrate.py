@@ -265,8 +265,8 @@ def simulate_into(trains, feeding, line, numerics, driver, traj, voltage, last_v
         # substations blocked (the line loss is lower up there). Started from
         # the last step, Newton kept whichever branch that step was on, so
         # commands 1e-9 apart ran 270 V apart for many steps (robustness line
-        # b1ea87dfda9d). From no load Newton found the feeding branch there,
-        # and the choice depends on the step's own inputs alone. Costs a
+        # 2, then b1ea87dfda9d). From no load Newton found the feeding branch
+        # there, and the choice depends on the step's own inputs alone. Costs a
         # forward run 13-25 % (paper case, 229 -> 260 ns per train-step).
         if cold_start:
             for node in range(voltage.shape[0]):

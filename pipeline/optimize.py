@@ -157,7 +157,7 @@ class Problem:
         a driver's one lever never powers and brakes at once. Left free to
         do both, L-BFGS-B ended its graded lines with both on in most
         intervals, at points far above the netted optimum (robustness line
-        97b4f0657fce: 135 against 107 MJ)."""
+        14, then 97b4f0657fce: 135 against 107 MJ at a 10 000 cap)."""
         z = self.net(x)
         a = np.zeros(self.shape)
         b = np.zeros(self.shape)
@@ -579,7 +579,7 @@ def _lbfgsb_inner(problem: Problem, x: np.ndarray, terminal: layout.Terminal, se
         # Rescaled at every restart: a start far off target has a J' many
         # times its optimum's, and a gtol relative to that start let
         # L-BFGS-B stop at a projected gradient of 0.14 of J' (robustness
-        # line 97b4f0657fce from a perturbed start, then misread as a kink).
+        # line 14 from a perturbed start, then misread as a kink).
         scale[0] = max(abs(before), 1e-300)
         outcome = scipy.optimize.minimize(
             fun, cache["z"], jac=True, method="L-BFGS-B", bounds=bounds,
