@@ -361,11 +361,16 @@ class Optimizer(Strict):
         "Controls are held over intervals of this length from each departure [s]."))
     position_tolerance_m: Positive = Field(0.5, description="Largest terminal position error of a converged run [m].")
     speed_tolerance_mps: Positive = Field(0.05, description="Largest terminal speed of a converged run [m/s].")
-    # Eqn (11): p_j1 (s(t_f) - L)^2 + p_j2 v(t_f)^2, the same for every train.
+    # Eqn (11): p_j1 (s(t_f) - L)^2 + p_j2 v(t_f)^2, the same for every train
+    # (Algorithm III). The exact methods' augmented Lagrangian starts from
+    # them, softened for a train whose arrival is more sensitive to its
+    # commands than the paper's trains' (optimize.scaled_penalty).
     position_penalty_J_per_m2: Positive = Field(1e6, description=(
-        "Terminal position penalty weight p_j1 of eqn (11), the same for every train [J/m^2]."))
+        "Terminal position penalty weight p_j1 of eqn (11), the same for every train; the exact methods "
+        "soften it for trains whose arrival is more sensitive than the paper's [J/m^2]."))
     speed_penalty_J_per_mps2: Positive = Field(1e7, description=(
-        "Terminal speed penalty weight p_j2 of eqn (11), the same for every train [J/(m/s)^2]."))
+        "Terminal speed penalty weight p_j2 of eqn (11), the same for every train; the exact methods "
+        "soften it for trains whose arrival is more sensitive than the paper's [J/(m/s)^2]."))
     # Speed limit (7) as dt * weight * (mean over the step of max(0, v - v_max)^2).
     overspeed_penalty_J_per_mps2_s: Positive = Field(1e7, description=(
         "Weight of the speed-limit penalty, dt * weight * mean of max(0, v - v_max)^2 per step [J/((m/s)^2 s)]."))

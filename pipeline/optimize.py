@@ -626,6 +626,9 @@ def _exact(case: CaseModel, start: WarmStart, method: str, inner: _InnerSolver) 
     status, reason = "max_iterations", "max_iterations"
     previous = None
     terminal = problem.penalty
+    first = x
+    softened = bool(np.any(rho_s < problem.penalty.position_weight_J_per_m2)
+                    or np.any(rho_v < problem.penalty.speed_weight_J_per_mps2))
     for _ in range(settings.max_outer_iterations):
         remaining = settings.max_iterations - iterations
         if remaining <= 0:
@@ -646,13 +649,27 @@ def _exact(case: CaseModel, start: WarmStart, method: str, inner: _InnerSolver) 
             if reason in STATIONARY:
                 break
             continue  # on target but not stationary: spend more iterations
+        at_a_stop = reason in STATIONARY
+        status, reason = "stalled", f"terminal conditions not met ({reason})"
+        if softened and at_a_stop and violation > 0.5 * previous_violation:
+            # New multipliers, and the subproblem ends at a "kink" no
+            # nearer the target: a jump of J' (robustness line 19: a train
+            # crests a hump at walking pace, and 1e-6 of command less
+            # leaves it standing before the crest, 900 m short). The soft
+            # weights led there; start again with the paper's.
+            softened = False
+            x = first
+            mu_s, mu_v = np.zeros_like(mu_s), np.zeros_like(mu_v)
+            rho_s = problem.penalty.position_weight_J_per_m2.copy()
+            rho_v = problem.penalty.speed_weight_J_per_mps2.copy()
+            previous_violation = np.inf
+            continue
         mu_s += rho_s * gap
         mu_v += rho_v * speed
         if violation > 0.25 * previous_violation:
             rho_s *= 10.0
             rho_v *= 10.0
         previous_violation = violation
-        status, reason = "stalled", f"terminal conditions not met ({reason})"
     if status != "converged" and ran_out:
         # Graded lines with several trains can need 10^4 iterations and more
         # (robustness lines: up to 39 687), so say which budget to raise.
@@ -691,8 +708,8 @@ def optimize(case: CaseModel, start: layout.Trajectory | None = None,
     if warm is None:
         if start is None:
             start = baseline.tune(case).trajectory
-        warm = WarmStart(problem.average(start.traction_command, start.brake_command),
-                         problem.intervals_per_train, problem.penalty)
+        x = problem.average(start.traction_command, start.brake_command)
+        warm = WarmStart(x, problem.intervals_per_train, scaled_penalty(problem, x))
     # L-BFGS-B's BLAS calls are on vectors of a few hundred entries, where
     # OpenBLAS's threads only spin: one thread halves the CPU time and cuts
     # the paper case's wall time by a quarter (more with two workers).
@@ -700,6 +717,59 @@ def optimize(case: CaseModel, start: layout.Trajectory | None = None,
         if problem.storage_size:
             return joint(case, warm)
         return METHODS[case.optimizer.method](case, warm)
+
+
+# What the paper's weights were tuned on: its trains' arrivals move by at
+# most 620 m and 12 m/s per unit of a change of all their commands, in the
+# norm sqrt(sum over intervals of (d/dx_i)^2 / interval length), which
+# does not change with the control interval (616 m and 11.7 m/s over the
+# three paper cases, at the baseline driver, 1 s intervals).
+_PAPER_SENSITIVITY = (620.0, 12.0)  # [m/s^0.5], [m/s/s^0.5]
+_SOFTEST = 1e-3  # no weight below this share of the configured one [-]
+
+
+def arrival_gradients(problem: Problem, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """ds_j(t_f)/dx [m] and dv_j(t_f)/dx [m/s] of every train at commands x,
+    (N, x.size) each: the adjoint of J' with a unit multiplier on one
+    terminal term, less that of J alone (J' is linear in the multipliers)."""
+    traj = problem.run(x)
+    n = len(problem.case.trains)
+    none = np.zeros(n)
+    energy_only = problem.gradient(traj, layout.Terminal(none, none, none, none))
+    position, speed = np.zeros((n, x.size)), np.zeros((n, x.size))
+    for j in range(n):
+        unit = np.zeros(n)
+        unit[j] = 1.0
+        position[j] = problem.gradient(traj, layout.Terminal(unit, none, none, none)) - energy_only
+        speed[j] = problem.gradient(traj, layout.Terminal(none, none, unit, none)) - energy_only
+    return position, speed
+
+
+def scaled_penalty(problem: Problem, x: np.ndarray) -> layout.Terminal:
+    """The augmented Lagrangian's first weights: the paper's, softened for
+    each train whose arrival is more sensitive to its commands at x than the
+    paper's trains' (arrival_gradients, in _PAPER_SENSITIVITY's norm), so
+    that the penalty's curvature along its own steepest direction,
+    rho_j |ds_j/dx|^2, is at most what the paper's weights give there. A long run on a grade is up to 50 times as
+    sensitive, and there the penalty's stiffness, not the kinks, made
+    L-BFGS-B crawl: robustness line 7 needed 38 090 iterations to converge
+    at 307.3 MJ, and at 1500 stopped at 515 MJ; with these weights it
+    converges in 1500 at 308.2 MJ. The multiplier updates meet the terminal
+    conditions. A train that stands still before its arrival time
+    (sensitivity 0) keeps the paper's weight. ``x``: the trains' commands
+    (storages start idle)."""
+    full = np.clip(np.concatenate([x, np.zeros(2 * problem.storage_size)]), 0.0, 1.0)
+    held_s = np.concatenate([np.tile(problem.interval_length, 2), np.ones(2 * problem.storage_size)]
+                            ) * problem.case.dt_s
+    sensitivity = [np.sqrt((g ** 2 / held_s).sum(axis=1)) for g in arrival_gradients(problem, full)]
+    weights = []
+    for paper_weight, reference, own in zip(
+            (problem.penalty.position_weight_J_per_m2, problem.penalty.speed_weight_J_per_mps2),
+            _PAPER_SENSITIVITY, sensitivity):
+        share = np.clip((reference / np.where(own > 0.0, own, np.inf)) ** 2, _SOFTEST, 1.0)
+        weights.append(paper_weight * np.where(own > 0.0, share, 1.0))
+    none = np.zeros(len(problem.case.trains))
+    return layout.Terminal(none, weights[0], none.copy(), weights[1])
 
 
 def joint(case: CaseModel, warm: WarmStart) -> OptimizationResult:

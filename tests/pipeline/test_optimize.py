@@ -1,4 +1,5 @@
 """The optimisers on problems whose answer is known in shape and bound."""
+import dataclasses
 import typing
 from pathlib import Path
 
@@ -189,3 +190,99 @@ def test_a_start_far_off_target_is_optimised_to_below_the_baseline_driver():
     result = optimize.optimize(case, warm=optimize.WarmStart(noisy, problem.intervals_per_train, problem.penalty))
     assert result.converged, result.stop_reason
     assert result.energy_MJ < energy.substation_energy_MJ(case, driven)
+
+
+def test_the_arrival_gradients_are_the_derivatives_of_each_arrival():
+    """Central differences of each train's terminal position and speed
+    along a random direction, against arrival_gradients, at robustness
+    line 7's baseline commands with 0.02 more traction everywhere (so no
+    interval coasts, where the netting has its kink). The first train
+    stands still before its arrival time: its speed does not move. The
+    differences agree to 2.5e-5 at h from 1e-5 to 1e-7; the rest is the
+    adjoint's known residual through the traction cut, not round-off."""
+    case = robustness_line(7)
+    problem = optimize.Problem(case)
+    driven = baseline.tune(case).trajectory
+    x = problem.average(driven.traction_command, driven.brake_command)
+    x[:problem.size] = np.clip(x[:problem.size] + 0.02, 0.0, 1.0)
+    position, speed = optimize.arrival_gradients(problem, x)
+    direction = np.random.default_rng(8).standard_normal(x.size)
+    h = 1e-6
+    (gap_up, speed_up), (gap_down, speed_down) = (problem.terminal_gaps(problem.run(x + sign * h * direction))
+                                                  for sign in (1.0, -1.0))
+    assert np.abs(position @ direction).min() > 10.0 and abs(speed[1] @ direction) > 1.0  # they do move
+    assert not speed[0].any()
+    np.testing.assert_allclose((gap_up - gap_down) / (2 * h), position @ direction, rtol=1e-4)
+    np.testing.assert_allclose((speed_up - speed_down) / (2 * h), speed @ direction, rtol=1e-4)
+
+
+def test_the_paper_trains_keep_the_papers_weights_and_a_long_graded_run_gets_softer_ones():
+    """The reference sensitivity is the paper trains' (within 5 %), so their
+    weights are eqn (11)'s; robustness line 7's first train (6 km in 468 s,
+    grades to -27 permille) is some 50 times as sensitive."""
+    sensitivities = []
+    for spec in study.load(HERE.parents[1] / "studies" / "paper_cases.yaml").scenarios[:9:3]:
+        problem = optimize.Problem(spec.case)
+        driven = baseline.tune(spec.case).trajectory
+        x = problem.average(driven.traction_command, driven.brake_command)
+        weights = optimize.scaled_penalty(problem, x)
+        np.testing.assert_array_equal(weights.position_weight_J_per_m2, problem.penalty.position_weight_J_per_m2)
+        np.testing.assert_array_equal(weights.speed_weight_J_per_mps2, problem.penalty.speed_weight_J_per_mps2)
+        sensitivities.append([np.linalg.norm(g, axis=1).max()  # 1 s intervals: the norm is the Euclidean
+                              for g in optimize.arrival_gradients(problem, x)])
+    assert np.max(sensitivities, axis=0) / np.array(optimize._PAPER_SENSITIVITY) == pytest.approx([1, 1], abs=0.05)
+
+    case = robustness_line(7)
+    problem = optimize.Problem(case)
+    driven = baseline.tune(case).trajectory
+    x = problem.average(driven.traction_command, driven.brake_command)
+    weights = optimize.scaled_penalty(problem, x)
+    share = weights.position_weight_J_per_m2 / problem.penalty.position_weight_J_per_m2
+    assert share[0] <= 1e-2 and share[1] < 1.0
+
+
+def test_a_long_graded_run_converges_in_a_budget_the_papers_weights_crawl_in():
+    """Robustness line 7 at 1500 iterations: under the paper's weights, the
+    terminal penalty's stiffness along the first train's 6 km run made
+    L-BFGS-B crawl, and the run stopped at 515 MJ (it needed 38 090
+    iterations to converge at 307.3 MJ). With weights scaled to its
+    sensitivity it converges, near that optimum and below the baseline."""
+    case = robustness_line(7)
+    case = dataclasses.replace(case, optimizer=case.optimizer.model_copy(update={"max_iterations": 1500}))
+    result = optimize.optimize(case)
+    assert result.converged, result.stop_reason
+    assert result.energy_MJ < result.start_energy_MJ
+    assert result.energy_MJ < 1.01 * 307.26  # the 40 000-iteration optimum under the paper's weights
+
+
+def test_soft_weights_that_lead_onto_a_jump_give_way_to_the_papers():
+    """The augmented Lagrangian around an inner solver that never moves and
+    calls every point a kink (what L-BFGS-B does on a jump of J': robustness
+    line 19, where its soft weights led a train to crest a hump at walking
+    pace). Off target, the second subproblem is no nearer it than the
+    first: the run starts again from its first commands with the paper's
+    weights and no multipliers, once, then raises the weights as before.
+    Before, it raised them tenfold in every outer iteration, to 1e10 and
+    more, and stalled."""
+    case = robustness_line(7)
+    problem = optimize.Problem(case)
+    driven = baseline.tune(case).trajectory
+    x = 0.9 * problem.average(driven.traction_command, driven.brake_command)  # short of the stop
+    soft = optimize.scaled_penalty(problem, x)
+    given = []
+
+    def stuck(problem, z, terminal, settings, budget):
+        given.append((z.copy(), terminal))
+        traj = problem.run(z)
+        return z, traj, problem.objective(traj, terminal), problem.gradient(traj, terminal), 1, optimize.AT_A_KINK
+
+    optimize._exact(case, optimize.WarmStart(x, problem.intervals_per_train, soft), "lbfgsb", stuck)
+    paper = problem.penalty
+    weights = [terminal.position_weight_J_per_m2 for _, terminal in given]
+    np.testing.assert_array_equal(weights[0], soft.position_weight_J_per_m2)
+    np.testing.assert_array_equal(weights[1], soft.position_weight_J_per_m2)  # the first update: multipliers only
+    np.testing.assert_array_equal(weights[2], paper.position_weight_J_per_m2)
+    assert not given[2][1].position_multiplier_J_per_m.any() and np.array_equal(given[2][0], given[0][0])
+    assert len(given) == case.optimizer.max_outer_iterations
+    for k in range(3, len(given)):  # then as before: the paper's weights raised tenfold when not halving
+        np.testing.assert_allclose(weights[k], paper.position_weight_J_per_m2 * 10.0 ** (k - 3))
