@@ -627,6 +627,7 @@ def _exact(case: CaseModel, start: WarmStart, method: str, inner: _InnerSolver) 
     previous = None
     terminal = problem.penalty
     first = x
+    retried = False
     softened = bool(np.any(rho_s < problem.penalty.position_weight_J_per_m2)
                     or np.any(rho_v < problem.penalty.speed_weight_J_per_mps2))
     for _ in range(settings.max_outer_iterations):
@@ -651,17 +652,23 @@ def _exact(case: CaseModel, start: WarmStart, method: str, inner: _InnerSolver) 
             continue  # on target but not stationary: spend more iterations
         at_a_stop = reason in STATIONARY
         status, reason = "stalled", f"terminal conditions not met ({reason})"
-        if softened and at_a_stop and violation > 0.5 * previous_violation:
-            # New multipliers, and the subproblem ends at a "kink" no
+        if softened and at_a_stop and violation > 0.9 * previous_violation:
+            # New multipliers, and the subproblem ends at a "kink" hardly
             # nearer the target: a jump of J' (robustness line 19: a train
             # crests a hump at walking pace, and 1e-6 of command less
-            # leaves it standing before the crest, 900 m short). The soft
-            # weights led there; start again with the paper's.
-            softened = False
+            # leaves it standing before the crest, 900 m short, at a
+            # 2000-iteration cap). Start again from the first commands with
+            # the multipliers learned (line 5: then converged at 590.7 MJ);
+            # trapped again, with the paper's weights and none. Not on any
+            # slower step: at half, lines 5 and 19 fell back to the paper's
+            # weights and ended 14 and 11 % above their soft-weight optima.
             x = first
-            mu_s, mu_v = np.zeros_like(mu_s), np.zeros_like(mu_v)
-            rho_s = problem.penalty.position_weight_J_per_m2.copy()
-            rho_v = problem.penalty.speed_weight_J_per_mps2.copy()
+            if retried:
+                softened = False
+                mu_s, mu_v = np.zeros_like(mu_s), np.zeros_like(mu_v)
+                rho_s = problem.penalty.position_weight_J_per_m2.copy()
+                rho_v = problem.penalty.speed_weight_J_per_mps2.copy()
+            retried = True
             previous_violation = np.inf
             continue
         mu_s += rho_s * gap

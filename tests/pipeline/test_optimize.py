@@ -255,15 +255,16 @@ def test_a_long_graded_run_converges_in_a_budget_the_papers_weights_crawl_in():
     assert result.energy_MJ < 1.01 * 307.26  # the 40 000-iteration optimum under the paper's weights
 
 
-def test_soft_weights_that_lead_onto_a_jump_give_way_to_the_papers():
+def test_soft_weights_that_lead_onto_a_jump_start_again_then_give_way_to_the_papers():
     """The augmented Lagrangian around an inner solver that never moves and
     calls every point a kink (what L-BFGS-B does on a jump of J': robustness
     line 19, where its soft weights led a train to crest a hump at walking
-    pace). Off target, the second subproblem is no nearer it than the
-    first: the run starts again from its first commands with the paper's
-    weights and no multipliers, once, then raises the weights as before.
-    Before, it raised them tenfold in every outer iteration, to 1e10 and
-    more, and stalled."""
+    pace). Off target, the second subproblem is not a tenth nearer it than
+    the first: the run starts again from its first commands with the
+    multipliers it has learned (on line 5 that converges, at 590.7 MJ).
+    Trapped again, it starts again with the paper's weights and no
+    multipliers, then raises the weights as before. Before, it raised them
+    tenfold in every outer iteration, to 1e10 and more, and stalled."""
     case = robustness_line(7)
     problem = optimize.Problem(case)
     driven = baseline.tune(case).trajectory
@@ -277,12 +278,15 @@ def test_soft_weights_that_lead_onto_a_jump_give_way_to_the_papers():
         return z, traj, problem.objective(traj, terminal), problem.gradient(traj, terminal), 1, optimize.AT_A_KINK
 
     optimize._exact(case, optimize.WarmStart(x, problem.intervals_per_train, soft), "lbfgsb", stuck)
+    assert len(given) == case.optimizer.max_outer_iterations == 8
     paper = problem.penalty
     weights = [terminal.position_weight_J_per_m2 for _, terminal in given]
-    np.testing.assert_array_equal(weights[0], soft.position_weight_J_per_m2)
-    np.testing.assert_array_equal(weights[1], soft.position_weight_J_per_m2)  # the first update: multipliers only
-    np.testing.assert_array_equal(weights[2], paper.position_weight_J_per_m2)
-    assert not given[2][1].position_multiplier_J_per_m.any() and np.array_equal(given[2][0], given[0][0])
-    assert len(given) == case.optimizer.max_outer_iterations
-    for k in range(3, len(given)):  # then as before: the paper's weights raised tenfold when not halving
-        np.testing.assert_allclose(weights[k], paper.position_weight_J_per_m2 * 10.0 ** (k - 3))
+    multipliers = [terminal.position_multiplier_J_per_m for _, terminal in given]
+    for k in range(4):  # soft: the first two subproblems, then again from the start with what they learned
+        np.testing.assert_array_equal(weights[k], soft.position_weight_J_per_m2)
+    assert not multipliers[0].any() and multipliers[1].all()
+    np.testing.assert_array_equal(multipliers[2], multipliers[1])
+    assert np.array_equal(given[2][0], given[0][0]) and np.array_equal(given[4][0], given[0][0])
+    assert not multipliers[4].any()
+    for k in range(4, 8):  # then the paper's, raised tenfold from the second on when the error does not halve
+        np.testing.assert_allclose(weights[k], paper.position_weight_J_per_m2 * 10.0 ** max(0, k - 5))
