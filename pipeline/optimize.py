@@ -670,6 +670,8 @@ def _exact(case: CaseModel, start: WarmStart, method: str, inner: _InnerSolver) 
                 rho_v = problem.penalty.speed_weight_J_per_mps2.copy()
             retried = True
             previous_violation = np.inf
+            traj = problem.run(x)  # what the run returns if no outer iteration is left
+            value, grad = problem.objective(traj, terminal), problem.gradient(traj, terminal)
             continue
         mu_s += rho_s * gap
         mu_v += rho_v * speed
