@@ -681,7 +681,7 @@ def _exact(case: CaseModel, start: WarmStart, method: str, inner: _InnerSolver) 
         previous_violation = violation
     if status != "converged" and ran_out:
         # Graded lines with several trains can need 10^4 iterations and more
-        # (robustness lines: up to 39 687), so say which budget to raise.
+        # (robustness lines: up to 37 207), so say which budget to raise.
         status = "max_iterations"
         reason = (f"{iterations} of {settings.max_iterations} iterations used, J' still falling"
                   f"{'' if violation <= 1.0 else ' and the terminal conditions not met'}: "
