@@ -659,9 +659,11 @@ def _exact(case: CaseModel, start: WarmStart, method: str, inner: _InnerSolver) 
             # leaves it standing before the crest, 900 m short, at a
             # 2000-iteration cap). Start again from the first commands with
             # the multipliers learned (line 5: then converged at 590.7 MJ);
-            # trapped again, with the paper's weights and none. Not on any
-            # slower step: at half, lines 5 and 19 fell back to the paper's
-            # weights and ended 14 and 11 % above their soft-weight optima.
+            # trapped again, with the paper's weights and none (at once to
+            # those, line 5 ended at 671.6 MJ). A tenth, not half: under a
+            # 10 000 cap and weights in the plain Euclidean norm, line 19's
+            # second subproblem got only 0.58 as near, and the run still
+            # converged from there, at 761.7 MJ.
             x = first
             if retried:
                 softened = False
@@ -733,7 +735,7 @@ def optimize(case: CaseModel, start: layout.Trajectory | None = None,
 # norm sqrt(sum over intervals of (d/dx_i)^2 / interval length), which
 # does not change with the control interval (616 m and 11.7 m/s over the
 # three paper cases, at the baseline driver, 1 s intervals).
-_PAPER_SENSITIVITY = (620.0, 12.0)  # [m/s^0.5], [m/s/s^0.5]
+_PAPER_SENSITIVITY = (620.0, 12.0)  # [m / s^0.5], [(m/s) / s^0.5]
 _SOFTEST = 1e-3  # no weight below this share of the configured one [-]
 
 
@@ -759,14 +761,15 @@ def scaled_penalty(problem: Problem, x: np.ndarray) -> layout.Terminal:
     each train whose arrival is more sensitive to its commands at x than the
     paper's trains' (arrival_gradients, in _PAPER_SENSITIVITY's norm), so
     that the penalty's curvature along its own steepest direction,
-    rho_j |ds_j/dx|^2, is at most what the paper's weights give there. A long run on a grade is up to 50 times as
-    sensitive, and there the penalty's stiffness, not the kinks, made
-    L-BFGS-B crawl: robustness line 7 needed 38 090 iterations to converge
-    at 307.3 MJ, and at 1500 stopped at 515 MJ; with these weights it
-    converges in 1500 at 308.2 MJ. The multiplier updates meet the terminal
-    conditions. A train that stands still before its arrival time
-    (sensitivity 0) keeps the paper's weight. ``x``: the trains' commands
-    (storages start idle)."""
+    rho_j |ds_j/dx|^2, is at most what the paper's weights give there. A
+    long run on a grade is up to 50 times as sensitive, and there the
+    penalty's stiffness, not the kinks, made L-BFGS-B crawl: robustness
+    line 7 needed 38 090 iterations to converge at 307.3 MJ, and at 1500
+    stopped at 515 MJ; with these weights it converges in 1500 at 308.2 MJ.
+    The multiplier updates meet the terminal conditions. A train that
+    stands still before its arrival time (sensitivity 0) keeps the paper's
+    weight. ``x``: the trains' commands (storages start idle). Its cost:
+    2N + 1 adjoints and one forward run."""
     full = np.clip(np.concatenate([x, np.zeros(2 * problem.storage_size)]), 0.0, 1.0)
     held_s = np.concatenate([np.tile(problem.interval_length, 2), np.ones(2 * problem.storage_size)]
                             ) * problem.case.dt_s
