@@ -739,21 +739,43 @@ _PAPER_SENSITIVITY = (620.0, 12.0)  # [m / s^0.5], [(m/s) / s^0.5]
 _SOFTEST = 1e-3  # no weight below this share of the configured one [-]
 
 
-def arrival_gradients(problem: Problem, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """ds_j(t_f)/dx [m] and dv_j(t_f)/dx [m/s] of every train at commands x,
-    (N, x.size) each: the adjoint of J' with a unit multiplier on one
-    terminal term, less that of J alone (J' is linear in the multipliers)."""
+def running_together(case: CaseModel) -> list[list[int]]:
+    """The trains in groups of which no two run at the same time, as few
+    groups as that allows (by departure, each into the first group it
+    fits). One adjoint serves a whole group: a train's commands move the
+    arrival of another only through the line's voltage while both run (or
+    through a third train that overlaps both, which the groups ignore)."""
+    groups, ends = [], []
+    for j in sorted(range(len(case.trains)), key=lambda j: case.trains[j].departure_s):
+        train = case.trains[j]
+        free = next((g for g, end in enumerate(ends) if end <= train.departure_s), None)
+        if free is None:
+            groups.append([])
+            ends.append(0.0)
+            free = len(groups) - 1
+        groups[free].append(j)
+        ends[free] = train.arrival_s
+    return groups
+
+
+def arrival_gradients(problem: Problem, x: np.ndarray) -> list[tuple[list[int], np.ndarray, np.ndarray]]:
+    """Per group of running_together: its trains, and d(sum of their s_j(t_f))/dx
+    [m] and d(sum of their v_j(t_f))/dx [m/s] at commands x, (x.size,) each:
+    the adjoint of J' with unit multipliers on the group's terminal terms,
+    less that of J alone (J' is linear in the multipliers). For a group of
+    one, those are its train's. 2G + 1 adjoints for G groups, however many
+    trains run in a day."""
     traj = problem.run(x)
     n = len(problem.case.trains)
     none = np.zeros(n)
     energy_only = problem.gradient(traj, layout.Terminal(none, none, none, none))
-    position, speed = np.zeros((n, x.size)), np.zeros((n, x.size))
-    for j in range(n):
+    out = []
+    for group in running_together(problem.case):
         unit = np.zeros(n)
-        unit[j] = 1.0
-        position[j] = problem.gradient(traj, layout.Terminal(unit, none, none, none)) - energy_only
-        speed[j] = problem.gradient(traj, layout.Terminal(none, none, unit, none)) - energy_only
-    return position, speed
+        unit[group] = 1.0
+        out.append((group, problem.gradient(traj, layout.Terminal(unit, none, none, none)) - energy_only,
+                    problem.gradient(traj, layout.Terminal(none, none, unit, none)) - energy_only))
+    return out
 
 
 def scaled_penalty(problem: Problem, x: np.ndarray) -> layout.Terminal:
@@ -769,18 +791,29 @@ def scaled_penalty(problem: Problem, x: np.ndarray) -> layout.Terminal:
     The multiplier updates meet the terminal conditions. A train that
     stands still before its arrival time (sensitivity 0) keeps the paper's
     weight. ``x``: the trains' commands (storages start idle). Its cost:
-    2N + 1 adjoints and one forward run."""
+    2G + 1 adjoints and one forward run (arrival_gradients)."""
+    n = len(problem.case.trains)
     full = np.clip(np.concatenate([x, np.zeros(2 * problem.storage_size)]), 0.0, 1.0)
     held_s = np.concatenate([np.tile(problem.interval_length, 2), np.ones(2 * problem.storage_size)]
                             ) * problem.case.dt_s
-    sensitivity = [np.sqrt((g ** 2 / held_s).sum(axis=1)) for g in arrival_gradients(problem, full)]
+    # A train's sensitivity counts every command but its group-mates' own
+    # (where two of a group share a neighbour, its share counts for both).
+    blocks = problem.blocks()
+    sensitivity = np.zeros((2, n))
+    for group, *by_kind in arrival_gradients(problem, full):
+        for j in group:
+            counted = np.ones(full.size, bool)
+            for mate in group:
+                counted[blocks[mate]] = mate == j
+            for kind, g in enumerate(by_kind):
+                sensitivity[kind, j] = np.sqrt((g[counted] ** 2 / held_s[counted]).sum())
     weights = []
     for paper_weight, reference, own in zip(
             (problem.penalty.position_weight_J_per_m2, problem.penalty.speed_weight_J_per_mps2),
             _PAPER_SENSITIVITY, sensitivity):
         share = np.clip((reference / np.where(own > 0.0, own, np.inf)) ** 2, _SOFTEST, 1.0)
         weights.append(paper_weight * np.where(own > 0.0, share, 1.0))
-    none = np.zeros(len(problem.case.trains))
+    none = np.zeros(n)
     return layout.Terminal(none, weights[0], none.copy(), weights[1])
 
 

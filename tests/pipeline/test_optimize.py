@@ -194,26 +194,43 @@ def test_a_start_far_off_target_is_optimised_to_below_the_baseline_driver():
 
 def test_the_arrival_gradients_are_the_derivatives_of_each_arrival():
     """Central differences of each train's terminal position and speed
-    along a random direction, against arrival_gradients, at robustness
-    line 7's baseline commands with 0.02 more traction everywhere (so no
-    interval coasts, where the netting has its kink). The first train
-    stands still before its arrival time: its speed does not move. The
-    differences agree to 2.5e-5 at h from 1e-5 to 1e-7; the rest is the
-    adjoint's known residual through the traction cut, not round-off."""
+    along a random direction, against arrival_gradients (each of robustness
+    line 7's two trains is a group: they run together), at the baseline
+    commands with 0.02 more traction everywhere (so no interval coasts,
+    where the netting has its kink). The first train stands still before
+    its arrival time: its speed does not move. The differences agree to
+    2.5e-5 at h from 1e-5 to 1e-7; the rest is the adjoint's known residual
+    through the traction cut, not round-off."""
     case = robustness_line(7)
     problem = optimize.Problem(case)
     driven = baseline.tune(case).trajectory
     x = problem.average(driven.traction_command, driven.brake_command)
     x[:problem.size] = np.clip(x[:problem.size] + 0.02, 0.0, 1.0)
-    position, speed = optimize.arrival_gradients(problem, x)
+    groups = optimize.arrival_gradients(problem, x)
+    assert [group for group, _, _ in groups] == [[0], [1]]
     direction = np.random.default_rng(8).standard_normal(x.size)
     h = 1e-6
     (gap_up, speed_up), (gap_down, speed_down) = (problem.terminal_gaps(problem.run(x + sign * h * direction))
                                                   for sign in (1.0, -1.0))
-    assert np.abs(position @ direction).min() > 10.0 and abs(speed[1] @ direction) > 1.0  # they do move
-    assert not speed[0].any()
-    np.testing.assert_allclose((gap_up - gap_down) / (2 * h), position @ direction, rtol=1e-4)
-    np.testing.assert_allclose((speed_up - speed_down) / (2 * h), speed @ direction, rtol=1e-4)
+    for [j], position, speed in groups:
+        assert abs(position @ direction) > 10.0  # the arrival does move
+        assert (gap_up[j] - gap_down[j]) / (2 * h) == pytest.approx(position @ direction, rel=1e-4)
+        assert (speed_up[j] - speed_down[j]) / (2 * h) == pytest.approx(speed @ direction, rel=1e-4, abs=1e-9)
+    assert not groups[0][2].any() and abs(groups[1][2] @ direction) > 1.0
+
+
+def test_trains_that_never_run_at_once_share_an_adjoint_and_no_others_do():
+    """A day of the headway study (smoke form): 390 trains in as many groups
+    as run at once at the busiest moment, and no two of a group overlap."""
+    case = study.load(HERE.parents[1] / "studies" / "headway_sweep.yaml", smoke=True).scenarios[0].case
+    groups = optimize.running_together(case)
+    runs = [(t.departure_s, t.arrival_s) for t in case.trains]
+    assert sorted(j for g in groups for j in g) == list(range(len(runs)))
+    for group in groups:
+        spans = sorted(runs[j] for j in group)
+        assert all(end <= start for (_, end), (start, _) in zip(spans, spans[1:]))
+    busiest = max(sum(start <= t < end for start, end in runs) for t, _ in runs)
+    assert len(groups) == busiest < len(runs)
 
 
 def test_the_paper_trains_keep_the_papers_weights_and_a_long_graded_run_gets_softer_ones():
@@ -228,8 +245,9 @@ def test_the_paper_trains_keep_the_papers_weights_and_a_long_graded_run_gets_sof
         weights = optimize.scaled_penalty(problem, x)
         np.testing.assert_array_equal(weights.position_weight_J_per_m2, problem.penalty.position_weight_J_per_m2)
         np.testing.assert_array_equal(weights.speed_weight_J_per_mps2, problem.penalty.speed_weight_J_per_mps2)
-        sensitivities.append([np.linalg.norm(g, axis=1).max()  # 1 s intervals: the norm is the Euclidean
-                              for g in optimize.arrival_gradients(problem, x)])
+        groups = optimize.arrival_gradients(problem, x)  # each train alone: they run together
+        sensitivities.append([max(np.linalg.norm(g[kind]) for _, *g in groups)  # 1 s: the Euclidean norm
+                              for kind in range(2)])
     assert np.max(sensitivities, axis=0) / np.array(optimize._PAPER_SENSITIVITY) == pytest.approx([1, 1], abs=0.05)
 
     case = robustness_line(7)
