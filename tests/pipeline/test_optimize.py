@@ -192,6 +192,12 @@ def test_a_start_far_off_target_is_optimised_to_below_the_baseline_driver():
     assert result.energy_MJ < energy.substation_energy_MJ(case, driven)
 
 
+def baseline_commands(problem):
+    """The tuned baseline driver's interval commands, where a cold run starts."""
+    driven = baseline.tune(problem.case).trajectory
+    return problem.average(driven.traction_command, driven.brake_command)
+
+
 def test_the_arrival_gradients_are_the_derivatives_of_each_arrival():
     """Central differences of each train's terminal position and speed
     along a random direction, against arrival_gradients (each of robustness
@@ -203,8 +209,7 @@ def test_the_arrival_gradients_are_the_derivatives_of_each_arrival():
     through the traction cut, not round-off."""
     case = robustness_line(7)
     problem = optimize.Problem(case)
-    driven = baseline.tune(case).trajectory
-    x = problem.average(driven.traction_command, driven.brake_command)
+    x = baseline_commands(problem)
     x[:problem.size] = np.clip(x[:problem.size] + 0.02, 0.0, 1.0)
     groups = optimize.arrival_gradients(problem, x)
     assert [group for group, _, _ in groups] == [[0], [1]]
@@ -240,8 +245,7 @@ def test_the_paper_trains_keep_the_papers_weights_and_a_long_graded_run_gets_sof
     sensitivities = []
     for spec in study.load(HERE.parents[1] / "studies" / "paper_cases.yaml").scenarios[:9:3]:
         problem = optimize.Problem(spec.case)
-        driven = baseline.tune(spec.case).trajectory
-        x = problem.average(driven.traction_command, driven.brake_command)
+        x = baseline_commands(problem)
         weights = optimize.scaled_penalty(problem, x)
         np.testing.assert_array_equal(weights.position_weight_J_per_m2, problem.penalty.position_weight_J_per_m2)
         np.testing.assert_array_equal(weights.speed_weight_J_per_mps2, problem.penalty.speed_weight_J_per_mps2)
@@ -252,8 +256,7 @@ def test_the_paper_trains_keep_the_papers_weights_and_a_long_graded_run_gets_sof
 
     case = robustness_line(7)
     problem = optimize.Problem(case)
-    driven = baseline.tune(case).trajectory
-    x = problem.average(driven.traction_command, driven.brake_command)
+    x = baseline_commands(problem)
     weights = optimize.scaled_penalty(problem, x)
     share = weights.position_weight_J_per_m2 / problem.penalty.position_weight_J_per_m2
     assert share[0] <= 1e-2 and share[1] < 1.0
@@ -285,8 +288,7 @@ def test_soft_weights_that_lead_onto_a_jump_start_again_then_give_way_to_the_pap
     tenfold in every outer iteration, to 1e10 and more, and stalled."""
     case = robustness_line(7)
     problem = optimize.Problem(case)
-    driven = baseline.tune(case).trajectory
-    x = 0.9 * problem.average(driven.traction_command, driven.brake_command)  # short of the stop
+    x = 0.9 * baseline_commands(problem)  # short of the stop
     soft = optimize.scaled_penalty(problem, x)
     given = []
 
