@@ -133,9 +133,12 @@ class Problem:
         self.intervals_per_train = tuple(part.stop - part.start for part in self.train_slices)
         self.interval_train = np.array(owner)
         self.interval_length = np.array(lengths)
-        self._rows = np.repeat(self.interval_train, self.interval_length)
-        self._cols = np.concatenate([np.arange(k0, k0 + m) for k0, m in zip(starts, lengths)])
-        self._offsets = np.concatenate([[0], np.cumsum(self.interval_length)[:-1]])
+        # Each train's intervals tile its steps [first, last) end to end:
+        # (train, its slice of x's intervals, first, last, where each interval
+        # starts within them).
+        self._spans = [(j, part, starts[part.start], starts[part.start] + sum(lengths[part]),
+                        np.cumsum([0, *lengths[part]])[:-1])
+                       for j, part in enumerate(self.train_slices) if part.stop > part.start]
         self.shape = (n, case.n_steps)
         self.storage_rows = case.commanded_storages
         self.storage_size = len(self.storage_rows) * case.n_steps  # commands of each kind
@@ -158,12 +161,17 @@ class Problem:
         do both, L-BFGS-B ended its graded lines with both on in most
         intervals, at points far above the netted optimum (robustness line
         14, then 97b4f0657fce: 135 against 107 MJ at a 10 000 cap)."""
-        z = self.net(x)
         a = np.zeros(self.shape)
         b = np.zeros(self.shape)
-        a[self._rows, self._cols] = np.repeat(z[:self.size], self.interval_length)
-        b[self._rows, self._cols] = np.repeat(z[self.size:2 * self.size], self.interval_length)
+        self._expand_into(x, a, b)
         return a, b
+
+    def _expand_into(self, x: np.ndarray, a: np.ndarray, b: np.ndarray) -> None:
+        """expand, into per-step arrays of zeros."""
+        z = self.net(x)
+        for per_step, per_interval in ((a, z[:self.size]), (b, z[self.size:2 * self.size])):
+            for j, part, first, last, _ in self._spans:
+                per_step[j, first:last] = np.repeat(per_interval[part], self.interval_length[part])
 
     def blocks(self) -> list[np.ndarray]:
         """The indices into x of each train's commands (a and b), then of
@@ -175,20 +183,17 @@ class Problem:
                     for r in range(len(self.storage_rows))]
         return trains + storages
 
-    def storage_commands(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Commands x -> the storages' per-step (charge, discharge) commands, (S, K) each
-        (zero for storages on their voltage law)."""
-        charge = np.zeros((len(self.case.storages.position_m), self.shape[1]))
-        discharge = np.zeros_like(charge)
+    def _storage_commands_into(self, x: np.ndarray, charge: np.ndarray, discharge: np.ndarray) -> None:
+        """Commands x -> the storages' per-step (charge, discharge) commands, (S, K) each, into
+        arrays of zeros (left zero for storages on their voltage law)."""
         own = x[2 * self.size:]
         charge[self.storage_rows] = own[:self.storage_size].reshape(-1, self.shape[1])
         discharge[self.storage_rows] = own[self.storage_size:].reshape(-1, self.shape[1])
-        return charge, discharge
 
     def reduce(self, grad_a: np.ndarray, grad_b: np.ndarray) -> np.ndarray:
         """Per-step gradients (N, K) -> the gradient by the interval commands."""
-        return np.concatenate([np.add.reduceat(g[self._rows, self._cols], self._offsets)
-                               for g in (grad_a, grad_b)])
+        return np.concatenate([np.add.reduceat(g[j, first:last], offsets)
+                               for g in (grad_a, grad_b) for j, _, first, last, offsets in self._spans])
 
     def average(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """Per-step commands -> interval commands, each interval's mean."""
@@ -196,8 +201,12 @@ class Problem:
 
     def run(self, x: np.ndarray) -> layout.Trajectory:
         self.function_evaluations += 1
-        charge, discharge = self.storage_commands(x)
-        return simulation.run(self.case, *self.expand(x), storage_charge=charge, storage_discharge=discharge)
+        # Written straight into the run's own arrays: on the paper case, the
+        # copies and the fancy indexing they replace were a sixth of L-BFGS-B's time.
+        traj = self.case.empty_trajectory()
+        self._expand_into(x, traj.traction_command, traj.brake_command)
+        self._storage_commands_into(x, traj.storage_charge_command, traj.storage_discharge_command)
+        return simulation.replay(self.case, traj)
 
     def objective(self, traj: layout.Trajectory, terminal: layout.Terminal) -> float:
         return objective_value(self.trains, self.feeding, self.line, self.numerics, traj, terminal,
@@ -221,7 +230,7 @@ class Problem:
         traction's slope; while it brakes, by -+its brake's; at u = 0 each
         by its own (the one-sided slopes into powering and braking)."""
         n = self.size
-        applied = self.average(traj.traction_command, traj.brake_command)
+        applied = self.reduce(traj.traction_command, traj.brake_command)  # sums: the signs are the means'
         powering, braking = applied[:n] > 0.0, applied[n:] > 0.0
         by_a, by_b = by_applied[:n], by_applied[n:]
         return np.concatenate([np.where(braking, -by_b, by_a), np.where(powering, -by_a, by_b)])

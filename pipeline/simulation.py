@@ -29,7 +29,6 @@ def run(case: CaseModel, traction: np.ndarray | None = None, brake: np.ndarray |
         Commands of the storages whose control is optimised, each in [0, 1]
         (zero where not given; read only for those storages). [-]
     """
-    n = len(case.trains)
     traj = case.empty_trajectory()
     for given, out in ((traction, traj.traction_command), (brake, traj.brake_command),
                        (storage_charge, traj.storage_charge_command),
@@ -38,6 +37,12 @@ def run(case: CaseModel, traction: np.ndarray | None = None, brake: np.ndarray |
             if given.shape != out.shape:
                 raise ValueError(f"commands must have shape {out.shape} (got {given.shape})")
             out[:] = given
+    return replay(case, traj, driver)
+
+
+def replay(case: CaseModel, traj: layout.Trajectory, driver: layout.Driver | None = None) -> layout.Trajectory:
+    """run() on ``traj`` (from case.empty_trajectory) with its commands already written."""
+    n = len(case.trains)
     if driver is None:
         driver = layout.Driver(np.zeros(n, dtype=bool), np.zeros(n), np.zeros(n), np.ones(n))
     k = case.kernels
