@@ -41,6 +41,7 @@ import threadpoolctl
 
 from kernels import layout
 from kernels.costate import integrate_train_frozen, objective_value, price_current, sweep_adjoint, sweep_costate_frozen
+from kernels.intervals import gather, spread
 from pipeline import baseline, config, energy, simulation
 from pipeline.model import CaseModel
 
@@ -133,12 +134,9 @@ class Problem:
         self.intervals_per_train = tuple(part.stop - part.start for part in self.train_slices)
         self.interval_train = np.array(owner)
         self.interval_length = np.array(lengths)
-        # Each train's intervals tile its steps [first, last) end to end:
-        # (train, its slice of x's intervals, first, last, where each interval
-        # starts within them).
-        self._spans = [(j, part, starts[part.start], starts[part.start] + sum(lengths[part]),
-                        np.cumsum([0, *lengths[part]])[:-1])
-                       for j, part in enumerate(self.train_slices) if part.stop > part.start]
+        self.interval_first = np.array(starts, dtype=np.int64)  # first step of each interval
+        self._offsets = np.concatenate([[0], np.cumsum(self.interval_length)[:-1]]).astype(np.int64)
+        self._gathered = np.empty(int(self.interval_length.sum()))
         self.shape = (n, case.n_steps)
         self.storage_rows = case.commanded_storages
         self.storage_size = len(self.storage_rows) * case.n_steps  # commands of each kind
@@ -169,9 +167,21 @@ class Problem:
     def _expand_into(self, x: np.ndarray, a: np.ndarray, b: np.ndarray) -> None:
         """expand, into per-step arrays of zeros."""
         z = self.net(x)
-        for per_step, per_interval in ((a, z[:self.size]), (b, z[self.size:2 * self.size])):
-            for j, part, first, last, _ in self._spans:
-                per_step[j, first:last] = np.repeat(per_interval[part], self.interval_length[part])
+        intervals = self.interval_train, self.interval_first, self.interval_length
+        spread(z[:self.size], *intervals, a)
+        spread(z[self.size:2 * self.size], *intervals, b)
+
+    def train_steps(self, j: int, u_train: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Train j's interval u in [-1, 1] -> its per-step (a, b), (K,) each:
+        its rows of expand, without the other trains' work."""
+        part = self.train_slices[j]
+        rows = np.zeros((2, self.shape[1]))
+        if part.stop > part.start:
+            first = self.interval_first[part.start]
+            last = first + int(self.interval_length[part].sum())
+            for row, command in zip(rows, simulation.split_control(u_train)):
+                row[first:last] = np.repeat(command, self.interval_length[part])
+        return rows[0], rows[1]
 
     def blocks(self) -> list[np.ndarray]:
         """The indices into x of each train's commands (a and b), then of
@@ -192,8 +202,23 @@ class Problem:
 
     def reduce(self, grad_a: np.ndarray, grad_b: np.ndarray) -> np.ndarray:
         """Per-step gradients (N, K) -> the gradient by the interval commands."""
-        return np.concatenate([np.add.reduceat(g[j, first:last], offsets)
-                               for g in (grad_a, grad_b) for j, _, first, last, offsets in self._spans])
+        intervals = self.interval_train, self.interval_first, self.interval_length
+        sums = []
+        for g in (grad_a, grad_b):
+            gather(g, *intervals, self._gathered)
+            sums.append(np.add.reduceat(self._gathered, self._offsets) if self.size else self._gathered[:0])
+        return np.concatenate(sums)
+
+    def reduce_train(self, j: int, grad_a: np.ndarray, grad_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Train j's per-step gradients (K,) -> by its interval commands (a, b),
+        the same sums as its entries of reduce."""
+        part = self.train_slices[j]
+        if part.stop == part.start:
+            return np.zeros(0), np.zeros(0)
+        first = self.interval_first[part.start]
+        last = first + int(self.interval_length[part].sum())
+        offsets = self._offsets[part] - self._offsets[part.start]
+        return np.add.reduceat(grad_a[first:last], offsets), np.add.reduceat(grad_b[first:last], offsets)
 
     def average(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """Per-step commands -> interval commands, each interval's mean."""
@@ -202,7 +227,7 @@ class Problem:
     def run(self, x: np.ndarray) -> layout.Trajectory:
         self.function_evaluations += 1
         # Written straight into the run's own arrays: on the paper case, the
-        # copies and the fancy indexing they replace were a sixth of L-BFGS-B's time.
+        # copies and the fancy indexing they replace were a fifth of L-BFGS-B's time.
         traj = self.case.empty_trajectory()
         self._expand_into(x, traj.traction_command, traj.brake_command)
         self._storage_commands_into(x, traj.storage_charge_command, traj.storage_discharge_command)
@@ -445,21 +470,20 @@ def algorithm3(case: CaseModel, start: WarmStart) -> OptimizationResult:
         u_next = u.copy()
         moved = False
         for j, part in enumerate(problem.train_slices):
-            def train_cost(u_train: np.ndarray, j: int = j, part: slice = part, u: np.ndarray = u,
-                           traj: layout.Trajectory = traj) -> tuple[float, None]:
-                trial = u.copy()
-                trial[part] = u_train
-                ta, tb = problem.expand(_split(trial))
+            # Train j's own rows only: with all trains' per trial, an outer
+            # iteration cost N^2 K (headway smoke, 390 trains: minutes).
+            def train_cost(u_train: np.ndarray, j: int = j, traj: layout.Trajectory = traj) -> tuple[float, None]:
+                ta, tb = problem.train_steps(j, u_train)
                 return integrate_train_frozen(
-                    j, ta[j], tb[j], traj.voltage_V[j], price[j], traj.traction_scale, problem.trains,
+                    j, ta, tb, traj.voltage_V[j], price[j], traj.traction_scale, problem.trains,
                     problem.line, problem.numerics, terminal, penalty, distance, speed), None
 
             value, _ = train_cost(u[part])
             sweep_costate_frozen(j, a[j], b[j], traj.voltage_V[j], price[j], traj.traction_scale,
                                  distance, speed, problem.trains, problem.line, problem.numerics,
                                  terminal, penalty, grad_a[j], grad_b[j])
-            both = problem.reduce(grad_a, grad_b)
-            g = descent_gradient(both[:problem.size][part], -both[problem.size:][part], u[part])
+            by_a, by_b = problem.reduce_train(j, grad_a[j], grad_b[j])
+            g = descent_gradient(by_a, -by_b, u[part])
             d = conjugate_direction(g, g_previous[j], d_previous[j])
             step, u_next[part], _, _ = clipped_line_search(
                 train_cost, u[part], d, g, value, first_step(d, step_previous[j]), -1.0, 1.0)
@@ -582,7 +606,7 @@ def _lbfgsb_inner(problem: Problem, x: np.ndarray, terminal: layout.Terminal, se
     fun(x)
     used = 0
     reason = "max_iterations"
-    bounds = [(0.0, 1.0)] * x.size
+    bounds = scipy.optimize.Bounds(np.zeros(x.size), np.ones(x.size))  # a list of pairs took 3 s on 390 trains
     while used < budget:
         before = cache["value"]
         # Rescaled at every restart: a start far off target has a J' many
