@@ -157,8 +157,12 @@ def make_executor(kind: str, workers: int, scheduler: str | None = None) -> Iter
 
 def warm_up(specs: list[ScenarioSpec]) -> None:
     """Compile (or load from the numba cache) every kernel once here, so
-    workers find them cached instead of each compiling its own."""
+    workers find them cached instead of each compiling its own. On the
+    first scenario's first train alone: the kernels' types do not depend on
+    how many trains run, and on the whole headway smoke day (390 trains)
+    this took 250 s, most of it Algorithm III's one iteration."""
     case = specs[0].case
+    case = dataclasses.replace(case, trains=case.trains[:1])
     quick = dataclasses.replace(case, driver=case.driver.model_copy(
         update={"speed_bisections": 1, "tuning_passes": 1}))
     tuned = baseline.tune(quick)
