@@ -159,8 +159,9 @@ def warm_up(specs: list[ScenarioSpec]) -> None:
     """Compile (or load from the numba cache) every kernel once here, so
     workers find them cached instead of each compiling its own. On the
     first scenario's first train alone: the kernels' types do not depend on
-    how many trains run, and on the whole headway smoke day (390 trains)
-    this took 250 s, most of it Algorithm III's one iteration."""
+    how many trains run, and on the whole case of the headway study's
+    smoke form this took some 200 s of its 333 s (most of it Algorithm
+    III's one iteration)."""
     case = specs[0].case
     case = dataclasses.replace(case, trains=case.trains[:1])
     quick = dataclasses.replace(case, driver=case.driver.model_copy(
