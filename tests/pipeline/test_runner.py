@@ -63,26 +63,6 @@ def serial_run(tmp_path_factory):
     return tmp, loaded, tables(tmp / "out")
 
 
-def long_study(tmp_path: Path) -> Path:
-    """The small study with 24 departures: long enough that a signal sent
-    after its first parts lands mid-study on a loaded machine (with six, a
-    SIGINT sent after the second part once arrived after the last)."""
-    path = small_study(tmp_path)
-    path.write_text(path.read_text().replace("[90.0, 80.0, 70.0, 60.0, 50.0, 40.0]",
-                                             "{start: 32.5, stop: 90.0, step: 2.5}"))
-    return path
-
-
-@pytest.fixture(scope="module")
-def long_serial_run(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp("long")
-    loaded = study.load(long_study(tmp))
-    assert len(loaded.scenarios) == 24
-    with runner.make_executor("serial", 1) as executor:
-        runner.run_study(loaded, tmp / "out", executor, progress=False)
-    return loaded, tables(tmp / "out")
-
-
 def test_tables_are_typed_and_carry_their_provenance(serial_run):
     tmp, loaded, result = serial_run
     summary, trains = result[SUMMARY.file], result[TRAINS.file]
@@ -197,15 +177,21 @@ def _wait_for_parts(parts: Path, count: int, process: subprocess.Popen, timeout_
         time.sleep(0.01)
 
 
-def test_sigkill_at_ten_random_points_then_a_rerun_gives_the_same_tables(long_serial_run, tmp_path):
+def test_sigkill_at_ten_random_points_then_a_rerun_gives_the_same_tables(tmp_path):
     """Ten runs in a row of a 24-scenario study, each killed (SIGKILL) at a
     random moment: three in start-up (imports, claim, lock, compiling), the
     others at a random time after their next scenario is stored, so within
     a scenario's compute or write. Each resumes what the last left; then a
     rerun. Its tables are those of a run never interrupted, and no
     half-written file is left."""
-    loaded, expected = long_serial_run
-    path = long_study(tmp_path)
+    path = small_study(tmp_path)
+    path.write_text(path.read_text().replace("[90.0, 80.0, 70.0, 60.0, 50.0, 40.0]",
+                                             "{start: 32.5, stop: 90.0, step: 2.5}"))
+    loaded = study.load(path)
+    assert len(loaded.scenarios) == 24
+    with runner.make_executor("serial", 1) as executor:
+        runner.run_study(loaded, tmp_path / "uninterrupted", executor, progress=False)
+    expected = tables(tmp_path / "uninterrupted")
     folder = tmp_path / "results" / "small"
     rng = random.Random(2026)
     landed = []
@@ -227,9 +213,9 @@ def test_sigkill_at_ten_random_points_then_a_rerun_gives_the_same_tables(long_se
     assert not list(folder.rglob("*.tmp"))
 
 
-def test_sigint_stops_cleanly_with_the_finished_scenarios_stored(long_serial_run, tmp_path):
-    loaded, expected = long_serial_run
-    path = long_study(tmp_path)
+def test_sigint_stops_cleanly_with_the_finished_scenarios_stored(serial_run, tmp_path):
+    _, loaded, expected = serial_run
+    path = small_study(tmp_path)
     folder = tmp_path / "results" / "small"
     process = subprocess.Popen(_run_command(path, tmp_path / "results"), cwd=ROOT,
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
