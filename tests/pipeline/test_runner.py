@@ -107,7 +107,7 @@ def test_a_failing_scenario_is_a_row_not_a_crash(tmp_path, monkeypatch):
     original = runner.optimize.optimize
 
     def broken(case, start=None, warm=None):
-        if case.trains[1].departure_s == 70.0:
+        if len(case.trains) > 1 and case.trains[1].departure_s == 70.0:  # warm_up runs one train
             raise RuntimeError("injected failure")
         return original(case, start=start, warm=warm)
 
@@ -217,8 +217,12 @@ def test_sigint_stops_cleanly_with_the_finished_scenarios_stored(serial_run, tmp
     _, loaded, expected = serial_run
     path = small_study(tmp_path)
     folder = tmp_path / "results" / "small"
+    # SIGINT as at a terminal: make test run from a background job of a
+    # non-interactive shell inherits it ignored, and the run then finished
+    # every scenario and ended 0.
     process = subprocess.Popen(_run_command(path, tmp_path / "results"), cwd=ROOT,
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                               preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     _wait_for_parts(folder / runner.PARTS, 2, process)
     process.send_signal(signal.SIGINT)
     _, err = process.communicate(timeout=120)
