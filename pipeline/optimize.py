@@ -226,8 +226,7 @@ class Problem:
 
     def run(self, x: np.ndarray) -> layout.Trajectory:
         self.function_evaluations += 1
-        # Written straight into the run's own arrays: on the paper case, the
-        # copies and the fancy indexing they replace were a fifth of L-BFGS-B's time.
+        # Written straight into the run's own arrays, not copied there.
         traj = self.case.empty_trajectory()
         self._expand_into(x, traj.traction_command, traj.brake_command)
         self._storage_commands_into(x, traj.storage_charge_command, traj.storage_discharge_command)
