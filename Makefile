@@ -24,9 +24,10 @@ lint: $(STAMP)  ## ruff: pyflakes, pycodestyle, imports, bugbear, numpy docstrin
 	$(VENV)/bin/ruff check .
 
 # Two pytest workers, one per core; each test file stays on one worker, so a
-# module's fixture (the regression's paper_cases run) is computed once.
+# module's fixture (the regression's paper_cases run) is computed once. The
+# slowest tests are listed, so a budget that creeps shows where.
 test: lint  ## lint, then the tests (kernels also with NUMBA_DISABLE_JIT=1)
-	$(PY) -m pytest -q -n 2 --dist loadfile
+	$(PY) -m pytest -q -n 2 --dist loadfile --durations=15
 	NUMBA_DISABLE_JIT=1 $(PY) -m pytest -q -n 2 --dist loadfile tests/kernels
 
 fuzz: $(STAMP)  ## 500 random mutations of every shipped study: valid or refused clearly, never a traceback
