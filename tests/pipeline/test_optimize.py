@@ -182,8 +182,8 @@ def test_a_start_far_off_target_is_optimised_to_below_the_baseline_driver():
     relative to that start, so it stopped after 19 iterations at a projected
     gradient of 0.14 of J', and the run was "converged" at 218 MJ, above the
     baseline's 203 MJ. 2000 iterations, not the line's 40 000: there it is
-    still descending, at 126.6 MJ (to converge, at 106.0 MJ, takes 23 686,
-    8 minutes of this test on a 2-core machine)."""
+    still descending, at 126.6 MJ (converging, near the line's 106 MJ, took
+    this test 490 s on a 2-core machine)."""
     case = robustness_line(14).with_optimizer(max_iterations=2000)
     problem = optimize.Problem(case)
     driven = baseline.tune(case).trajectory
