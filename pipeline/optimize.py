@@ -174,14 +174,19 @@ class Problem:
     def train_steps(self, j: int, u_train: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Train j's interval u in [-1, 1] -> its per-step (a, b), (K,) each:
         its rows of expand, without the other trains' work."""
-        part = self.train_slices[j]
+        part, first, last = self._train_span(j)
         rows = np.zeros((2, self.shape[1]))
-        if part.stop > part.start:
-            first = self.interval_first[part.start]
-            last = first + int(self.interval_length[part].sum())
-            for row, command in zip(rows, simulation.split_control(u_train)):
-                row[first:last] = np.repeat(command, self.interval_length[part])
+        for row, command in zip(rows, simulation.split_control(u_train)):
+            row[first:last] = np.repeat(command, self.interval_length[part])
         return rows[0], rows[1]
+
+    def _train_span(self, j: int) -> tuple[slice, int, int]:
+        """Train j's slice of the intervals, and the steps [first, last) they tile."""
+        part = self.train_slices[j]
+        if part.stop == part.start:
+            return part, 0, 0
+        first = int(self.interval_first[part.start])
+        return part, first, first + int(self.interval_length[part].sum())
 
     def blocks(self) -> list[np.ndarray]:
         """The indices into x of each train's commands (a and b), then of
@@ -212,11 +217,9 @@ class Problem:
     def reduce_train(self, j: int, grad_a: np.ndarray, grad_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Train j's per-step gradients (K,) -> by its interval commands (a, b),
         the same sums as its entries of reduce."""
-        part = self.train_slices[j]
+        part, first, last = self._train_span(j)
         if part.stop == part.start:
             return np.zeros(0), np.zeros(0)
-        first = self.interval_first[part.start]
-        last = first + int(self.interval_length[part].sum())
         offsets = self._offsets[part] - self._offsets[part.start]
         return np.add.reduceat(grad_a[first:last], offsets), np.add.reduceat(grad_b[first:last], offsets)
 
