@@ -187,7 +187,7 @@ def run(path: str | Path, out_dir: Path, executor: Executor, smoke: bool = False
     started = time.perf_counter()
     name, raw, settings = read(path)
     if smoke:
-        raw = config.deep_merge(raw, study.SMOKE_OVERRIDES)
+        raw = study.smoke_form(raw)
         settings = settings.model_copy(update={"max_evaluations": SMOKE_EVALUATIONS, "candidates": []})
     energies = Energies(raw, name, [*settings.fit, *settings.predict], executor)
     paths = [p.path for p in settings.parameters]

@@ -22,6 +22,22 @@ SMOKE_OVERRIDES = {
     "baseline_driver": {"speed_bisections": 12, "tuning_passes": 1},
 }
 SMOKE_SCENARIOS = 3
+# Trains per timetable pattern in smoke form: a peak hour's 10-15 trains each
+# way made the headway study's smoke run take two minutes of make test. Two
+# each way still meet on the line and share its substations.
+SMOKE_SERVICE_TRAINS = 2
+
+
+def smoke_form(raw: dict) -> dict:
+    """A scenario's raw config in smoke form: SMOKE_OVERRIDES merged in and
+    each timetable pattern cut to its first SMOKE_SERVICE_TRAINS trains."""
+    smoke = config.deep_merge(raw, SMOKE_OVERRIDES)
+    services = smoke.get("services")
+    if isinstance(services, list):  # anything else is for validation to refuse
+        smoke["services"] = [dict(s, count=min(s["count"], SMOKE_SERVICE_TRAINS))
+                             if isinstance(s, dict) and isinstance(s.get("count"), int) else s
+                             for s in services]
+    return smoke
 
 
 @dataclass(frozen=True)
@@ -124,8 +140,8 @@ def study_name(raw: dict, path: str | Path) -> str:
 
 def load(path: str | Path, smoke: bool = False) -> Study:
     """Read, expand and validate a study; raise config.StudyError listing
-    every problem of every scenario (each reported once). ``smoke`` applies
-    SMOKE_OVERRIDES and keeps SMOKE_SCENARIOS scenarios.
+    every problem of every scenario (each reported once). ``smoke`` keeps
+    SMOKE_SCENARIOS scenarios, each in :func:`smoke_form`.
 
     Order matters: the sweep applies to the raw study, so it can vary
     ``train_defaults``; then those are merged under the trains; then each
@@ -140,7 +156,7 @@ def load(path: str | Path, smoke: bool = False) -> Study:
     if smoke:
         keep = sorted(set(round(i * (len(expanded) - 1) / max(SMOKE_SCENARIOS - 1, 1))
                           for i in range(SMOKE_SCENARIOS)))
-        expanded = [(p, config.deep_merge(r, SMOKE_OVERRIDES)) for i, (p, r) in enumerate(expanded)
+        expanded = [(p, smoke_form(r)) for i, (p, r) in enumerate(expanded)
                     if i in keep]
         name += "_smoke"
     for parameters, swept in expanded:
