@@ -73,3 +73,12 @@ def test_schema_json_is_in_sync_with_the_schema():
     schema = json.loads(generated)
     assert schema["$defs"]["Train"]["additionalProperties"] is False
     assert "squeeze_start_V" in schema["$defs"]["Train"]["properties"]
+
+
+def test_smoke_form_keeps_two_trains_per_timetable_pattern_and_the_explicit_ones():
+    full = study.load(ROOT / "studies" / "headway_sweep.yaml")
+    smoke = study.load(ROOT / "studies" / "headway_sweep.yaml", smoke=True)
+    assert [len(s.resolved["trains"]) for s in full.scenarios] == [30, 24, 20, 18, 16]
+    assert [len(s.resolved["trains"]) for s in smoke.scenarios] == [2 * study.SMOKE_SERVICE_TRAINS] * 3
+    paper = study.load(ROOT / "studies" / "paper_cases.yaml", smoke=True)
+    assert all(len(s.resolved["trains"]) == 2 for s in paper.scenarios)
