@@ -1,4 +1,6 @@
 """Kernel inputs built directly (no study files), so kernel tests stand alone."""
+import os
+
 import numpy as np
 import pytest
 
@@ -6,6 +8,14 @@ from kernels import layout
 from kernels.circuit import CIRCUIT_WORK_ROWS, RUNNING, STANDING, solve_circuit
 
 KMH = 1 / 3.6
+
+# make test runs tests/kernels twice, compiled and as plain Python
+# (NUMBA_DISABLE_JIT=1). The second pass checks that the kernels run as
+# Python, not their numbers again: a test that takes half a minute or more
+# there (hundreds of runs, or thousands of steps) runs compiled only.
+AS_PYTHON = os.environ.get("NUMBA_DISABLE_JIT") == "1"
+compiled_only = pytest.mark.skipif(AS_PYTHON, reason="takes minutes as plain Python; "
+                                   "the compiled pass runs the same code")
 
 
 def envelope(force0, corners, top=100.0):

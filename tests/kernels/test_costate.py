@@ -1,8 +1,6 @@
 """Gradients: Taylor tests of the exact adjoint and of the paper's frozen-voltage
 costates, single components by finite differences, J' continuous across the
 breaks of the grade and speed-limit profiles, and the current price."""
-import os
-
 import numpy as np
 import pytest
 
@@ -10,7 +8,7 @@ from kernels import layout
 from kernels.costate import integrate_train_frozen, objective_value, price_current, sweep_adjoint, sweep_costate_frozen
 from kernels.integrate import simulate
 
-from .conftest import KMH, NUMERICS, level_line, make_feeding, make_trains
+from .conftest import KMH, NUMERICS, compiled_only, level_line, make_feeding, make_trains
 from .test_integrate import driver_for, empty_trajectory
 
 TERMINAL = layout.Terminal(np.zeros(2), np.full(2, 2e6), np.zeros(2), np.full(2, 2e7))
@@ -143,6 +141,7 @@ def test_taylor_remainders_of_the_exact_gradient_fall_at_slopes_one_and_two(prob
     assert second[-1] < 1e-5 * first[-1]
 
 
+@compiled_only
 def test_the_gradient_follows_the_traction_cut_of_a_weak_line():
     """On the weak line's 530 cut steps the simulator cuts traction to the
     share that holds the lowest train at min_voltage_V. That share moves with every command and state,
@@ -183,9 +182,7 @@ def test_single_components_match_central_differences(problem, index):
     assert grad[index] == pytest.approx(numeric, rel=1e-4)
 
 
-@pytest.mark.skipif(os.environ.get("NUMBA_DISABLE_JIT") == "1",
-                    reason="800 simulations and gradients take many minutes as plain Python; "
-                    "the jitted run checks the same code")
+@compiled_only
 def test_j_prime_has_no_jumps_along_a_line_in_the_controls(problem):
     """J' sampled 400 times along a direction in the commands: each change
     between neighbours is what the gradients at both ends predict (trapezoid
@@ -200,9 +197,7 @@ def test_j_prime_has_no_jumps_along_a_line_in_the_controls(problem):
     assert np.abs(change - predicted).max() < 1e-2 * np.abs(change).max()
 
 
-@pytest.mark.skipif(os.environ.get("NUMBA_DISABLE_JIT") == "1",
-                    reason="800 simulations and gradients take many minutes as plain Python; "
-                    "the jitted run checks the same code")
+@compiled_only
 def test_j_prime_has_no_jumps_through_the_traction_cut():
     """The same along the weak line's 530 cut steps: the share the simulator
     keeps moves continuously with the commands (its search once started

@@ -5,7 +5,7 @@ import pytest
 from kernels import layout
 from kernels.integrate import STEP_NO_SOLUTION, STEP_TRACTION_LIMITED, simulate
 
-from .conftest import NUMERICS, level_line, make_feeding, make_trains, newton_floor_W
+from .conftest import NUMERICS, compiled_only, level_line, make_feeding, make_trains, newton_floor_W
 
 
 def empty_trajectory(n_trains, n_sub, n_steps, n_store=0):
@@ -124,6 +124,7 @@ def test_a_lone_braking_train_holds_the_line_at_the_squeeze_end():
     assert np.all(traj_full.electric_brake_capacity_N[0, braking] > 1e5)
 
 
+@compiled_only
 def test_fallback_cuts_traction_to_hold_the_minimum_voltage():
     # A weak line: 0.5 ohm substation, 1 mohm/m, two trains. Full demand would
     # pull the far train below 900 V; the step is flagged and traction cut.

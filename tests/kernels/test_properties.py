@@ -18,10 +18,12 @@ from kernels import layout
 from kernels.circuit import CIRCUIT_OK
 from kernels.integrate import simulate
 
-from .conftest import NUMERICS, circuit_at, make_feeding, make_trains, newton_floor_W
+from .conftest import AS_PYTHON, NUMERICS, circuit_at, make_feeding, make_trains, newton_floor_W
 from .test_integrate import driver_for, empty_trajectory
 
 PROPERTY = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+# Whole runs as plain Python take a third of a second each: a sample there.
+RUN_PROPERTY = settings(PROPERTY, max_examples=20 if AS_PYTHON else 150)
 LINE_M = 6000.0
 
 
@@ -148,7 +150,7 @@ def lines_and_runs(draw):
     return line, feeding, trains, np.repeat(commands, held, axis=1)
 
 
-@PROPERTY
+@RUN_PROPERTY
 @given(lines_and_runs())
 def test_simulator_speed_position_and_energy_per_step(run):
     line, feeding, trains, u = run
