@@ -25,8 +25,11 @@ lint: $(STAMP)  ## ruff: pyflakes, pycodestyle, imports, bugbear, numpy docstrin
 
 # Two pytest workers, one per core; each test file stays on one worker, so a
 # module's fixture (the regression's paper_cases run) is computed once. The
-# slowest tests are listed, so a budget that creeps shows where.
+# slowest tests are listed, so a budget that creeps shows where. The kernels
+# are compiled first, in two processes at once (pipeline/precompile.py), not
+# by each worker in full.
 test: lint  ## lint, then the tests (kernels also with NUMBA_DISABLE_JIT=1)
+	$(PY) -m pipeline.precompile
 	$(PY) -m pytest -q -n 2 --dist loadfile --durations=15
 	NUMBA_DISABLE_JIT=1 $(PY) -m pytest -q -n 2 --dist loadfile tests/kernels
 

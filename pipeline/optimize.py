@@ -235,19 +235,25 @@ class Problem:
         self._storage_commands_into(x, traj.storage_charge_command, traj.storage_discharge_command)
         return simulation.replay(self.case, traj)
 
+    def objective_args(self, traj: layout.Trajectory, terminal: layout.Terminal) -> tuple:
+        """What objective_value takes; sweep_adjoint takes these and four gradient arrays (adjoint_args)."""
+        return (self.trains, self.feeding, self.line, self.numerics, traj, terminal,
+                self.settings.overspeed_penalty_J_per_mps2_s)
+
+    def adjoint_args(self, traj: layout.Trajectory, terminal: layout.Terminal) -> tuple:
+        """objective_args and zeroed dJ'/d(a, b) by step and dJ'/d(charge, discharge) by step."""
+        return (*self.objective_args(traj, terminal), np.zeros(self.shape), np.zeros(self.shape),
+                np.zeros_like(traj.storage_charge_command), np.zeros_like(traj.storage_charge_command))
+
     def objective(self, traj: layout.Trajectory, terminal: layout.Terminal) -> float:
-        return objective_value(self.trains, self.feeding, self.line, self.numerics, traj, terminal,
-                               self.settings.overspeed_penalty_J_per_mps2_s)
+        return objective_value(*self.objective_args(traj, terminal))
 
     def gradient(self, traj: layout.Trajectory, terminal: layout.Terminal) -> np.ndarray:
         """dJ'/dx by the interval commands. [J]"""
         self.gradient_evaluations += 1
-        grad_a = np.zeros(self.shape)
-        grad_b = np.zeros(self.shape)
-        grad_charge = np.zeros_like(traj.storage_charge_command)
-        grad_discharge = np.zeros_like(grad_charge)
-        sweep_adjoint(self.trains, self.feeding, self.line, self.numerics, traj, terminal,
-                      self.settings.overspeed_penalty_J_per_mps2_s, grad_a, grad_b, grad_charge, grad_discharge)
+        args = self.adjoint_args(traj, terminal)
+        sweep_adjoint(*args)
+        grad_a, grad_b, grad_charge, grad_discharge = args[-4:]
         return np.concatenate([self.through_net(traj, self.reduce(grad_a, grad_b)),
                                grad_charge[self.storage_rows].ravel(), grad_discharge[self.storage_rows].ravel()])
 
