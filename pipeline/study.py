@@ -65,7 +65,12 @@ class Study:
         return [tables.parameter_column(p) for p in self.scenarios[0].parameters] if self.scenarios else []
 
 
-class _UniqueKeyLoader(yaml.SafeLoader):
+# libyaml's parser where PyYAML was built with it: the pure-Python one took
+# 0.9 of the 1.0 s that loading the robustness study takes.
+_SAFE_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
+
+class _UniqueKeyLoader(_SAFE_LOADER):
     """YAML as the safe loader reads it, but a key given twice in one
     mapping is an error: plain YAML keeps the last silently."""
 
