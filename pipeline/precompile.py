@@ -1,8 +1,8 @@
 """Fill numba's cache in two processes at once: ``python -m pipeline.precompile``.
 
-One process compiles every kernel in some two and a half minutes on a
-2-core machine: the forward sweep about 85 s, the adjoint sweep and J'
-about 50 s, the rest 20 s. make test's two workers each compiled all of it,
+One process compiles every kernel in some 130-145 s on a 2-core machine,
+by numba's compile events: the forward sweep about 85 s, the adjoint sweep
+about 48 s, J' and the rest some 30 s (the events overlap a little). make test's two workers each compiled all of it,
 side by side. Here a second process compiles the adjoint sweep and J' from
 their signatures (they need no run), while this one runs the forward sweep
 and then every method once (runner.warm_up), finding those two in the cache.
