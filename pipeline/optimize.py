@@ -280,6 +280,16 @@ class Problem:
 
 _AT_BOUND = 1e-9  # a command this close to a bound is on it (solvers leave round-off)
 
+# An iteration of the exact methods that lowers J' by less than this share of
+# it is no progress: L-BFGS-B's ftol, and CG's restart. Their stationarity
+# test seldom fires on J''s kinks (the paper cases end at projected gradients
+# of 0.02-0.05 of J'), so this is where most runs end, at kink_descent. At
+# 1e-12 the paper cases took 2207 / 2020 / 2812 L-BFGS-B iterations; at 1e-8,
+# 1222 / 1295 / 1287 to within 0.03 % of the same energies; at 1e-7 the
+# t_s = 65 s case ended 0.6 % higher. CG's evaluations: 8028 / 7381 / 6104
+# with no such test, 5771 / 4744 / 4657 with it, at the same or lower J.
+_LEAST_GAIN = 1e-8
+
 # The two ways a run is stationary: its projected gradient is below
 # stationarity_rtol, or it sits at a kink of J' where the gradient from one
 # side promises a decrease that no probe step finds (kink_descent).
@@ -571,22 +581,23 @@ def _cg_inner(problem: Problem, x: np.ndarray, terminal: layout.Terminal, settin
         d = conjugate_direction(g, g_previous, d_previous)
         step, x_next, value_next, traj_next = clipped_line_search(
             phi, x, d, g, value, first_step(d, step_previous), 0.0, 1.0)
-        if step == 0.0:
-            if g_previous is None:
-                better = kink_descent(problem, x, terminal, value, grad, settings)
-                if better is None:
-                    return x, traj, value, grad, iteration, AT_A_KINK
-                x = better  # across the kink, then CG again
-                value, traj = phi(x)
-                grad = problem.gradient(traj, terminal)
-                continue
+        progress = step > 0.0 and value - value_next > _LEAST_GAIN * abs(value_next)
+        if step > 0.0:
+            # Netted (the same J'), so CG meets the coasting kink at the bounds a = b = 0
+            # (paper t_s = 90 s: 249.0 MJ, against 251.3 MJ left free on the diagonal a = b).
+            x, traj, value = problem.net(x_next), traj_next, value_next
+            grad = problem.gradient(traj, terminal)
+        if progress:
+            g_previous, d_previous, step_previous = g, d, step
+        elif g_previous is not None:
             g_previous, step_previous = None, 0.0  # restart with steepest descent
-            continue
-        # Netted (the same J'), so CG meets the coasting kink at the bounds a = b = 0
-        # (paper t_s = 90 s: 249.0 MJ, against 251.3 MJ left free on the diagonal a = b).
-        x, traj, value = problem.net(x_next), traj_next, value_next
-        grad = problem.gradient(traj, terminal)
-        g_previous, d_previous, step_previous = g, d, step
+        else:
+            better = kink_descent(problem, x, terminal, value, grad, settings)
+            if better is None:
+                return x, traj, value, grad, iteration, AT_A_KINK
+            x = better  # across the kink, then CG again
+            value, traj = phi(x)
+            grad = problem.gradient(traj, terminal)
     return x, traj, value, grad, budget, "max_iterations"
 
 
@@ -624,7 +635,7 @@ def _lbfgsb_inner(problem: Problem, x: np.ndarray, terminal: layout.Terminal, se
         scale[0] = max(abs(before), 1e-300)
         outcome = scipy.optimize.minimize(
             fun, cache["z"], jac=True, method="L-BFGS-B", bounds=bounds,
-            options={"maxiter": budget - used, "ftol": 1e-12, "gtol": settings.stationarity_rtol,
+            options={"maxiter": budget - used, "ftol": _LEAST_GAIN, "gtol": settings.stationarity_rtol,
                      "maxcor": 30})
         used += max(int(outcome.nit), 1)
         if not np.array_equal(cache["z"], outcome.x):
