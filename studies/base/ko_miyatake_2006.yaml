@@ -20,7 +20,8 @@ train_defaults:
   # Calibrated with eta_braking below: `make study STUDY=calibration` fits
   # both by least squares on the three cases' optimal energies (lbfgsb,
   # dt = 0.1 s): 18186.5 kg, about 207 % of a car's 160 people at 55 kg
-  # (physical range 0 to 22000 kg); residuals +0.23, -0.28, -0.01 %.
+  # (physical range 0 to 22000 kg); residuals +0.23, -0.28, -0.01 % at the
+  # fit, +0.39, -0.20, +0.01 % with today's stopping test (docs/paper_reproduction.md).
   passenger_load_kg_per_car: 18186.5
   max_decel_kmh_per_s: 4.0
   traction: {model: parametric, max_accel_kmh_per_s: 3.0,
