@@ -7,7 +7,7 @@ STAMP := $(VENV)/.installed-from-pyproject
 STUDIES := $(sort $(basename $(notdir $(wildcard studies/*.yaml))))
 
 .DEFAULT_GOAL := help
-.PHONY: help test lint fuzz study bench clean-cache regression-data
+.PHONY: help test lint fuzz regression study bench clean-cache regression-data
 
 help:  ## list the targets
 	@echo "runcurve targets:"
@@ -35,6 +35,9 @@ test: lint  ## lint, then the tests (kernels also with NUMBA_DISABLE_JIT=1)
 
 fuzz: $(STAMP)  ## 500 random mutations of every shipped study: valid or refused clearly, never a traceback
 	RUNCURVE_FUZZ=500 $(PY) -m pytest -q tests/pipeline/test_fuzz.py
+
+regression: $(STAMP)  ## the paper-case regression with every method on every case (make test: 5 of the 9)
+	RUNCURVE_REGRESSION=full $(PY) -m pytest -q tests/regression
 
 study: $(STAMP)  ## run a study, then its report: make study STUDY=paper_cases [RUN_ARGS=--smoke]
 	@if [ -z "$(STUDY)" ] || [ ! -f "studies/$(STUDY).yaml" ]; then \

@@ -1,10 +1,16 @@
 """Regression: the paper's three cases, against the paper and against our own
 stored results, and the paper's qualitative findings as assertions.
 
-One module fixture runs studies/paper_cases.yaml as shipped (3 cases x 3
-methods, dt = 0.1 s) on two worker processes, as `make study` does.
+One module fixture runs studies/paper_cases.yaml at its own settings (dt =
+0.1 s) on two worker processes, as `make study` does: in `make test` the
+default method on all three cases and every method at t_s = 90 s; with
+RUNCURVE_REGRESSION=full (`make regression`) all 3 x 3. Algorithm III at
+65 and 40 s always runs to its 3000-iteration cap, and those two and CG's
+two were 140 of the fixture's 330 CPU seconds.
 """
+import dataclasses
 import json
+import os
 from pathlib import Path
 
 import pytest
@@ -26,11 +32,26 @@ METHOD = "method"
 # counts within a band.
 ENERGY_RTOL = 5e-3
 ITERATIONS_BAND = (0.5, 1.5)
+FULL = os.environ.get("RUNCURVE_REGRESSION") == "full"
+
+
+def in_make_test(departure, method):
+    return FULL or method == "lbfgsb" or departure == 90.0
+
+
+def full_only(departure, method):
+    if not in_make_test(departure, method):
+        pytest.skip("run by make regression (RUNCURVE_REGRESSION=full)")
 
 
 @pytest.fixture(scope="module")
 def paper(tmp_path_factory):
     loaded = study.load(PAPER_CASES)
+    kept = tuple(s for s in loaded.scenarios
+                 if in_make_test(s.parameters[DEPARTURE], s.parameters["optimizer.method"]))
+    ids = {s.scenario_id for s in kept}
+    loaded = dataclasses.replace(loaded, scenarios=kept,
+                                 lines=tuple(line for line in loaded.lines if set(line) <= ids))
     folder = tmp_path_factory.mktemp("paper_cases")
     with runner.make_executor("processes", 2) as executor:
         summary = runner.run_study(loaded, folder, executor, progress=False)
@@ -56,6 +77,7 @@ def test_energy_within_two_percent_of_the_paper(paper, departure):
 
 @pytest.mark.parametrize("method", sorted(optimize.METHODS))
 def test_energies_are_in_the_papers_order(paper, method):
+    full_only(65.0, method)
     _, summary, _ = paper
     energies = [row(summary, t, method)["energy_MJ"] for t in (90.0, 65.0, 40.0)]
     assert energies[0] < energies[1] < energies[2]
@@ -65,6 +87,7 @@ def test_energies_are_in_the_papers_order(paper, method):
 def test_the_exact_gradient_ends_no_higher_than_algorithm3(paper, departure):
     """The default method (L-BFGS-B) converges and ends no higher than the
     paper's method; exact_cg's CG stalls on the kinks and is only compared."""
+    full_only(departure, "algorithm3")
     _, summary, _ = paper
     paper_method = row(summary, departure, "algorithm3")["energy_MJ"]
     assert row(summary, departure, "lbfgsb")["status"] == "converged"
@@ -76,11 +99,16 @@ def test_against_our_stored_results(paper):
     """`make regression-data` rewrites the stored file from a fresh run."""
     _, summary, _ = paper
     stored = json.loads(STORED.read_text())
+    compared = 0
     for entry in stored["cases"]:
+        if not in_make_test(entry[DEPARTURE], entry[METHOD]):
+            continue
+        compared += 1
         now = row(summary, entry[DEPARTURE], entry[METHOD])
         assert now["energy_MJ"] == pytest.approx(entry["energy_MJ"], rel=ENERGY_RTOL), entry
         low, high = ITERATIONS_BAND
         assert low * entry["iterations"] <= now["iterations"] <= high * entry["iterations"], entry
+    assert compared == len(summary)  # every scenario run has its stored result
 
 
 def test_train_1_brakes_while_train_2_accelerates_at_90_s(paper):
