@@ -182,20 +182,29 @@ class CaseModel:
                                int(n.newton_max_iterations), float(n.newton_max_step_V),
                                int(n.fallback_bisections))
 
-    def empty_trajectory(self) -> layout.Trajectory:
+    @functools.cached_property
+    def _trajectory_shapes(self) -> dict[str, tuple[int, ...]]:
         n, m, k = len(self.trains), len(self.substation_emf_V), self.n_steps
         s = len(self.storages.position_m)
-        per_train = {name: np.zeros((n, k)) for name in layout.Trajectory._fields}
-        per_train.update(
-            distance_m=np.zeros((n, k + 1)), speed_mps=np.zeros((n, k + 1)),
-            substation_voltage_V=np.zeros((m, k)), substation_current_A=np.zeros((m, k)),
-            storage_voltage_V=np.zeros((s, k)), storage_current_A=np.zeros((s, k)),
-            storage_soc=np.zeros((s, k + 1)), storage_charge_command=np.zeros((s, k)),
-            storage_discharge_command=np.zeros((s, k)), storage_charging_W=np.zeros((s, k)),
-            storage_discharging_W=np.zeros((s, k)),
-            line_loss_W=np.zeros(k), traction_scale=np.ones(k),
-            step_flags=np.zeros(k, dtype=np.int64), newton_iterations=np.zeros(k, dtype=np.int64))
-        return layout.Trajectory(**per_train)
+        shapes = dict.fromkeys(layout.Trajectory._fields, (n, k))
+        shapes.update(
+            distance_m=(n, k + 1), speed_mps=(n, k + 1),
+            substation_voltage_V=(m, k), substation_current_A=(m, k),
+            storage_voltage_V=(s, k), storage_current_A=(s, k), storage_soc=(s, k + 1),
+            storage_charge_command=(s, k), storage_discharge_command=(s, k),
+            storage_charging_W=(s, k), storage_discharging_W=(s, k),
+            line_loss_W=(k,), traction_scale=(k,), step_flags=(k,), newton_iterations=(k,))
+        return shapes
+
+    def empty_trajectory(self) -> layout.Trajectory:
+        """Zeroed arrays for one run (traction_scale 1)."""
+        arrays = {name: np.zeros(shape, dtype=np.int64 if name in _COUNTED else np.float64)
+                  for name, shape in self._trajectory_shapes.items()}
+        arrays["traction_scale"][:] = 1.0
+        return layout.Trajectory(**arrays)
+
+
+_COUNTED = ("step_flags", "newton_iterations")  # the trajectory's integer arrays
 
 
 Envelope = tuple[np.ndarray, np.ndarray]  # knots: speed (n,) [m/s], force (n,) [N]
