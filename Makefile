@@ -27,14 +27,11 @@ lint: $(STAMP)  ## ruff: pyflakes, pycodestyle, imports, bugbear, numpy docstrin
 # module's fixture (the regression's paper_cases run) is computed once. The
 # slowest tests are listed, so a budget that creeps shows where. The kernels
 # are compiled first, in two processes at once (pipeline/precompile.py), not
-# by each worker in full; the plain-Python pass of the kernel tests needs no
-# compiled code, so it runs meanwhile (its report is printed after).
-PLAIN_LOG := $(VENV)/plain-python-tests.log
+# by each worker in full.
 test: lint  ## lint, then the tests (kernels also with NUMBA_DISABLE_JIT=1)
-	NUMBA_DISABLE_JIT=1 $(PY) -m pytest -q -n 2 --dist loadfile tests/kernels > $(PLAIN_LOG) 2>&1 & plain=$$!; \
-	  $(PY) -m pipeline.precompile; compiled=$$?; wait $$plain; passed=$$?; \
-	  echo "NUMBA_DISABLE_JIT=1 pytest tests/kernels:"; cat $(PLAIN_LOG); [ $$compiled -eq 0 ] && [ $$passed -eq 0 ]
+	$(PY) -m pipeline.precompile
 	$(PY) -m pytest -q -n 2 --dist loadfile --durations=15
+	NUMBA_DISABLE_JIT=1 $(PY) -m pytest -q -n 2 --dist loadfile tests/kernels
 
 fuzz: $(STAMP)  ## 500 random mutations of every shipped study: valid or refused clearly, never a traceback
 	RUNCURVE_FUZZ=500 $(PY) -m pytest -q tests/pipeline/test_fuzz.py
