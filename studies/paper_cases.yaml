@@ -12,7 +12,7 @@ trains:
   - {name: train_2, origin_m: 2180.0, destination_m: 0.0, departure_s: 90.0}
 
 optimizer:
-  max_iterations: 3000   # L-BFGS-B needs up to ~2000 here; Algorithm III always uses all
+  max_iterations: 3000   # L-BFGS-B needs up to ~1300 here; Algorithm III always uses all
 
 sweep:
   grid:
