@@ -285,7 +285,7 @@ _AT_BOUND = 1e-9  # a command this close to a bound is on it (solvers leave roun
 # test seldom fires on J''s kinks (the paper cases end at projected gradients
 # of 0.02-0.05 of J'), so this is where most runs end, at kink_descent. At
 # 1e-12 the paper cases took 2207 / 2020 / 2812 L-BFGS-B iterations; at 1e-8,
-# 1222 / 1295 / 1287 to within 0.03 % of the same energies; at 1e-7 the
+# 1222 / 1295 / 1287 to within 0.04 % of the same energies; at 1e-7 the
 # t_s = 65 s case ended 0.6 % higher. CG's evaluations: 8028 / 7381 / 6104
 # with no such test, 5771 / 4744 / 4657 with it, at the same or lower J.
 _LEAST_GAIN = 1e-8
