@@ -86,7 +86,7 @@ def test_energies_are_in_the_papers_order(paper, method):
 @pytest.mark.parametrize("departure", [90.0, 65.0, 40.0])
 def test_the_exact_gradient_ends_no_higher_than_algorithm3(paper, departure):
     """The default method (L-BFGS-B) converges and ends no higher than the
-    paper's method; exact_cg's CG stalls on the kinks and is only compared."""
+    paper's method; exact_cg, which ends at other kinks, is only compared."""
     full_only(departure, "algorithm3")
     _, summary, _ = paper
     paper_method = row(summary, departure, "algorithm3")["energy_MJ"]
@@ -98,17 +98,14 @@ def test_the_exact_gradient_ends_no_higher_than_algorithm3(paper, departure):
 def test_against_our_stored_results(paper):
     """`make regression-data` rewrites the stored file from a fresh run."""
     _, summary, _ = paper
-    stored = json.loads(STORED.read_text())
-    compared = 0
-    for entry in stored["cases"]:
-        if not in_make_test(entry[DEPARTURE], entry[METHOD]):
-            continue
-        compared += 1
+    stored = [entry for entry in json.loads(STORED.read_text())["cases"]
+              if in_make_test(entry[DEPARTURE], entry[METHOD])]
+    assert len(stored) == len(summary)  # every scenario run has its stored result
+    for entry in stored:
         now = row(summary, entry[DEPARTURE], entry[METHOD])
         assert now["energy_MJ"] == pytest.approx(entry["energy_MJ"], rel=ENERGY_RTOL), entry
         low, high = ITERATIONS_BAND
         assert low * entry["iterations"] <= now["iterations"] <= high * entry["iterations"], entry
-    assert compared == len(summary)  # every scenario run has its stored result
 
 
 def test_train_1_brakes_while_train_2_accelerates_at_90_s(paper):
