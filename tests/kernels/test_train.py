@@ -1,4 +1,6 @@
 """Train characteristics and the held-force step."""
+import functools
+
 import numpy as np
 import pytest
 
@@ -55,8 +57,15 @@ INPUTS = (("a", "da", 1e-6), ("b", "db", 1e-6), ("v", "dv", 1e-6), ("e", "de", 1
 
 
 def motion(v, x, force, line=LEVEL, dt=0.1, direction=1.0):
-    trains = make_trains(1, direction=[direction])
+    trains = one_train(direction)
     return advance_on_line(v, x, force, 0, trains, line, dt), trains
+
+
+@functools.cache
+def one_train(direction):
+    """One train running in ``direction``, built once: building it takes ~1 ms,
+    the step it is used for a microsecond (the kernels only read it)."""
+    return make_trains(1, direction=[direction])
 
 
 def elevation(x):
