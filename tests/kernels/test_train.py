@@ -7,7 +7,7 @@ import pytest
 from kernels import layout
 from kernels.train import advance_on_line, squeeze_factor, step_train, voltage_scaled_force
 
-from .conftest import KMH, compiled_only, level_line, make_trains
+from .conftest import KMH, level_line, make_trains
 
 
 def traction_force(trains, v, e):
@@ -112,7 +112,6 @@ def test_work_against_gravity_is_the_elevation_gained(direction, v, force):
         assert kinetic == pytest.approx(work, abs=1e-9 * trains.mass_eff_kg[0] * max(v, 1.0) ** 2)
 
 
-@compiled_only
 @pytest.mark.parametrize("direction", [1.0, -1.0])
 def test_the_step_is_continuous_as_its_start_crosses_grade_breaks(direction):
     # ds and v_next sampled every 1.6 mm of start position. Their slopes are
