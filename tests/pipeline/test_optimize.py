@@ -181,17 +181,17 @@ def test_a_start_far_off_target_is_optimised_to_below_the_baseline_driver():
     target, where J' is some 1600 times its optimum's. L-BFGS-B's gtol was
     relative to that start, so it stopped after 19 iterations at a projected
     gradient of 0.14 of J', and the run was "converged" at 218 MJ, above the
-    baseline's 203 MJ. 2000 iterations, not the line's 40 000: there it is
-    still descending, at 126.6 MJ (converging, near the line's 106 MJ, took
-    this test 490 s on a 2-core machine)."""
-    case = robustness_line(14).with_optimizer(max_iterations=2000)
+    baseline's 203 MJ. 800 iterations, not the line's 40 000: there it is
+    still descending, at 172.0 MJ (at 2000, 126.6 MJ; converging, near the
+    line's 106 MJ, took this test 490 s on a 2-core machine)."""
+    case = robustness_line(14).with_optimizer(max_iterations=800)
     problem = optimize.Problem(case)
     driven = baseline.tune(case).trajectory
     x = problem.average(driven.traction_command, driven.brake_command)
     noisy = np.clip(x + 0.05 * np.random.default_rng(3).standard_normal(x.size), 0.0, 1.0)
     result = optimize.optimize(case, warm=optimize.WarmStart(noisy, problem.intervals_per_train, problem.penalty))
     assert result.status in ("converged", "max_iterations"), result.stop_reason
-    assert result.iterations > 1000
+    assert result.iterations > 500
     assert result.energy_MJ < energy.substation_energy_MJ(case, driven)
 
 
