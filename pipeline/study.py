@@ -211,12 +211,33 @@ def too_big(case: model.CaseModel) -> list[str]:
             f"run times and time step"]
 
 
+# The least running time of a section on the ideal supply of schedule_too_short,
+# by the supply and line it runs on, then the section: a sweep's scenarios
+# mostly check the same runs (phase_sweep: 262 for two distinct sections,
+# 1.5 s of each load of the study, now 0.23 s). Emptied when it holds
+# _LEAST_TIMES_KEPT (make fuzz loads thousands of mutants in one process).
+_LEAST_TIME_S: dict[tuple[bytes, bytes], float] = {}
+_LEAST_TIMES_KEPT = 4096
+_NOT_IN_RUN = ("name", "departure_s", "present_from_s", "present_until_s", "section")
+
+
+def _as_bytes(values: object) -> bytes:
+    """A key of scalars and arrays, each array with its shape (so none runs into the next)."""
+    return b"\0".join(repr(value.shape).encode() + value.tobytes() if isinstance(value, np.ndarray)
+                       else repr(value).encode() for value in values)
+
+
 def _run_key(train: model.TrainModel) -> bytes:
     """What a flat-out run of a section depends on: everything but its name and times."""
-    same = dataclasses.replace(train, name="", departure_s=0.0, present_from_s=0.0, present_until_s=0.0, section=0)
-    parts = [value.tobytes() if isinstance(value, np.ndarray) else repr(value).encode()
-             for value in dataclasses.astuple(same)]
-    return b"\0".join(parts)
+    return _as_bytes(getattr(train, f.name) for f in dataclasses.fields(train) if f.name not in _NOT_IN_RUN)
+
+
+def _supply_key(case: model.CaseModel) -> bytes:
+    """What a flat-out run of a section depends on besides the section: the
+    supply, the line, the numerics (some shape the trains' kernel arrays), the
+    driver's brake and the tolerance its arrival is met to."""
+    return _as_bytes((*case.kernel_feeding(), *case.kernel_line(), case.numerics,
+                      case.driver.brake_fraction, case.optimizer.position_tolerance_m))
 
 
 def schedule_too_short(case: model.CaseModel, names: list[str]) -> list[str]:
@@ -229,12 +250,14 @@ def schedule_too_short(case: model.CaseModel, names: list[str]) -> list[str]:
     ideal = dataclasses.replace(case, substation_position_m=np.zeros(1), substation_emf_V=np.full(1, voltage),
                                 substation_resistance_ohm=np.full(1, 1e-4), line_resistance_ohm_per_m=0.0)
     problems = []
-    least_by_run: dict[bytes, float] = {}  # a service's trains run the same sections
+    supply = _supply_key(ideal)
     for j, train in enumerate(case.trains):
-        key = _run_key(train)
-        if key not in least_by_run:
-            least_by_run[key] = baseline.minimum_running_time_s(ideal, j)
-        least = least_by_run[key]
+        key = supply, _run_key(train)
+        if key not in _LEAST_TIME_S:
+            if len(_LEAST_TIME_S) >= _LEAST_TIMES_KEPT:
+                _LEAST_TIME_S.clear()
+            _LEAST_TIME_S[key] = baseline.minimum_running_time_s(ideal, j)
+        least = _LEAST_TIME_S[key]
         if least > train.run_time_s:
             where = f"trains[{names.index(train.name)}]" + (f" section {train.section}" if train.section else "")
             reach = f"needs at least {least:.1f} s" if np.isfinite(least) else \

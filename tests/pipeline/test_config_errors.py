@@ -513,6 +513,20 @@ def test_a_schedule_shorter_than_the_minimum_running_time_is_refused_with_it(wri
                      r"it needs at least 1\d\d\.\d s", problems[0]), problems
 
 
+def test_the_minimum_running_time_is_the_lines_own_though_a_process_checks_many(write):
+    """study.schedule_too_short keeps each section's least time for the next
+    scenario: a climb on the same section, or a coarser step, is its own run."""
+    def least_s(prefix="", name="level.yaml"):
+        problems = problems_of(write(prefix + two_trains(extra_1=", run_time_s: 5.0"), name=name), "flat out")
+        return float(re.search(r"needs at least ([\d.]+) s", problems[0]).group(1))
+
+    level = least_s()
+    climb = least_s("line:\n  grade_permille: [{start_m: 0.0, value: 20.0}]\n", "climb.yaml")
+    coarse = least_s("numerics:\n  time_step_s: 0.5\n", "coarse.yaml")
+    assert climb > level + 1.0 and coarse != level
+    assert least_s() == level
+
+
 def test_a_grade_no_train_can_climb_is_refused(write):
     wall = "line:\n  grade_permille: [{start_m: 0.0, value: 0.0}, {start_m: 500.0, value: 300.0}]\n"
     problems = problems_of(write(wall + two_trains()), "flat out")
