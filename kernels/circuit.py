@@ -21,12 +21,27 @@ when two nodes coincide (R = 0), as a train at a substation's station does.
 
 from collections import namedtuple
 
+import numpy as np
+
 from kernels._jit import inline_kernel, leaf_kernel
 from kernels.train import step_train
 
 CIRCUIT_OK = 0
 CIRCUIT_NOT_CONVERGED = 1
 CIRCUIT_SINGULAR = 2
+# Newton ran out of iterations circling a solution at a substation's diode
+# corner: one of its last _SETTLING_ITERATIONS full steps, taken on either
+# side of the corner, below _SETTLED_V (its trust radius has shrunk far below
+# that by then, so the voltages stay that near). On a nearly floating line (the diodes blocked or at their
+# corner, trains in constant power drawing currents that hardly depend on the
+# voltage) the conducting side's step there was microvolts and the blocked
+# side's 5 V, for ever. Taken as unsolved, the step's retry from the squeezing
+# band found the branch 250 V higher, and commands 1e-8 apart ran on
+# different branches for 13 steps (robustness line 19: J' 9 kJ apart, where
+# L-BFGS-B then stuck). The KCL check below still applies.
+CIRCUIT_SETTLED = 3
+_SETTLED_V = 1e-3
+_SETTLING_ITERATIONS = 8
 # Rows of the work array (M + N columns, by node) that hold, after a solve,
 # each running train's step at the final voltage, so that the forward sweep
 # moves the trains without stepping them once more.
@@ -456,6 +471,7 @@ def solve_circuit(train_x, train_traction, train_brake, train_v, train_state, tr
     trust = numerics.newton_max_step_V
     ceiling = trust
     previous_size = 0.0
+    recent_smallest = np.inf  # the smallest full step of the last _SETTLING_ITERATIONS
     motion_fresh = False
     for it in range(numerics.newton_max_iterations):
         iterations = it + 1
@@ -524,6 +540,8 @@ def solve_circuit(train_x, train_traction, train_brake, train_v, train_state, tr
             status = CIRCUIT_OK
             motion_fresh = True
             break
+        if it >= numerics.newton_max_iterations - _SETTLING_ITERATIONS:
+            recent_smallest = min(recent_smallest, largest)
         if it > 0 and turn < 0.0:
             trust = 0.5 * previous_size
             ceiling *= 0.5
@@ -535,6 +553,9 @@ def solve_circuit(train_x, train_traction, train_brake, train_v, train_state, tr
             previous[p] = scale * (solved[p] - voltage[node])
             voltage[node] += previous[p]
         previous_size = scale * largest
+
+    if status == CIRCUIT_NOT_CONVERGED and recent_smallest <= _SETTLED_V:
+        status = CIRCUIT_SETTLED
 
     # Currents at the final voltages; branch currents from KCL, left to right.
     line_loss = 0.0
@@ -573,6 +594,6 @@ def solve_circuit(train_x, train_traction, train_brake, train_v, train_state, tr
     # What is left over past the last node is a KCL error. An answer of the
     # forced-conducting network can have one: a substation "absorbing" what a
     # regenerating train sends while its diode blocks (e > E).
-    if status == CIRCUIT_OK and abs(branch) > _KCL_TOLERANCE * (1.0 + largest_current):
+    if status != CIRCUIT_SINGULAR and abs(branch) > _KCL_TOLERANCE * (1.0 + largest_current):
         status = CIRCUIT_NOT_CONVERGED
     return status, iterations, line_loss

@@ -16,6 +16,7 @@ from kernels._jit import inline_kernel, kernel, leaf_kernel
 from kernels.circuit import (
     ABSENT,
     CIRCUIT_OK,
+    CIRCUIT_SETTLED,
     CIRCUIT_WORK_ROWS,
     MOTION_BRAKE,
     MOTION_CAPACITY,
@@ -41,7 +42,7 @@ from kernels.train import profile_index, profile_value, running_resistance, volt
 # Bits of Trajectory.step_flags.
 STEP_TRACTION_LIMITED = 1  # no solution at full demand: traction cut to hold min voltage
 STEP_NO_SOLUTION = 2       # no solution even without traction
-STEP_NOT_CONVERGED = 4     # Newton hit its iteration limit at the kept traction
+STEP_NOT_CONVERGED = 4     # Newton hit its iteration limit at the kept traction (settled within a millivolt or not)
 
 # The baseline driver creeps on after stopping short of its stop by more than this. [m]
 STOP_CREEP_M = 0.1
@@ -152,8 +153,8 @@ def driver_control(j, phase, reached, distance, v, x, e_prev, trains, line, driv
 @leaf_kernel
 def solved_margin(status, voltage, n_sub, min_voltage):
     """The lowest train or storage voltage over min_voltage [V] of a
-    converged solve; nan if the solve did not converge."""
-    if status != CIRCUIT_OK:
+    converged (or settled) solve; nan if the solve did not converge."""
+    if status != CIRCUIT_OK and status != CIRCUIT_SETTLED:
         return np.nan
     lowest = np.inf
     for node in range(n_sub, voltage.shape[0]):
