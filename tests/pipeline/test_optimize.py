@@ -175,6 +175,35 @@ def test_the_circuit_takes_the_same_branch_for_neighbouring_commands():
     assert np.abs(up.speed_mps[:, -1] - down.speed_mps[:, -1]).max() < 1e-6
 
 
+# Interval commands where the lbfgsb run of robustness line 19 (6 trains)
+# ended its second subproblem, main 6fd2696: every substation blocked or at
+# its corner at step 1036, the line nearly floating.
+SETTLED_CORNER = HERE / "settled_corner_commands.npy"
+
+
+def test_a_nearly_floating_line_stays_on_its_branch_for_neighbouring_commands():
+    """At step 1036 Newton circles a solution microvolts from a substation's
+    E without meeting its tolerance. Taken as unsolved, the step's retry
+    from the squeezing band ran it 250 V higher, and commands moved 1e-8
+    along three trains' descent directions ran 261 V apart for 13 steps,
+    J' 410 kJ apart where the gradient predicted -0.7 kJ. Settled
+    (kernels.circuit.CIRCUIT_SETTLED), every such move changes J' as the
+    gradient says."""
+    problem = optimize.Problem(robustness_line(19))
+    x = np.load(SETTLED_CORNER)
+    here = problem.run(x)
+    assert (here.substation_voltage_V[:, 1036] < 1510.0).all()  # the branch at E, not the squeezing band's
+    grad = problem.gradient(here, problem.penalty)
+    descent = -optimize.projected_gradient(x, grad)
+    for block in problem.blocks():
+        direction = np.zeros_like(descent)
+        direction[block] = descent[block] / np.abs(descent[block]).max()
+        moved = problem.run(x + 1e-8 * direction)
+        assert np.abs(moved.voltage_V - here.voltage_V).max() < 0.1
+        change = problem.objective(moved, problem.penalty) - problem.objective(here, problem.penalty)
+        assert change == pytest.approx(1e-8 * float(grad @ direction), rel=0.01)
+
+
 def test_a_start_far_off_target_is_optimised_to_below_the_baseline_driver():
     """From the baseline driver's commands plus noise (sd 0.05), robustness
     line 14 (97b4f0657fce under the old cap) starts 1.7 m and more off
