@@ -31,14 +31,15 @@ CIRCUIT_NOT_CONVERGED = 1
 CIRCUIT_SINGULAR = 2
 # Newton ran out of iterations circling a solution at a substation's diode
 # corner: one of its last _SETTLING_ITERATIONS full steps, taken on either
-# side of the corner, below _SETTLED_V (its trust radius has shrunk far below
-# that by then, so the voltages stay that near). On a nearly floating line (the diodes blocked or at their
-# corner, trains in constant power drawing currents that hardly depend on the
-# voltage) the conducting side's step there was microvolts and the blocked
-# side's 5 V, for ever. Taken as unsolved, the step's retry from the squeezing
-# band found the branch 250 V higher, and commands 1e-8 apart ran on
-# different branches for 13 steps (robustness line 19: J' 9 kJ apart, where
-# L-BFGS-B then stuck). The KCL check below still applies.
+# side of the corner, below _SETTLED_V, and its trust radius so small over
+# them that all of them together moved the voltages by less than that. On a
+# nearly floating line (the diodes blocked or at their corner, trains in
+# constant power drawing currents that hardly depend on the voltage) the
+# conducting side's step there was microvolts and the blocked side's 5 V,
+# for ever. Taken as unsolved, the step's retry from the squeezing band found
+# the branch 250 V higher, and commands 1e-8 apart ran on different branches
+# for 13 steps (robustness line 19: J' 9 kJ apart, where L-BFGS-B then
+# stuck). The KCL check below still applies.
 CIRCUIT_SETTLED = 3
 _SETTLED_V = 1e-3
 _SETTLING_ITERATIONS = 8
@@ -472,6 +473,7 @@ def solve_circuit(train_x, train_traction, train_brake, train_v, train_state, tr
     ceiling = trust
     previous_size = 0.0
     recent_smallest = np.inf  # the smallest full step of the last _SETTLING_ITERATIONS
+    window_ceiling = np.inf
     motion_fresh = False
     for it in range(numerics.newton_max_iterations):
         iterations = it + 1
@@ -540,6 +542,8 @@ def solve_circuit(train_x, train_traction, train_brake, train_v, train_state, tr
             status = CIRCUIT_OK
             motion_fresh = True
             break
+        if it == numerics.newton_max_iterations - _SETTLING_ITERATIONS:
+            window_ceiling = ceiling  # no step of the window moves a voltage further (the ceiling only falls)
         if it >= numerics.newton_max_iterations - _SETTLING_ITERATIONS:
             recent_smallest = min(recent_smallest, largest)
         if it > 0 and turn < 0.0:
@@ -554,7 +558,8 @@ def solve_circuit(train_x, train_traction, train_brake, train_v, train_state, tr
             voltage[node] += previous[p]
         previous_size = scale * largest
 
-    if status == CIRCUIT_NOT_CONVERGED and recent_smallest <= _SETTLED_V:
+    if status == CIRCUIT_NOT_CONVERGED and recent_smallest <= _SETTLED_V \
+            and _SETTLING_ITERATIONS * window_ceiling <= _SETTLED_V:
         status = CIRCUIT_SETTLED
 
     # Currents at the final voltages; branch currents from KCL, left to right.
