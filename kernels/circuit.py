@@ -542,9 +542,10 @@ def solve_circuit(train_x, train_traction, train_brake, train_v, train_state, tr
             status = CIRCUIT_OK
             motion_fresh = True
             break
-        if it == numerics.newton_max_iterations - _SETTLING_ITERATIONS:
-            window_ceiling = ceiling  # no step of the window moves a voltage further (the ceiling only falls)
         if it >= numerics.newton_max_iterations - _SETTLING_ITERATIONS:
+            # The ceiling only falls, so its value at the window's first
+            # iteration bounds every step of the window.
+            window_ceiling = min(window_ceiling, ceiling)
             recent_smallest = min(recent_smallest, largest)
         if it > 0 and turn < 0.0:
             trust = 0.5 * previous_size
