@@ -165,7 +165,10 @@ def test_the_gradient_follows_the_traction_cut_of_a_weak_line():
     assert second[2] < 2e-4 * first[2]
 
 
-@pytest.mark.parametrize("index", [(0, 0, 150), (0, 0, 1250), (1, 1, 1100), (1, 1, 2150), (1, 0, 1200)])
+# As plain Python one component a line shows the kernels run (each takes
+# 6-8 s there); compiled, all five are checked.
+@pytest.mark.parametrize("index", [(0, 0, 150), *(pytest.param(index, marks=compiled_only) for index in
+                                                  [(0, 0, 1250), (1, 1, 1100), (1, 1, 2150), (1, 0, 1200)])])
 def test_single_components_match_central_differences(problem, index):
     trains, feeding, line, commands, _ = problem
     _, traj = run(trains, feeding, line, commands)
