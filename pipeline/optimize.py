@@ -188,6 +188,11 @@ class Problem:
         first = int(self.interval_first[part.start])
         return part, first, first + int(self.interval_length[part].sum())
 
+    def command_steps(self) -> np.ndarray:
+        """The first step each command of x acts on."""
+        storage = np.tile(np.arange(self.shape[1]), 2 * len(self.storage_rows))
+        return np.concatenate([np.tile(self.interval_first, 2), storage])
+
     def blocks(self) -> list[np.ndarray]:
         """The indices into x of each train's commands (a and b), then of
         each optimised storage's (charge and discharge)."""
@@ -317,17 +322,23 @@ def stationarity(x: np.ndarray, g: np.ndarray, value: float) -> float:
 
 def kink_descent(problem: Problem, x: np.ndarray, terminal: layout.Terminal, value: float, grad: np.ndarray,
                  settings: config.Optimizer, probes: int = 16,
-                 steps: tuple[float, ...] = (1e-2, 1e-3, 1e-4)) -> np.ndarray | None:
+                 steps: tuple[float, ...] = (1e-2, 1e-3, 1e-4)) -> tuple[np.ndarray | None, np.ndarray]:
     """A point that lowers J' where the gradient's solver found none, or
-    None if J' is stationary there: neither the projected steepest-descent
-    direction nor its part for each train or storage alone (moving the
-    largest command by each of ``steps``) nor each of
-    the ``probes`` commands with the largest projected gradient (moved by
-    1e-3) lowers J' by more than stationarity_rtol of itself per unit of
-    command moved. Optima sit on kinks of J' (a substation's current just at
-    zero while another train takes all of the regeneration, a train just at
-    the squeezing band), where the gradient from one side is not the slope
-    the other side sees. This is local: other runs can end at other such points."""
+    None if J' is stationary there; and which commands the solver's next
+    run should hold (those before a jump of J' it stepped past, which that
+    run's first step would cross again).
+
+    Stationary means: neither the projected steepest-descent direction nor
+    its part for each train or storage alone (moving the largest command by
+    each of ``steps``), nor each of the ``probes`` commands with the largest
+    projected gradient (moved by 1e-3), nor the direction's part past the
+    circuit's jumps (past_the_jumps, moved down to 1e-6) lowers J' by more
+    than stationarity_rtol of itself per unit of command moved. Optima sit
+    on kinks of J' (a substation's current just at zero while another train
+    takes all of the regeneration, a train just at the squeezing band),
+    where the gradient from one side is not the slope the other side sees,
+    and at the circuit's folds, where J' jumps. This is local: other runs
+    can end at other such points."""
     tolerance = settings.stationarity_rtol * abs(value)
 
     def lowers(trial: np.ndarray) -> bool:
@@ -335,6 +346,7 @@ def kink_descent(problem: Problem, x: np.ndarray, terminal: layout.Terminal, val
         return moved > 0.0 and value - problem.objective(problem.run(trial), terminal) > tolerance * moved
 
     descent = -projected_gradient(x, grad)
+    free = np.zeros(x.size, dtype=bool)
     # The whole direction, then each train's and each storage's part of it
     # alone: a kink in one train's commands stops the whole direction, not
     # another's descent (the storage schedule of test_storage_joint, whose
@@ -349,7 +361,7 @@ def kink_descent(problem: Problem, x: np.ndarray, terminal: layout.Terminal, val
         for step in steps:
             trial = np.clip(x + step * part / largest, 0.0, 1.0)
             if lowers(trial):
-                return trial
+                return trial, free
     measure = projected_steps(x, grad, value)
     for i in np.argsort(-measure)[:probes]:
         if measure[i] <= settings.stationarity_rtol:
@@ -357,8 +369,69 @@ def kink_descent(problem: Problem, x: np.ndarray, terminal: layout.Terminal, val
         trial = x.copy()
         trial[i] = np.clip(x[i] - 1e-3 * np.sign(grad[i]), 0.0, 1.0)
         if lowers(trial):
-            return trial
-    return None
+            return trial, free
+    # Past the jumps, each train's part alone: the jumps one train's commands
+    # reach are not all of the others' (robustness line 19: the whole
+    # direction jumped up to step 2390, each train's up to 1322). A step
+    # along the sum of the parts crosses none of them either, to first order.
+    # Looked for at each step's own size: a fold 1e-7 away is no jump at 1e-8.
+    voltage = problem.run(x).voltage_V
+    for step in (*steps, 1e-5, 1e-6):
+        past = np.zeros_like(descent)
+        held = np.ones(x.size, dtype=bool)
+        jumped = False
+        for block in blocks:
+            part = np.zeros_like(descent)
+            part[block] = descent[block]
+            part, before = past_the_jumps(problem, x, voltage, part, step)
+            jumped = jumped or bool(before.any())
+            past += part
+            held[block] = before[block]
+        largest = float(np.max(np.abs(past), initial=0.0))
+        if jumped and largest > 0.0:  # with no jump, probed above
+            trial = np.clip(x + step * past / largest, 0.0, 1.0)
+            if lowers(trial):
+                return trial, held
+    return None, free
+
+
+# A train's voltage moved this much by a probe step of kink_descent has
+# jumped branch. On robustness line 19 the jumps were 260-350 V (from E
+# into the squeezing band), and a move of 1e-8 that changed no branch moved
+# the voltages by 0.002 V: by some 20 V at 1e-4, if that held.
+_JUMP_V = 50.0
+
+
+def past_the_jumps(problem: Problem, x: np.ndarray, voltage: np.ndarray, direction: np.ndarray,
+                   move: float, tries: int = 8) -> tuple[np.ndarray, np.ndarray]:
+    """``direction`` at commands x (whose run has the trains' voltages
+    ``voltage``) with the commands up to the last step where a move along
+    it (its largest command by ``move``) jumps the circuit to another branch
+    removed, so that J' is smooth along what is left (zero if no such part
+    is found in ``tries`` runs); and which commands were removed.
+
+    Where the regeneration of some trains just matches the draw of others,
+    the line has two solutions: the substations feeding just below E, or
+    all of them blocked and the surplus holding the line in the squeezing
+    band. At the fold where the first disappears the voltage jumps 250 V,
+    and the trains' traction with it: J' jumps by kilojoules, and an
+    optimum sits at the edge (robustness line 19: every step along any
+    train's descent, down to 1e-8, raised J' by 6.6 kJ). The commands after
+    the jump do not reach it."""
+    step_of = problem.command_steps()
+    after = -1
+    for _ in range(tries):
+        held = step_of <= after
+        part = np.where(held, 0.0, direction)
+        largest = float(np.max(np.abs(part), initial=0.0))
+        if largest <= 0.0:
+            break
+        moved = problem.run(np.clip(x + move * part / largest, 0.0, 1.0)).voltage_V
+        jumped = np.nonzero(np.max(np.abs(moved - voltage), axis=0) > _JUMP_V)[0]
+        if jumped.size == 0:
+            return part, held
+        after = int(jumped[0])
+    return np.zeros_like(direction), np.ones(x.size, dtype=bool)
 
 
 def conjugate_direction(g: np.ndarray, g_previous: np.ndarray | None, d_previous: np.ndarray | None) -> np.ndarray:
@@ -592,7 +665,7 @@ def _cg_inner(problem: Problem, x: np.ndarray, terminal: layout.Terminal, settin
         elif g_previous is not None:
             g_previous, step_previous = None, 0.0  # restart with steepest descent
         else:
-            better = kink_descent(problem, x, terminal, value, grad, settings)
+            better, _ = kink_descent(problem, x, terminal, value, grad, settings)
             if better is None:
                 return x, traj, value, grad, iteration, AT_A_KINK
             x = better  # across the kink, then CG again
@@ -625,9 +698,16 @@ def _lbfgsb_inner(problem: Problem, x: np.ndarray, terminal: layout.Terminal, se
     fun(x)
     used = 0
     reason = "max_iterations"
-    bounds = scipy.optimize.Bounds(np.zeros(x.size), np.ones(x.size))  # a list of pairs took 3 s on 390 trains
+    low, high = np.zeros(x.size), np.ones(x.size)  # arrays: a list of pairs took 3 s on 390 trains
+    held = np.zeros(x.size, dtype=bool)
     while used < budget:
         before = cache["value"]
+        # Commands kink_descent held (those before a jump it stepped past)
+        # stay where they are for this run: L-BFGS-B's first step along the
+        # whole gradient would cross the jump again (robustness line 19:
+        # 3 kJ a restart, the terminal speeds not moving).
+        bounds = scipy.optimize.Bounds(np.where(held, cache["z"], low), np.where(held, cache["z"], high))
+        held[:] = False
         # Rescaled at every restart: a start far off target has a J' many
         # times its optimum's, and a gtol relative to that start let
         # L-BFGS-B stop at a projected gradient of 0.14 of J' (robustness
@@ -644,7 +724,7 @@ def _lbfgsb_inner(problem: Problem, x: np.ndarray, terminal: layout.Terminal, se
             reason = "stationary"
             break
         if before - cache["value"] <= settings.energy_rtol * abs(cache["value"]):
-            better = kink_descent(problem, cache["z"], terminal, cache["value"], cache["grad"], settings)
+            better, held = kink_descent(problem, cache["z"], terminal, cache["value"], cache["grad"], settings)
             if better is None:
                 reason = AT_A_KINK
                 break

@@ -6,6 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from kernels import layout
 from pipeline import baseline, config, energy, model, optimize, study
 
 HERE = Path(__file__).parent
@@ -202,6 +203,43 @@ def test_a_nearly_floating_line_stays_on_its_branch_for_neighbouring_commands():
         assert np.abs(moved.voltage_V - here.voltage_V).max() < 0.1
         change = problem.objective(moved, problem.penalty) - problem.objective(here, problem.penalty)
         assert change == pytest.approx(1e-8 * float(grad @ direction), rel=0.01)
+
+
+FOLD = HERE / "fold_commands.npz"
+
+
+def test_past_a_fold_of_the_circuit_a_descent_is_found_where_every_whole_direction_jumps():
+    """Robustness line 19 where its second subproblem ends. At step 1035
+    five trains' regeneration just matches the sixth's draw, and the branch
+    with substation 1 feeding just below E is at its fold: a 1e-8 move
+    along the descent direction drops the line from the squeezing band
+    (1750 V, every substation blocked) to E, and J' jumps by 6.6 kJ, along
+    each train's part of it too. The direction's part after that step
+    moves J' as the gradient says, and kink_descent finds a step along it
+    that lowers J' (before past_the_jumps it found none)."""
+    problem = optimize.Problem(robustness_line(19))
+    stored = np.load(FOLD)
+    x = stored["commands"]
+    terminal = layout.Terminal(*(stored[name] for name in layout.Terminal._fields))
+    here = problem.run(x)
+    value = problem.objective(here, terminal)
+    grad = problem.gradient(here, terminal)
+    descent = -optimize.projected_gradient(x, grad)
+    across = problem.run(x + 1e-8 * descent / np.abs(descent).max())
+    assert (across.substation_voltage_V[:, 1035] < 1510.0).all()
+    assert (here.substation_voltage_V[:, 1035] > 1740.0).all()
+    assert problem.objective(across, terminal) - value > 6e3
+    part, held = optimize.past_the_jumps(problem, x, here.voltage_V, descent, 1e-8)
+    np.testing.assert_array_equal(held, problem.command_steps() <= 1035)
+    assert not part[held].any() and part[~held].any()
+    direction = part / np.abs(part).max()
+    moved = problem.run(x + 1e-8 * direction)
+    change = problem.objective(moved, terminal) - value
+    assert change == pytest.approx(1e-8 * float(grad @ direction), rel=0.01)
+    better, held = optimize.kink_descent(problem, x, terminal, value, grad, problem.settings)
+    assert better is not None and held.any()
+    np.testing.assert_array_equal(better[held], x[held])
+    assert problem.objective(problem.run(better), terminal) < value - 1e3
 
 
 def test_a_start_far_off_target_is_optimised_to_below_the_baseline_driver():
