@@ -321,7 +321,7 @@ def stationarity(x: np.ndarray, g: np.ndarray, value: float) -> float:
 
 
 def kink_descent(problem: Problem, x: np.ndarray, terminal: layout.Terminal, value: float, grad: np.ndarray,
-                 settings: config.Optimizer, probes: int = 16,
+                 settings: config.Optimizer, past_folds: bool = False, probes: int = 16,
                  steps: tuple[float, ...] = (1e-2, 1e-3, 1e-4)) -> tuple[np.ndarray | None, np.ndarray]:
     """A point that lowers J' where the gradient's solver found none, or
     None if J' is stationary there; and which commands the solver's next
@@ -331,8 +331,9 @@ def kink_descent(problem: Problem, x: np.ndarray, terminal: layout.Terminal, val
     Stationary means: neither the projected steepest-descent direction nor
     its part for each train or storage alone (moving the largest command by
     each of ``steps``), nor each of the ``probes`` commands with the largest
-    projected gradient (moved by 1e-3), nor the direction's part past the
-    circuit's jumps (past_the_jumps, moved down to 1e-6) lowers J' by more
+    projected gradient (moved by 1e-3), nor (with ``past_folds``) the
+    direction's part past the circuit's jumps (past_the_jumps, moved down
+    to 1e-6) lowers J' by more
     than stationarity_rtol of itself per unit of command moved. Optima sit
     on kinks of J' (a substation's current just at zero while another train
     takes all of the regeneration, a train just at the squeezing band),
@@ -375,8 +376,11 @@ def kink_descent(problem: Problem, x: np.ndarray, terminal: layout.Terminal, val
     # direction jumped up to step 2390, each train's up to 1322). A step
     # along the sum of the parts crosses none of them either, to first order.
     # Looked for at each step's own size: a fold 1e-7 away is no jump at 1e-8.
-    voltage = problem.run(x).voltage_V
-    for step in (*steps, 1e-5, 1e-6):
+    # Some 200 runs each time, so only where the caller asks: a run that
+    # crawled along folds where it was on target paid 10x the time for
+    # 0.06 % of J (robustness line 1: 573 s against 60).
+    voltage = problem.run(x).voltage_V if past_folds else None
+    for step in (*steps, 1e-5, 1e-6) if past_folds else ():
         past = np.zeros_like(descent)
         held = np.ones(x.size, dtype=bool)
         jumped = False
@@ -629,11 +633,11 @@ def descent_gradient(plus: np.ndarray, minus: np.ndarray, u: np.ndarray) -> np.n
 
 # What an inner solver of the exact methods returns: (x, traj, value, grad, iterations, reason).
 _InnerResult = tuple[np.ndarray, layout.Trajectory, float, np.ndarray, int, str]
-_InnerSolver = Callable[[Problem, np.ndarray, layout.Terminal, config.Optimizer, int], _InnerResult]
+_InnerSolver = Callable[[Problem, np.ndarray, layout.Terminal, config.Optimizer, int, bool], _InnerResult]
 
 
 def _cg_inner(problem: Problem, x: np.ndarray, terminal: layout.Terminal, settings: config.Optimizer,
-              budget: int) -> _InnerResult:
+              budget: int, past_folds: bool) -> _InnerResult:
     """Projected CG with clipping-off on the exact gradient, at fixed terminal terms.
 
     Returns (x, traj, value, grad, iterations, reason)."""
@@ -665,7 +669,7 @@ def _cg_inner(problem: Problem, x: np.ndarray, terminal: layout.Terminal, settin
         elif g_previous is not None:
             g_previous, step_previous = None, 0.0  # restart with steepest descent
         else:
-            better, _ = kink_descent(problem, x, terminal, value, grad, settings)
+            better, _ = kink_descent(problem, x, terminal, value, grad, settings, past_folds)
             if better is None:
                 return x, traj, value, grad, iteration, AT_A_KINK
             x = better  # across the kink, then CG again
@@ -675,7 +679,7 @@ def _cg_inner(problem: Problem, x: np.ndarray, terminal: layout.Terminal, settin
 
 
 def _lbfgsb_inner(problem: Problem, x: np.ndarray, terminal: layout.Terminal, settings: config.Optimizer,
-                  budget: int) -> _InnerResult:
+                  budget: int, past_folds: bool) -> _InnerResult:
     """L-BFGS-B on the exact gradient within [0, 1], at fixed terminal terms.
 
     Returns (x, traj, value, grad, iterations, reason). J' has kinks (diodes,
@@ -724,7 +728,8 @@ def _lbfgsb_inner(problem: Problem, x: np.ndarray, terminal: layout.Terminal, se
             reason = "stationary"
             break
         if before - cache["value"] <= settings.energy_rtol * abs(cache["value"]):
-            better, held = kink_descent(problem, cache["z"], terminal, cache["value"], cache["grad"], settings)
+            better, held = kink_descent(problem, cache["z"], terminal, cache["value"], cache["grad"], settings,
+                                        past_folds)
             if better is None:
                 reason = AT_A_KINK
                 break
@@ -760,6 +765,7 @@ def _exact(case: CaseModel, start: WarmStart, method: str, inner: _InnerSolver) 
     terminal = problem.penalty
     first = x
     retried = False
+    past_folds = False
     softened = bool(np.any(rho_s < problem.penalty.position_weight_J_per_m2)
                     or np.any(rho_v < problem.penalty.speed_weight_J_per_mps2))
     for _ in range(settings.max_outer_iterations):
@@ -770,7 +776,7 @@ def _exact(case: CaseModel, start: WarmStart, method: str, inner: _InnerSolver) 
         terminal = layout.Terminal(mu_s.copy(), rho_s.copy(), mu_v.copy(), rho_v.copy())
         previous = traj
         budget = max(1, remaining // 2)
-        x, traj, value, grad, used, reason = inner(problem, x, terminal, settings, budget)
+        x, traj, value, grad, used, reason = inner(problem, x, terminal, settings, budget, past_folds)
         iterations += used
         ran_out = used >= budget
         history.append(energy_MJ(problem, traj))
@@ -795,8 +801,12 @@ def _exact(case: CaseModel, start: WarmStart, method: str, inner: _InnerSolver) 
             # those, line 5 ended at 671.6 MJ). A tenth, not half: under a
             # 10 000 cap and weights in the plain Euclidean norm, line 19's
             # second subproblem got only 0.58 as near, and the run still
-            # converged from there, at 761.7 MJ.
+            # converged from there, at 761.7 MJ. From here on kink_descent
+            # also steps past the circuit's folds: at the end of line 19's
+            # second subproblem every step along any train's descent, down
+            # to 1e-8, raised J' by 6.6 kJ (kink_descent, past_the_jumps).
             x = first
+            past_folds = True
             if retried:
                 softened = False
                 mu_s, mu_v = np.zeros_like(mu_s), np.zeros_like(mu_v)

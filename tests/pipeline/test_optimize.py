@@ -216,7 +216,7 @@ def test_past_a_fold_of_the_circuit_a_descent_is_found_where_every_whole_directi
     (1750 V, every substation blocked) to E, and J' jumps by 6.6 kJ, along
     each train's part of it too. The direction's part after that step
     moves J' as the gradient says, and kink_descent finds a step along it
-    that lowers J' (before past_the_jumps it found none)."""
+    that lowers J' where, not asked to step past folds, it finds none."""
     problem = optimize.Problem(robustness_line(19))
     stored = np.load(FOLD)
     x = stored["commands"]
@@ -236,7 +236,8 @@ def test_past_a_fold_of_the_circuit_a_descent_is_found_where_every_whole_directi
     moved = problem.run(x + 1e-8 * direction)
     change = problem.objective(moved, terminal) - value
     assert change == pytest.approx(1e-8 * float(grad @ direction), rel=0.01)
-    better, held = optimize.kink_descent(problem, x, terminal, value, grad, problem.settings)
+    assert optimize.kink_descent(problem, x, terminal, value, grad, problem.settings)[0] is None
+    better, held = optimize.kink_descent(problem, x, terminal, value, grad, problem.settings, past_folds=True)
     assert better is not None and held.any()
     np.testing.assert_array_equal(better[held], x[held])
     assert problem.objective(problem.run(better), terminal) < value - 1e3
