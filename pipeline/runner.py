@@ -20,6 +20,7 @@ import logging
 import multiprocessing
 import os
 import shutil
+import threading
 import time
 import traceback
 from collections.abc import Callable, Iterator
@@ -126,6 +127,18 @@ class SerialExecutor(concurrent.futures.Executor):
         return future
 
 
+def _end_with_parent(parent_pid: int) -> None:
+    """A worker's initializer: end the worker once the run that spawned it
+    is gone. Killed (SIGTERM, SIGKILL), the run left its workers computing
+    their scenarios for no one, for up to an hour of CPU."""
+    def watch() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(0.5)
+        os._exit(1)
+
+    threading.Thread(target=watch, daemon=True).start()
+
+
 @contextlib.contextmanager
 def make_executor(kind: str, workers: int, scheduler: str | None = None) -> Iterator[concurrent.futures.Executor]:
     """serial, processes (spawned, so numba and threads stay sane) or dask
@@ -134,7 +147,8 @@ def make_executor(kind: str, workers: int, scheduler: str | None = None) -> Iter
         yield SerialExecutor()
     elif kind == "processes":
         with concurrent.futures.ProcessPoolExecutor(
-                workers, mp_context=multiprocessing.get_context("spawn")) as executor:
+                workers, mp_context=multiprocessing.get_context("spawn"),
+                initializer=_end_with_parent, initargs=(os.getpid(),)) as executor:
             yield executor
     elif kind == "dask":
         from distributed import Client, LocalCluster

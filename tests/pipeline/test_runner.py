@@ -213,6 +213,54 @@ def test_sigkill_at_ten_random_points_then_a_rerun_gives_the_same_tables(tmp_pat
     assert not list(folder.rglob("*.tmp"))
 
 
+def _alive(pid: int) -> bool:
+    """Whether process ``pid`` runs (not gone, not a zombie), from /proc."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def _workers(pid: int) -> list[int]:
+    """The live worker processes that ``pid`` spawned, from /proc."""
+    found = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            parent = int(stat.read_text().rsplit(")", 1)[1].split()[1])
+            spawned = b"spawn_main" in (stat.parent / "cmdline").read_bytes()
+        except OSError:
+            continue  # ended while read
+        if parent == pid and spawned and _alive(int(stat.parent.name)):
+            found.append(int(stat.parent.name))
+    return found
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc")
+def test_a_killed_run_takes_its_worker_processes_with_it(tmp_path):
+    """SIGKILL to a run on two worker processes as they start their first
+    scenarios (some 15 s each, at the paper's dt): the workers end within
+    seconds. They used to compute their scenarios for no one (found an hour
+    after their run was killed)."""
+    path = small_study(tmp_path)
+    path.write_text(path.read_text().replace("time_step_s: 0.5", "time_step_s: 0.1").replace(
+        "control_interval_s: 2.0, max_iterations: 40", "control_interval_s: 1.0, max_iterations: 2000"))
+    command = _run_command(path, tmp_path / "results")
+    command[command.index("serial")] = "processes"
+    process = subprocess.Popen([*command, "--workers", "2"], cwd=ROOT,
+                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 120.0
+    while len(workers := _workers(process.pid)) < 2:
+        assert process.poll() is None and time.monotonic() < deadline
+        time.sleep(0.05)
+    time.sleep(1.0)  # into their start-up or first scenarios
+    process.send_signal(signal.SIGKILL)
+    process.wait()
+    deadline = time.monotonic() + 5.0
+    while any(_alive(pid) for pid in workers):
+        assert time.monotonic() < deadline, "the workers outlived their run"
+        time.sleep(0.1)
+
+
 def test_sigint_stops_cleanly_with_the_finished_scenarios_stored(serial_run, tmp_path):
     _, loaded, expected = serial_run
     path = small_study(tmp_path)
