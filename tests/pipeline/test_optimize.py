@@ -355,21 +355,25 @@ def test_soft_weights_that_lead_onto_a_jump_start_again_then_give_way_to_the_pap
     the first: the run starts again from its first commands with the
     multipliers it has learned (on line 5 that converges, at 590.7 MJ).
     Trapped again, it starts again with the paper's weights and no
-    multipliers, then raises the weights as before. Before, it raised them
+    multipliers, then raises the weights as before. From the first trap on,
+    the inner solver is asked to step past the circuit's folds. Before, it raised them
     tenfold in every outer iteration, to 1e10 and more, and stalled."""
     case = robustness_line(7)
     problem = optimize.Problem(case)
     x = 0.9 * baseline_commands(problem)  # short of the stop
     soft = optimize.scaled_penalty(problem, x)
     given = []
+    folds = []
 
-    def stuck(problem, z, terminal, settings, budget):
+    def stuck(problem, z, terminal, settings, budget, past_folds):
         given.append((z.copy(), terminal))
+        folds.append(past_folds)
         traj = problem.run(z)
         return z, traj, problem.objective(traj, terminal), problem.gradient(traj, terminal), 1, optimize.AT_A_KINK
 
     optimize._exact(case, optimize.WarmStart(x, problem.intervals_per_train, soft), "lbfgsb", stuck)
     assert len(given) == case.optimizer.max_outer_iterations == 8
+    assert folds == [False, False] + [True] * 6  # once trapped, kink_descent steps past the folds
     paper = problem.penalty
     weights = [terminal.position_weight_J_per_m2 for _, terminal in given]
     multipliers = [terminal.position_multiplier_J_per_m for _, terminal in given]
