@@ -333,8 +333,8 @@ def kink_descent(problem: Problem, x: np.ndarray, terminal: layout.Terminal, val
     each of ``steps``), nor each of the ``probes`` commands with the largest
     projected gradient (moved by 1e-3), nor (with ``past_folds``) the
     direction's part past the circuit's jumps (past_the_jumps, moved down
-    to 1e-6) lowers J' by more
-    than stationarity_rtol of itself per unit of command moved. Optima sit
+    to 1e-6) lowers J' by more than stationarity_rtol of itself per unit
+    of command moved. Optima sit
     on kinks of J' (a substation's current just at zero while another train
     takes all of the regeneration, a train just at the squeezing band),
     where the gradient from one side is not the slope the other side sees,
@@ -378,9 +378,11 @@ def kink_descent(problem: Problem, x: np.ndarray, terminal: layout.Terminal, val
     # Looked for at each step's own size: a fold 1e-7 away is no jump at 1e-8.
     # Some 200 runs each time, so only where the caller asks: a run that
     # crawled along folds where it was on target paid 10x the time for
-    # 0.06 % of J (robustness line 1: 573 s against 60).
-    voltage = problem.run(x).voltage_V if past_folds else None
-    for step in (*steps, 1e-5, 1e-6) if past_folds else ():
+    # 0.06 % of J (robustness line 1: 573 s against 45).
+    if not past_folds:
+        return None, free
+    voltage = problem.run(x).voltage_V
+    for step in (*steps, 1e-5, 1e-6):
         past = np.zeros_like(descent)
         held = np.ones(x.size, dtype=bool)
         jumped = False
