@@ -355,9 +355,10 @@ def test_soft_weights_that_lead_onto_a_jump_start_again_then_give_way_to_the_pap
     the first: the run starts again from its first commands with the
     multipliers it has learned (on line 5 that converges, at 590.7 MJ).
     Trapped again, it starts again with the paper's weights and no
-    multipliers, then raises the weights as before. From the first trap on,
-    the inner solver is asked to step past the circuit's folds. Before, it raised them
-    tenfold in every outer iteration, to 1e10 and more, and stalled."""
+    multipliers, then raises the weights as before. Before, it raised them
+    tenfold in every outer iteration, to 1e10 and more, and stalled. From
+    the first trap on, the inner solver is asked to step past the circuit's
+    folds."""
     case = robustness_line(7)
     problem = optimize.Problem(case)
     x = 0.9 * baseline_commands(problem)  # short of the stop
