@@ -376,9 +376,10 @@ def kink_descent(problem: Problem, x: np.ndarray, terminal: layout.Terminal, val
     # direction jumped up to step 2390, each train's up to 1322). A step
     # along the sum of the parts crosses none of them either, to first order.
     # Looked for at each step's own size: a fold 1e-7 away is no jump at 1e-8.
-    # Some 200 runs each time, so only where the caller asks: a run that
-    # crawled along folds where it was on target paid 10x the time for
-    # 0.06 % of J (robustness line 1: 573 s against 45).
+    # Some 200 runs each time, so only where the caller asks: always on, a
+    # run that crawled along folds where it was on target took 3307
+    # iterations against 1838, and over ten times the time, for 0.06 % of J
+    # (robustness line 1).
     if not past_folds:
         return None, free
     voltage = problem.run(x).voltage_V
