@@ -508,17 +508,35 @@ def energy_MJ(problem: Problem, traj: layout.Trajectory) -> float:
     return energy.substation_energy_MJ(problem.case, traj)
 
 
+def above_the_start(problem: Problem, start: layout.Trajectory, end: layout.Trajectory,
+                    terminal: layout.Terminal) -> bool:
+    """Whether ``end`` draws more than an on-target ``start``, beyond what
+    the change of the terminal errors between them can be worth at the
+    multipliers' prices (dJ per metre and per m/s at the optimum): two
+    points on target are only comparable in J up to that. Restarted at its
+    own optimum (paper case, dt 0.5 s), L-BFGS-B lowered J' by 0.05 J in
+    one iteration while J rose 4.6 J, the gaps moving by 3e-5 m, a trade
+    worth up to 10.4 J. A start off target (a neighbour's optimum,
+    warm_start) is no bound: meeting the terminal conditions from there can
+    cost energy."""
+    if not problem.terminal_met(start):
+        return False
+    gap0, speed0 = problem.terminal_gaps(start)
+    gap1, speed1 = problem.terminal_gaps(end)
+    worth_J = (np.abs(terminal.position_multiplier_J_per_m * (gap1 - gap0)).sum()
+               + np.abs(terminal.speed_multiplier_J_per_mps * (speed1 - speed0)).sum())
+    return energy_MJ(problem, end) > energy_MJ(problem, start) + MJ * float(worth_J)
+
+
 def _result(problem: Problem, method: str, x: np.ndarray, traj: layout.Trajectory, terminal: layout.Terminal, *,
             status: str, reason: str, iterations: int, dv: float, started: float, history: list[float],
-            start_energy: float, start_on_target: bool, stationary: float) -> OptimizationResult:
+            start_energy: float, start: layout.Trajectory, stationary: float) -> OptimizationResult:
     gap, speed = problem.terminal_gaps(traj)
     x = problem.net(x)
     a, b = problem.expand(x)
     value = energy_MJ(problem, traj)
-    # A start off target (a neighbour's optimum, warm_start) is no bound: meeting the
-    # terminal conditions from there can cost energy.
-    if status == "converged" and start_on_target and value > start_energy:
-        status, reason = "stalled", f"stationary but above the start ({value:.3f} > {start_energy:.3f} MJ)"
+    if status == "converged" and above_the_start(problem, start, traj, terminal):
+        status, reason = "stalled", f"stationary but above the start ({value:.6f} > {start_energy:.6f} MJ)"
     return OptimizationResult(
         method=method, traction=a, brake=b, trajectory=traj, energy_MJ=value,
         start_energy_MJ=start_energy, objective_MJ=MJ * problem.objective(traj, terminal),
@@ -549,7 +567,7 @@ def algorithm3(case: CaseModel, start: WarmStart) -> OptimizationResult:
     u = start.commands[:problem.size] - start.commands[problem.size:]  # the paper's penalty, not start's terms
     traj = problem.run(_split(u))
     start_energy = energy_MJ(problem, traj)
-    start_on_target = problem.terminal_met(traj)
+    start_traj = traj
     history = [start_energy]
     value_now = problem.objective(traj, terminal)
     distance = np.zeros(steps + 1)
@@ -608,7 +626,7 @@ def algorithm3(case: CaseModel, start: WarmStart) -> OptimizationResult:
     grad = problem.gradient(traj, terminal)
     return _result(problem, "algorithm3", x, traj, terminal, status=status, reason=reason, iterations=iteration,
                    dv=dv, started=started, history=history, start_energy=start_energy,
-                   start_on_target=start_on_target,
+                   start=start_traj,
                    stationary=stationarity(x, grad, value_now))
 
 
@@ -758,7 +776,7 @@ def _exact(case: CaseModel, start: WarmStart, method: str, inner: _InnerSolver) 
     x = np.clip(np.concatenate([start.commands, np.zeros(2 * problem.storage_size)]), 0.0, 1.0)
     traj = problem.run(x)
     start_energy = energy_MJ(problem, traj)
-    start_on_target = problem.terminal_met(traj)
+    start_traj = traj
     history = [start_energy]
     iterations = 0
     previous_violation = np.inf
@@ -836,7 +854,7 @@ def _exact(case: CaseModel, start: WarmStart, method: str, inner: _InnerSolver) 
     dv = max_voltage_change(previous, traj, settings.voltage_check_min_current_A)
     return _result(problem, method, x, traj, terminal, status=status, reason=reason, iterations=iterations,
                    dv=dv, started=started, history=history, start_energy=start_energy,
-                   start_on_target=start_on_target,
+                   start=start_traj,
                    stationary=stationarity(x, grad, value))
 
 

@@ -107,7 +107,8 @@ def test_every_method_the_schema_allows_is_implemented():
 
 def test_a_warm_start_at_the_optimum_stays_there_and_one_that_does_not_fit_is_refused():
     """Started from its own converged optimum and multipliers, L-BFGS-B
-    ends converged at once, no higher; a warm start whose control intervals
+    ends converged at once, no higher; one from the optimum to the baseline
+    driver would end above its start; a warm start whose control intervals
     do not fit the case is refused (the runner starts such a scenario cold)."""
     spec = study.load(HERE.parent.parent / "studies" / "paper_cases.yaml").scenarios[0]
     resolved = dict(spec.resolved, numerics={"time_step_s": 0.5})
@@ -118,6 +119,11 @@ def test_a_warm_start_at_the_optimum_stays_there_and_one_that_does_not_fit_is_re
     assert warm.converged
     assert warm.iterations <= 0.2 * cold.iterations
     assert warm.energy_MJ <= cold.energy_MJ * (1 + 1e-6)
+    # Its J may end a few joules above the start's where the terminal gaps
+    # moved (above_the_start); the baseline driver, 5 % above, is above.
+    problem = optimize.Problem(case)
+    assert not optimize.above_the_start(problem, cold.trajectory, warm.trajectory, warm.terminal)
+    assert optimize.above_the_start(problem, cold.trajectory, baseline.tune(case).trajectory, warm.terminal)
     finer = optimize.Problem(case.with_optimizer(control_interval_s=2.0))
     misfit = optimize.WarmStart(np.zeros(2 * finer.size), finer.intervals_per_train, cold.terminal)
     assert not optimize.warm_start_fits(case, misfit)

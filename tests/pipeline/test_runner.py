@@ -177,6 +177,16 @@ def _wait_for_parts(parts: Path, count: int, process: subprocess.Popen, timeout_
         time.sleep(0.01)
 
 
+def _sleep_within_a_scenario(parts: Path, stored: int, seconds: float) -> None:
+    """Sleep ``seconds``, or less: until a part beyond ``stored`` lands, so
+    a kill that follows falls within one scenario however fast they run (on
+    a fast machine one took 0.15 s, and a fixed sleep let a run finish the
+    study before its last kill)."""
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline and len(list(parts.glob("*/summary.parquet"))) <= stored:
+        time.sleep(0.005)
+
+
 def test_sigkill_at_ten_random_points_then_a_rerun_gives_the_same_tables(tmp_path):
     """Ten runs in a row of a 24-scenario study, each killed (SIGKILL) at a
     random moment: three in start-up (imports, claim, lock, compiling), the
@@ -198,11 +208,12 @@ def test_sigkill_at_ten_random_points_then_a_rerun_gives_the_same_tables(tmp_pat
     for kill in range(10):
         process = subprocess.Popen(_run_command(path, tmp_path / "results"), cwd=ROOT,
                                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        stored = landed[-1] if landed else 0
         if kill % 3 == 0:
-            time.sleep(rng.uniform(0.0, 2.0))
+            _sleep_within_a_scenario(folder / runner.PARTS, stored, rng.uniform(0.0, 2.0))
         else:
-            _wait_for_parts(folder / runner.PARTS, landed[-1] + 1 if landed else 1, process)
-            time.sleep(rng.uniform(0.0, 0.3))
+            _wait_for_parts(folder / runner.PARTS, stored + 1, process)
+            _sleep_within_a_scenario(folder / runner.PARTS, stored + 1, rng.uniform(0.0, 0.3))
         process.send_signal(signal.SIGKILL)
         process.wait()
         landed.append(len(list((folder / runner.PARTS).glob("*/summary.parquet"))))
