@@ -29,7 +29,11 @@ METHOD = "method"
 # 3e-6 relative moved L-BFGS-B's t_s = 90 s optimum by 0.18 %, and compiled
 # kernels may differ in the last bits on another CPU (FMA). So energies
 # within 0.5 % (the methods differ from each other by 1-2 %), iteration
-# counts within a band.
+# counts within a band. A new kind of machine can move them further: on the
+# machine of 2026-12-24, with the same code and packages, every run moved (up
+# to 0.5 %) and Algorithm III settled at 90 s after 53 iterations, not 143
+# (docs/paper_reproduction.md). Then the stored file is rewritten there, by
+# `make regression-data`, and the commit says what moved.
 ENERGY_RTOL = 5e-3
 ITERATIONS_BAND = (0.5, 1.5)
 FULL = os.environ.get("RUNCURVE_REGRESSION") == "full"
