@@ -473,7 +473,7 @@ def solve_circuit(train_x, train_traction, train_brake, train_v, train_state, tr
     ceiling = trust
     previous_size = 0.0
     recent_smallest = np.inf  # the smallest full step of the last _SETTLING_ITERATIONS
-    window_ceiling = np.inf
+    window_ceiling = 0.0  # the largest trust ceiling of that window
     motion_fresh = False
     for it in range(numerics.newton_max_iterations):
         iterations = it + 1
@@ -544,8 +544,8 @@ def solve_circuit(train_x, train_traction, train_brake, train_v, train_state, tr
             break
         if it >= numerics.newton_max_iterations - _SETTLING_ITERATIONS:
             # The ceiling only falls, so its value at the window's first
-            # iteration bounds every step of the window.
-            window_ceiling = min(window_ceiling, ceiling)
+            # iteration (the largest) bounds every step of the window.
+            window_ceiling = max(window_ceiling, ceiling)
             recent_smallest = min(recent_smallest, largest)
         if it > 0 and turn < 0.0:
             trust = 0.5 * previous_size
