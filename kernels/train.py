@@ -2,8 +2,9 @@
 
 The step holds every force but gravity constant over the step (zero-order
 hold); gravity does the work M g (h(x_end) - h(x_start)) of the line's
-elevation h, so the motion uses the step's mean grade and nothing jumps when a
-step's end crosses a grade break (MODEL.md sec. 6). Work and kinetic energy
+elevation h: the motion is integrated exactly on each grade segment the step
+runs over, so nothing jumps when a step's end crosses a grade break, a crest
+included (MODEL.md sec. 6). Work and kinetic energy
 balance to round-off within the step. Equation numbers are the paper's.
 
 The control is a traction command a and a brake command b, both in [0, 1]
@@ -150,12 +151,18 @@ def advance_on_line(v, x, force, j, trains, line, dt):
     """Move train j from line position x at speed v under a force held over
     the step (traction minus brake and running resistance) and gravity.
 
-    With a = (v_next - v) / dt and ds = (v + v_next) dt / 2, energy balances:
-    M_eff a ds = force ds - M g (h(x_end) - h(x)). On each grade segment ahead
-    the rise is alpha + beta ds, so that is a quadratic in ds; the step is its
-    smallest root past v dt / 2 (v_next >= 0). If the kinetic energy runs out
-    before v dt / 2, the train stops within the step where it does. A train
-    at rest that the force cannot move stays (brakes and static friction).
+    On each grade segment the acceleration (force - M g beta) / M_eff is
+    constant, so the step is integrated exactly, segment by segment: to the
+    next grade break in the time that takes, then on from there. Energy
+    balances, M_eff (v_next^2 - v^2) / 2 = force ds - M g (h(x_end) - h(x)),
+    and the step is continuous in v, force and x where it crosses a break.
+    (The step's own energy root with ds = (v + v_next) dt / 2, taken before,
+    is the same within a segment, but at a crest it has two roots that meet
+    and vanish: a train cresting at 0.05 m/s ended its step at the crest or
+    0.0046 m past it for commands 1e-8 apart, and arrived 4.5 m apart; an
+    out-of-sample robustness line stalled there.) A train whose kinetic
+    energy runs out stops where it does; a train at rest that the force
+    cannot move stays (brakes and static friction).
 
     Returns Motion: v_next [m/s], ds [m], rise h(x_end) - h(x) [m], and the
     partials of v_next and ds by v, force and the route position s.
@@ -165,66 +172,56 @@ def advance_on_line(v, x, force, j, trains, line, dt):
     direction = trains.direction[j]
     breaks = line.grade_breaks_m
     walk = 1 if direction > 0.0 else -1
-    first = profile_index(x, breaks, direction)
-    h0 = elevation(x, first, line)
-    beta0 = direction * line.grade_sin[first]   # rise per metre of route ahead
-    if v <= 0.0 and force - weight * beta0 <= 0.0:
+    i = profile_index(x, breaks, direction)
+    h0 = elevation(x, i, line)
+    if v <= 0.0 and force - weight * direction * line.grade_sin[i] <= 0.0:
         return Motion(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-    half = 0.5 * v * dt
-    kinetic = 0.5 * mass_eff * v * v
-    c = 0.5 * dt * dt / mass_eff
-    # Kinetic energy left after ds of route: E(ds) = kinetic + force ds - weight rise(ds).
-    stop = False
-    if v > 0.0:
-        i = first
-        while segment_end(x, i, direction, breaks) < half:
-            i += walk
-        alpha = elevation(x, i, line) - h0 if i != first else 0.0
-        stop = kinetic + force * half - weight * (alpha + direction * line.grade_sin[i] * half) <= 0.0
-    i = first
-    start = 0.0
+    # Forward-mode partials by (v, force, s) of the speed u and the time
+    # left r at the current point, and of the distance covered before it.
+    u, u_v, u_f, u_s = v, 1.0, 0.0, 0.0
+    r, r_v, r_f, r_s = dt, 0.0, 0.0, 0.0
+    gone, gone_s = 0.0, 0.0   # distance to the current point; its partial by s
+    a_f = 1.0 / mass_eff      # every segment's acceleration moves so with the force
     while True:
-        end = segment_end(x, i, direction, breaks)
-        alpha = elevation(x, i, line) - h0 if i != first else 0.0
-        beta = direction * line.grade_sin[i]
-        if stop:
-            reach = min(end, half)
-            if kinetic + force * reach - weight * (alpha + beta * reach) <= 0.0:
-                slope = force - weight * beta   # dE/dds < 0 where E crosses zero
-                ds = (kinetic - weight * alpha) / (-slope)
-                return Motion(0.0, ds, alpha + beta * ds, 0.0, 0.0, 0.0,
-                              -mass_eff * v / slope, -ds / slope, weight * (beta - beta0) / slope)
-        else:
-            p = v * dt + c * (force - weight * beta)
-            low = max(half, start)
-            ds = -1.0
-            if i == first:
-                if low <= p <= end:   # the other root is 0
-                    ds = p
+        a = (force - weight * direction * line.grade_sin[i]) * a_f
+        length = segment_end(x, i, direction, breaks) - gone
+        length_s = -1.0 - gone_s  # the first break comes nearer as s grows; later ones do not move
+        stops = a < 0.0 and u + a * r < 0.0
+        reach = u * u / (-2.0 * a) if stops else u * r + 0.5 * a * r * r
+        if reach <= length:
+            if stops:
+                d_v = u * u_v / (-a)
+                d_f = u * u_f / (-a) + u * u / (2.0 * a * a) * a_f
+                d_s = u * u_s / (-a)
+                vn, vn_v, vn_f, vn_s = 0.0, 0.0, 0.0, 0.0
             else:
-                r = c * weight * alpha
-                disc = p * p - 4.0 * r
-                if disc >= 0.0:
-                    big = 0.5 * (p + math.copysign(math.sqrt(disc), p))
-                    other = r / big if big != 0.0 else 0.0
-                    smaller, larger = min(big, other), max(big, other)
-                    if low <= smaller <= end:
-                        ds = smaller
-                    elif low <= larger <= end:
-                        ds = larger
-            if ds >= 0.0:
-                # Implicit derivatives of Q = ds^2 - p ds + c weight alpha(s) = 0.
-                q_ds = 2.0 * ds - p
-                if q_ds == 0.0:
-                    q_ds = 1e-300
-                dds_dv = dt * ds / q_ds
-                dds_df = c * ds / q_ds
-                dds_ds = -c * weight * (beta - beta0) / q_ds
-                return Motion(2.0 * ds / dt - v, ds, alpha + beta * ds,
-                              2.0 * dds_dv / dt - 1.0, 2.0 * dds_df / dt, 2.0 * dds_ds / dt,
-                              dds_dv, dds_df, dds_ds)
+                d_v = u_v * r + (u + a * r) * r_v
+                d_f = u_f * r + (u + a * r) * r_f + 0.5 * a_f * r * r
+                d_s = u_s * r + (u + a * r) * r_s
+                vn = u + a * r
+                vn_v = u_v + a * r_v
+                vn_f = u_f + a_f * r + a * r_f
+                vn_s = u_s + a * r_s
+            ds = gone + reach
+            return Motion(vn, ds, elevation(x + direction * ds, i, line) - h0,
+                          vn_v, vn_f, vn_s, d_v, d_f, gone_s + d_s)
+        # To the break: u_next^2 = u^2 + 2 a length, in the time 2 length / (u + u_next).
+        u_next = math.sqrt(max(u * u + 2.0 * a * length, 0.0))
+        if u_next <= 0.0:
+            u_next = 1e-300  # a train that comes to rest just at the break (a knife edge)
+        n_v = u * u_v / u_next
+        n_f = (u * u_f + length * a_f) / u_next
+        n_s = (u * u_s + a * length_s) / u_next
+        both = u + u_next
+        tau = 2.0 * length / both
+        r -= tau
+        r_v -= -2.0 * length * (u_v + n_v) / (both * both)
+        r_f -= -2.0 * length * (u_f + n_f) / (both * both)
+        r_s -= 2.0 * length_s / both - 2.0 * length * (u_s + n_s) / (both * both)
+        u, u_v, u_f, u_s = u_next, n_v, n_f, n_s
+        gone += length
+        gone_s += length_s
         i += walk
-        start = end
 
 
 @inline_kernel

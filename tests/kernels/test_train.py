@@ -123,6 +123,19 @@ def test_the_step_is_continuous_as_its_start_crosses_grade_breaks(direction):
     assert np.abs(np.diff(rows, axis=0)).max() < 3e-4
 
 
+@pytest.mark.parametrize("direction, x", [(1.0, 5.45), (-1.0, 5.55)])
+def test_a_train_cresting_at_walking_pace_ends_its_step_continuously(direction, x):
+    # The crest between +35 and -20 permille at 5.5 m (a crest both ways:
+    # backwards it climbs 20 permille, then falls 35), coasting up to it at
+    # 0.05-0.4 m/s. The step's energy root
+    # with ds = (v + v_next) dt / 2 had two roots there that met and vanished:
+    # v_next jumped from about 0 at the crest to the far root past it.
+    speeds = np.linspace(0.05, 0.4, 35001)
+    rows = np.array([motion(v, x, -2e3, GRADED, dt=0.5, direction=direction)[0][:2] for v in speeds])
+    step = speeds[1] - speeds[0]
+    assert np.abs(np.diff(rows, axis=0)).max() < 50 * step
+
+
 @pytest.mark.parametrize("v, x, force", [(10.0, 2.0, 1e5), (10.0, 2.9, -1e5), (0.4, 4.0, -4e5),
                                          (3.0, 8.9, 5e4), (0.0, 4.0, 3e5)])
 def test_partials_of_motion_match_finite_differences(v, x, force):

@@ -215,7 +215,9 @@ FOLD = HERE / "fold_commands.npz"
 
 
 def test_past_a_fold_of_the_circuit_a_descent_is_found_where_every_whole_direction_jumps():
-    """Robustness line 19 where its second subproblem ends. At step 1035
+    """Robustness line 19 where its second subproblem ended (when a step's
+    motion was its energy root; moved 3e-8 along its descent back onto the
+    fold once the step was integrated segment by segment). At step 1035
     five trains' regeneration just matches the sixth's draw, and the branch
     with substation 1 feeding just below E is at its fold: a 1e-8 move
     along the descent direction drops the line from the squeezing band
