@@ -31,7 +31,8 @@ METHOD = "method"
 # within 0.5 % (the methods differ from each other by 1-2 %), iteration
 # counts within a band. A new kind of machine can move them further: on the
 # machine of 2026-12-24, with the same code and packages, every run moved (up
-# to 0.5 %) and Algorithm III settled at 90 s after 53 iterations, not 143
+# to 0.5 %) and Algorithm III settled at 90 s after 53 iterations, not 143;
+# round-off where a step crosses the level line's one break moved them again
 # (docs/paper_reproduction.md). Then the stored file is rewritten there, by
 # `make regression-data`, and the commit says what moved.
 ENERGY_RTOL = 5e-3
