@@ -5,7 +5,8 @@ converge starts cold too; some of those runs stop at the iteration cap. A
 converged run can also end at a stationary point that its neighbours show to
 be beatable (an optimum more than NEIGHBOUR_RTOL above the line through
 theirs). Each such scenario is run again from each converged neighbour's
-run that it has not started from, and the better run is kept (better:
+run that it has not started from, and cold (from its baseline driver) if
+it did not start so, and the better run is kept (better:
 converged, and lower in energy if the run it replaces converged too). A run
 kept can show its own neighbour beatable, so the runner goes in rounds
 (pipeline.runner.run_again); each round rests on the ones before it alone,
@@ -30,19 +31,27 @@ def above_neighbours(energy_MJ: np.ndarray, rtol: float = NEIGHBOUR_RTOL) -> np.
     return np.flatnonzero(energy_MJ[1:-1] > line * (1.0 + rtol)) + 1
 
 
+COLD = ""  # a run again from no neighbour: the baseline driver's commands (warm_start_from "")
+
+
 def retries(line: list[dict]) -> list[tuple[str, str]]:
-    """(scenario id, neighbour id) of every run worth running again from a
-    neighbour's, along one line: its runs' summary rows in axis order
-    (scenario_id, status, energy_MJ). Which of them were tried already is
-    the runner's to know."""
+    """(scenario id, neighbour id or COLD) of every run worth running again,
+    along one line: its runs' summary rows in axis order (scenario_id,
+    status, energy_MJ). Cold as well as from the neighbours: on the phase
+    sweep at paper grade, the warm-started runs at offsets 11, 13 and 28 s
+    stayed 0.2-0.7 % above their neighbours' line from either neighbour,
+    where a cold start ended on it (13 s: 435.59 MJ cold, 437.49 from the
+    chain, neighbours 439.35 and 430.84). Which of them were tried already
+    is the runner's to know."""
     converged = [row["status"] == "converged" for row in line]
     suspect = {i for i, row in enumerate(line) if not converged[i] and row["status"] not in _FINAL}
     energies = np.array([row["energy_MJ"] for row in line], dtype=float)
     for i in above_neighbours(energies):
         if converged[i - 1] and converged[i] and converged[i + 1]:
             suspect.add(int(i))
-    return [(line[i]["scenario_id"], line[n]["scenario_id"])
-            for i in sorted(suspect) for n in (i - 1, i + 1) if 0 <= n < len(line) and converged[n]]
+    return [(line[i]["scenario_id"], source) for i in sorted(suspect)
+            for source in [*(line[n]["scenario_id"] for n in (i - 1, i + 1) if 0 <= n < len(line) and converged[n]),
+                           COLD]]
 
 
 def better(candidate: dict, incumbent: dict) -> bool:

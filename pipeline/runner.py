@@ -436,14 +436,20 @@ def run_study(loaded: study.Study, study_dir: Path, executor: concurrent.futures
         return assemble(loaded, study_dir)
 
 
-MAX_ROUNDS = 3  # of runs again: a run mended in one round can show its neighbour beatable in the next
+# Of runs again: a run mended in one round can show its neighbour beatable in
+# the next. On the phase sweep at paper grade the chain ran some 1 MJ above
+# the cold runs over offsets 3-7 s, and each round mended one more of them:
+# round 3 mended 7 s (456.13 MJ cold, 459.00 from the chain) and left 6 s
+# 0.34 % above the new line. Rounds end early once none is asked for.
+MAX_ROUNDS = 10
 
 
 def run_again(executor: concurrent.futures.Executor, loaded: study.Study, study_dir: Path,
               progress: bool = True) -> None:
     """Along a warm-started sweep, run again what pipeline.retry picks, in
     rounds: each from a converged neighbour's run (the one the tables hold)
-    that the scenario has not started from yet, side by side, each stored
+    that the scenario has not started from yet, or cold if it has not
+    started so, side by side, each stored
     in its part as it ends. Round r rests on the runs of the rounds before
     it alone (a run of round r is not seen until round r + 1, even where a
     resumed study finds it stored), so a rerun computes only what is
@@ -452,7 +458,7 @@ def run_again(executor: concurrent.futures.Executor, loaded: study.Study, study_
         return
     by_id = {s.scenario_id: s for s in loaded.scenarios}
     first = {sid: stored_row(scenario_dir(study_dir, sid)) for sid in by_id}
-    tried = {(sid, row["warm_start_from"]) for sid, row in first.items() if row["warm_start_from"]}
+    tried = {(sid, row["warm_start_from"]) for sid, row in first.items()}  # "" (retry.COLD): started cold
     for round_ in range(1, MAX_ROUNDS + 1):
         runs = {sid: chosen_run(study_dir, spec, before_round=round_) for sid, spec in by_id.items()}
         chosen = {sid: folder for sid, (folder, _) in runs.items()}
@@ -460,14 +466,15 @@ def run_again(executor: concurrent.futures.Executor, loaded: study.Study, study_
         todo, new = [], False
         for line in loaded.lines:
             for target, neighbour in retry.retries([rows[i] for i in line]):
-                key = run_key(study_dir, chosen[neighbour])
+                cold = neighbour == retry.COLD
+                key = retry.COLD if cold else run_key(study_dir, chosen[neighbour])
                 if (target, key) in tried:
                     continue
                 tried.add((target, key))
                 new = True
-                folder = scenario_dir(study_dir, target) / retry_name(round_, key)
-                optimum = stored_optimum(chosen[neighbour])
-                if optimum is not None and not folder_done(folder, by_id[target]):
+                folder = scenario_dir(study_dir, target) / retry_name(round_, "cold" if cold else key)
+                optimum = None if cold else stored_optimum(chosen[neighbour])
+                if (cold or optimum is not None) and not folder_done(folder, by_id[target]):
                     todo.append((by_id[target], neighbour, folder, optimum))
         if not new:
             return
@@ -488,7 +495,8 @@ def _run_all_again(executor: concurrent.futures.Executor, loaded: study.Study, t
         spec, neighbour, folder, _ = futures[future]
         row, frames, optimum = _outcome(future, spec)
         was = first[spec.scenario_id]
-        row["message"] = (f"{row['message']} (run again from neighbour {neighbour}: the first run was "
+        source = "cold" if neighbour == retry.COLD else f"from neighbour {neighbour}"
+        row["message"] = (f"{row['message']} (run again {source}: the first run was "
                           f"{was['status']}, {was['energy_MJ']:.3f} MJ)")
         _write_parts(folder, loaded, spec, (row, frames, optimum))
         stored.add(future)
@@ -496,7 +504,8 @@ def _run_all_again(executor: concurrent.futures.Executor, loaded: study.Study, t
     try:
         for entry in todo:  # the serial executor runs each here
             spec, neighbour, _, optimum = entry
-            futures[executor.submit(run_warm, spec, (neighbour, optimum))] = entry
+            warm = None if neighbour == retry.COLD else (neighbour, optimum)
+            futures[executor.submit(run_warm, spec, warm)] = entry
         with tqdm(total=len(futures), desc=f"{loaded.name}: runs again", unit="scenario",
                   disable=not progress) as bar:
             for future in concurrent.futures.as_completed(futures):

@@ -385,11 +385,12 @@ def test_a_warm_chain_gives_the_same_tables_on_processes_and_after_a_resume(warm
     assert_same_tables(expected, tables(tmp / "out"))
 
 
-def test_a_scenario_whose_first_run_stalled_is_run_again_from_its_other_neighbour(warm_run, tmp_path):
+def test_a_scenario_whose_first_run_stalled_is_run_again_from_its_other_neighbour_and_cold(warm_run, tmp_path):
     """pipeline.retry along a chain: a first run marked stalled (its stored
     summary edited, so that the chain's real optima are its neighbours') is
-    run again from the converged neighbour it did not start from; the
-    tables hold that run, a rerun computes nothing, and --force starts over."""
+    run again from the converged neighbour it did not start from, and cold;
+    the tables hold the lower of those runs, a rerun computes nothing, and
+    --force starts over."""
     tmp, loaded, summary = warm_run
     ordered = summary.sort_values(AXIS).reset_index(drop=True)
     assert (ordered["status"] == "converged").all(), ordered[["status", "message"]]
@@ -401,21 +402,28 @@ def test_a_scenario_whose_first_run_stalled_is_run_again_from_its_other_neighbou
     SUMMARY.write(first, part, io.read_record(part / SUMMARY.file))
     with runner.make_executor("serial", 1) as executor:
         again = runner.run_study(loaded, out, executor, progress=False).set_index("scenario_id")
+    runs = {source: SUMMARY.read(runner.scenario_dir(out, target) / runner.retry_name(1, source)).iloc[0]
+            for source in (after, "cold")}
+    kept = min(runs, key=lambda source: runs[source]["energy_MJ"])
+    assert all(run["status"] == "converged" for run in runs.values())
     assert again.loc[target, "status"] == "converged"
-    assert again.loc[target, "warm_start_from"] == after
-    assert f"run again from neighbour {after}: the first run was stalled" in again.loc[target, "message"]
+    assert again.loc[target, "energy_MJ"] == runs[kept]["energy_MJ"]
+    assert again.loc[target, "warm_start_from"] == (after if kept == after else "")
+    source = f"from neighbour {after}" if kept == after else "cold"
+    assert f"run again {source}: the first run was stalled" in again.loc[target, "message"]
     assert again.loc[target, "energy_MJ"] == pytest.approx(ordered["energy_MJ"].iloc[1], rel=1e-3)
     trains = pd.read_parquet(out / TRAINS.file)
     assert (trains["scenario_id"] == target).any()
     others = again.drop(index=target)
     pd.testing.assert_frame_equal(others.drop(columns="wall_s"),
                                   summary.set_index("scenario_id").loc[others.index].drop(columns="wall_s"))
-    stored = runner.scenario_dir(out, target) / runner.retry_name(1, after) / SUMMARY.file
-    mark = stored.stat().st_mtime_ns
+    stored = [runner.scenario_dir(out, target) / runner.retry_name(1, source) / SUMMARY.file
+              for source in (after, "cold")]
+    marks = [path.stat().st_mtime_ns for path in stored]
     with runner.make_executor("serial", 1) as executor:
         runner.run_study(loaded, out, executor, progress=False)
-    assert stored.stat().st_mtime_ns == mark
+    assert [path.stat().st_mtime_ns for path in stored] == marks
     with runner.make_executor("serial", 1) as executor:
         forced = runner.run_study(loaded, out, executor, force=True, progress=False)
-    assert not stored.exists()
+    assert not any(path.exists() for path in stored)
     pd.testing.assert_frame_equal(forced.drop(columns="wall_s"), summary.drop(columns="wall_s"))

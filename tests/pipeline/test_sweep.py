@@ -371,20 +371,23 @@ def _line(*runs: tuple[str, float, str]) -> list[dict]:
             for i, (status, energy, start) in enumerate(runs)]
 
 
-def test_a_run_that_did_not_converge_is_run_again_from_each_converged_neighbour():
+def test_a_run_that_did_not_converge_is_run_again_from_each_converged_neighbour_and_cold():
     line = _line(("stalled", 10.0, ""), ("max_iterations", 9.0, ""), ("converged", 8.0, ""),
                  ("stalled", 7.0, "c"), ("converged", 6.0, ""), ("error", 0.0, ""), ("converged", 5.0, ""))
-    # a's neighbour did not converge; an error stays one (no neighbour's start mends it)
-    assert retry.retries(line) == [("b", "c"), ("d", "c"), ("d", "e")]
+    # a's neighbour did not converge, so a is run again cold alone; an error
+    # stays one (no start mends it); the runner skips a cold retry of a run
+    # that started cold (a and b)
+    assert retry.retries(line) == [("a", retry.COLD), ("b", "c"), ("b", retry.COLD),
+                                   ("d", "c"), ("d", "e"), ("d", retry.COLD)]
 
 
-def test_an_optimum_above_its_converged_neighbours_line_is_run_again_from_both():
+def test_an_optimum_above_its_converged_neighbours_line_is_run_again_from_both_and_cold():
     line = _line(("converged", 100.0, ""), ("converged", 100.5, "a"), ("converged", 100.0, "b"),
                  ("converged", 100.1, "c"), ("converged", 100.0, "d"))
     # b lies 0.5 % above its neighbours' line, d 0.1 % (within 0.2 %)
-    assert retry.retries(line) == [("b", "a"), ("b", "c")]
+    assert retry.retries(line) == [("b", "a"), ("b", "c"), ("b", retry.COLD)]
     assert retry.retries(_line(("converged", 100.0, ""), ("converged", 101.0, ""), ("stalled", 50.0, ""))) \
-        == [("c", "b")]  # b is no outlier beside a run that did not converge
+        == [("c", "b"), ("c", retry.COLD)]  # b is no outlier beside a run that did not converge
 
 
 def test_a_run_again_replaces_the_first_only_when_it_converged_and_is_better():
