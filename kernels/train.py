@@ -214,9 +214,9 @@ def advance_on_line(v, x, force, j, trains, line, dt):
         n_s = (u * u_s + a * length_s) / u_next
         both = u + u_next
         tau = 2.0 * length / both
-        r -= tau
-        r_v -= -2.0 * length * (u_v + n_v) / (both * both)
-        r_f -= -2.0 * length * (u_f + n_f) / (both * both)
+        r -= tau   # and its partials: tau = 2 length / both
+        r_v += 2.0 * length * (u_v + n_v) / (both * both)
+        r_f += 2.0 * length * (u_f + n_f) / (both * both)
         r_s -= 2.0 * length_s / both - 2.0 * length * (u_s + n_s) / (both * both)
         u, u_v, u_f, u_s = u_next, n_v, n_f, n_s
         gone += length

@@ -530,11 +530,12 @@ def above_the_start(problem: Problem, start: layout.Trajectory, end: layout.Traj
 
 def _result(problem: Problem, method: str, x: np.ndarray, traj: layout.Trajectory, terminal: layout.Terminal, *,
             status: str, reason: str, iterations: int, dv: float, started: float, history: list[float],
-            start_energy: float, start: layout.Trajectory, stationary: float) -> OptimizationResult:
+            start: layout.Trajectory, stationary: float) -> OptimizationResult:
     gap, speed = problem.terminal_gaps(traj)
     x = problem.net(x)
     a, b = problem.expand(x)
     value = energy_MJ(problem, traj)
+    start_energy = energy_MJ(problem, start)
     if status == "converged" and above_the_start(problem, start, traj, terminal):
         status, reason = "stalled", f"stationary but above the start ({value:.6f} > {start_energy:.6f} MJ)"
     return OptimizationResult(
@@ -625,7 +626,7 @@ def algorithm3(case: CaseModel, start: WarmStart) -> OptimizationResult:
     x = _split(u)
     grad = problem.gradient(traj, terminal)
     return _result(problem, "algorithm3", x, traj, terminal, status=status, reason=reason, iterations=iteration,
-                   dv=dv, started=started, history=history, start_energy=start_energy,
+                   dv=dv, started=started, history=history,
                    start=start_traj,
                    stationary=stationarity(x, grad, value_now))
 
@@ -853,7 +854,7 @@ def _exact(case: CaseModel, start: WarmStart, method: str, inner: _InnerSolver) 
                   "raise optimizer.max_iterations")
     dv = max_voltage_change(previous, traj, settings.voltage_check_min_current_A)
     return _result(problem, method, x, traj, terminal, status=status, reason=reason, iterations=iterations,
-                   dv=dv, started=started, history=history, start_energy=start_energy,
+                   dv=dv, started=started, history=history,
                    start=start_traj,
                    stationary=stationarity(x, grad, value))
 

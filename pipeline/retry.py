@@ -49,9 +49,11 @@ def retries(line: list[dict]) -> list[tuple[str, str]]:
     for i in above_neighbours(energies):
         if converged[i - 1] and converged[i] and converged[i + 1]:
             suspect.add(int(i))
-    return [(line[i]["scenario_id"], source) for i in sorted(suspect)
-            for source in [*(line[n]["scenario_id"] for n in (i - 1, i + 1) if 0 <= n < len(line) and converged[n]),
-                           COLD]]
+    pairs = []
+    for i in sorted(suspect):
+        neighbours = [line[n]["scenario_id"] for n in (i - 1, i + 1) if 0 <= n < len(line) and converged[n]]
+        pairs += [(line[i]["scenario_id"], source) for source in (*neighbours, COLD)]
+    return pairs
 
 
 def better(candidate: dict, incumbent: dict) -> bool:

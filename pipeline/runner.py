@@ -198,7 +198,8 @@ RETRY = "retry*_from_*"
 
 
 def retry_name(round_: int, key: str) -> str:
-    return f"retry{round_}_from_{key}"
+    """The folder of a run again of round ``round_`` from the run ``key`` (run_key), or cold (retry.COLD)."""
+    return f"retry{round_}_from_{key or 'cold'}"
 
 
 def retry_round(folder: Path) -> int:
@@ -472,7 +473,7 @@ def run_again(executor: concurrent.futures.Executor, loaded: study.Study, study_
                     continue
                 tried.add((target, key))
                 new = True
-                folder = scenario_dir(study_dir, target) / retry_name(round_, "cold" if cold else key)
+                folder = scenario_dir(study_dir, target) / retry_name(round_, key)
                 optimum = None if cold else stored_optimum(chosen[neighbour])
                 if (cold or optimum is not None) and not folder_done(folder, by_id[target]):
                     todo.append((by_id[target], neighbour, folder, optimum))

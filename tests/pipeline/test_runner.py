@@ -12,7 +12,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from pipeline import cli, io, runner, study
+from pipeline import cli, io, retry, runner, study
 from pipeline.tables import STEP_TABLES, SUBSTATIONS, SUMMARY, TRAINS
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -403,7 +403,7 @@ def test_a_scenario_whose_first_run_stalled_is_run_again_from_its_other_neighbou
     with runner.make_executor("serial", 1) as executor:
         again = runner.run_study(loaded, out, executor, progress=False).set_index("scenario_id")
     runs = {source: SUMMARY.read(runner.scenario_dir(out, target) / runner.retry_name(1, source)).iloc[0]
-            for source in (after, "cold")}
+            for source in (after, retry.COLD)}
     kept = min(runs, key=lambda source: runs[source]["energy_MJ"])
     assert all(run["status"] == "converged" for run in runs.values())
     assert again.loc[target, "status"] == "converged"
@@ -418,7 +418,7 @@ def test_a_scenario_whose_first_run_stalled_is_run_again_from_its_other_neighbou
     pd.testing.assert_frame_equal(others.drop(columns="wall_s"),
                                   summary.set_index("scenario_id").loc[others.index].drop(columns="wall_s"))
     stored = [runner.scenario_dir(out, target) / runner.retry_name(1, source) / SUMMARY.file
-              for source in (after, "cold")]
+              for source in (after, retry.COLD)]
     marks = [path.stat().st_mtime_ns for path in stored]
     with runner.make_executor("serial", 1) as executor:
         runner.run_study(loaded, out, executor, progress=False)
