@@ -476,7 +476,7 @@ def run_again(executor: concurrent.futures.Executor, loaded: study.Study, study_
                 folder = scenario_dir(study_dir, target) / retry_name(round_, key)
                 optimum = None if cold else stored_optimum(chosen[neighbour])
                 if (cold or optimum is not None) and not folder_done(folder, by_id[target]):
-                    todo.append((by_id[target], neighbour, folder, optimum))
+                    todo.append((by_id[target], None if cold else (neighbour, optimum), folder))
         if not new:
             return
         _run_all_again(executor, loaded, todo, first, progress)
@@ -484,19 +484,20 @@ def run_again(executor: concurrent.futures.Executor, loaded: study.Study, study_
 
 def _run_all_again(executor: concurrent.futures.Executor, loaded: study.Study, todo: list, first: dict,
                    progress: bool) -> None:
-    """Run each (spec, neighbour id, folder, optimum) of ``todo`` from that
-    optimum, storing each in its folder as it ends."""
+    """Run each (spec, start, folder) of ``todo`` from its start (run_warm's:
+    a neighbour's id and optimum, or None for cold), storing each in its
+    folder as it ends."""
     if not todo:
         return
-    warm_up([spec for spec, _, _, _ in todo])
+    warm_up([spec for spec, _, _ in todo])
     futures: dict = {}  # future -> its entry of todo
     stored: set = set()
 
     def store(future: concurrent.futures.Future) -> None:
-        spec, neighbour, folder, _ = futures[future]
+        spec, warm, folder = futures[future]
         row, frames, optimum = _outcome(future, spec)
         was = first[spec.scenario_id]
-        source = "cold" if neighbour == retry.COLD else f"from neighbour {neighbour}"
+        source = "cold" if warm is None else f"from neighbour {warm[0]}"
         row["message"] = (f"{row['message']} (run again {source}: the first run was "
                           f"{was['status']}, {was['energy_MJ']:.3f} MJ)")
         _write_parts(folder, loaded, spec, (row, frames, optimum))
@@ -504,8 +505,7 @@ def _run_all_again(executor: concurrent.futures.Executor, loaded: study.Study, t
 
     try:
         for entry in todo:  # the serial executor runs each here
-            spec, neighbour, _, optimum = entry
-            warm = None if neighbour == retry.COLD else (neighbour, optimum)
+            spec, warm, _ = entry
             futures[executor.submit(run_warm, spec, warm)] = entry
         with tqdm(total=len(futures), desc=f"{loaded.name}: runs again", unit="scenario",
                   disable=not progress) as bar:
