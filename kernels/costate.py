@@ -93,13 +93,14 @@ def storage_step(s, k, feeding, traj):
 
 
 @inline_kernel
-def overspeed_mean(v, x, ds, direction, line):
+def overspeed_mean(v, x, ds, direction, top_speed, line):
     """Mean of max(0, v - v_max)^2 over the route [x, x + direction ds] a
-    step covers, and its partials by v, the start s and ds. [m^2/s^2]"""
+    step covers, v_max the line's limit capped at the train's ``top_speed``,
+    and its partials by v, the start s and ds. [m^2/s^2]"""
     breaks = line.speed_limit_breaks_m
     limit = line.speed_limit_mps
     i = profile_index(x, breaks, direction)
-    excess = max(0.0, v - limit[i])
+    excess = max(0.0, v - min(limit[i], top_speed))
     if ds <= 0.0:
         return excess * excess, 2.0 * excess, 0.0, 0.0
     first = excess
@@ -109,7 +110,7 @@ def overspeed_mean(v, x, ds, direction, line):
     start = 0.0
     while True:
         end = segment_end(x, i, direction, breaks)
-        excess = max(0.0, v - limit[i])
+        excess = max(0.0, v - min(limit[i], top_speed))
         length = min(end, ds) - start
         integral += length * excess * excess
         dintegral_dv += 2.0 * length * excess
@@ -274,7 +275,7 @@ def sweep_adjoint(trains, feeding, line, numerics, traj, terminal, speed_penalty
                                  traj.speed_mps[j, k], e, train_x[j], traj.traction_scale[k],
                                  j, trains, line, dt)
                 _, os_v, os_s, os_ds = overspeed_mean(traj.speed_mps[j, k], train_x[j], res.ds,
-                                                      trains.direction[j], line)
+                                                      trains.direction[j], trains.max_speed_mps[j], line)
                 weight = speed_penalty * dt
                 lam_ds = lam_s[j] + weight * os_ds  # what one more metre in this step costs
                 scratch[j, _CONDUCTANCE] = (res.dp_de * e - res.power) / (e * e)
@@ -521,7 +522,7 @@ def integrate_train_frozen(j, a, b, voltage, price, traction_scale, trains, line
         v = out_speed[k]
         x = trains.origin_m[j] + direction * s
         res = step_train_call(a[k], b[k], v, voltage[k], x, traction_scale[k], j, trains, line, dt)
-        excess2, _, _, _ = overspeed_mean(v, x, res.ds, direction, line)
+        excess2, _, _, _ = overspeed_mean(v, x, res.ds, direction, trains.max_speed_mps[j], line)
         cost += dt * price[k] * res.power / voltage[k] + speed_penalty * dt * excess2
         out_distance[k + 1] = s + res.ds
         out_speed[k + 1] = res.v_next
@@ -547,7 +548,7 @@ def sweep_costate_frozen(j, a, b, voltage, price, traction_scale, distance, spee
         x = trains.origin_m[j] + direction * distance[k]
         weight = dt * price[k] / voltage[k]
         res = step_train_call(a[k], b[k], v, voltage[k], x, traction_scale[k], j, trains, line, dt)
-        _, os_v, os_s, os_ds = overspeed_mean(v, x, res.ds, direction, line)
+        _, os_v, os_s, os_ds = overspeed_mean(v, x, res.ds, direction, trains.max_speed_mps[j], line)
         lam_ds = lam_s + penalty * os_ds
         out_grad_traction[k] = weight * res.dp_da + lam_ds * res.dds_da + lam_v * res.dvn_da
         out_grad_brake[k] = weight * res.dp_db + lam_ds * res.dds_db + lam_v * res.dvn_db
@@ -572,7 +573,7 @@ def objective_value(trains, feeding, line, numerics, traj, terminal, speed_penal
             s = traj.distance_m[j, k]
             x = trains.origin_m[j] + trains.direction[j] * s
             excess2, _, _, _ = overspeed_mean(traj.speed_mps[j, k], x, traj.distance_m[j, k + 1] - s,
-                                              trains.direction[j], line)
+                                              trains.direction[j], trains.max_speed_mps[j], line)
             total += speed_penalty * dt * excess2
         last = trains.arrival_step[j]
         total += terminal_cost(j, traj.distance_m[j, last], traj.speed_mps[j, last], trains, terminal)

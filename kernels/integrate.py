@@ -37,7 +37,7 @@ from kernels.circuit import (
     train_state,
 )
 from kernels.layout import GRAVITY_MPS2
-from kernels.train import profile_index, profile_value, running_resistance, voltage_scaled_force
+from kernels.train import profile_index, running_resistance, tunnel_coefficient, voltage_scaled_force
 
 # Bits of Trajectory.step_flags.
 STEP_TRACTION_LIMITED = 1  # no solution at full demand: traction cut to hold min voltage
@@ -79,12 +79,13 @@ def steepest_descent(x, direction, distance, line):
 
 
 @leaf_kernel
-def limit_ahead(x, direction, v, decel, line):
+def limit_ahead(x, direction, v, decel, top_speed, line):
     """The speed a train at x may run so that braking at ``decel`` brings it
-    under every lower speed limit ahead by the limit's start. [m/s]"""
+    under every lower speed limit ahead by the limit's start, and never above
+    its own ``top_speed``. [m/s]"""
     breaks = line.speed_limit_breaks_m
     i = profile_index(x, breaks, direction)
-    allowed = line.speed_limit_mps[i]
+    allowed = min(line.speed_limit_mps[i], top_speed)
     reach = 0.5 * v * v / decel
     walk = 1 if direction > 0.0 else -1
     while True:
@@ -108,11 +109,14 @@ def driver_control(j, phase, reached, distance, v, x, e_prev, trains, line, driv
     Returns the control u in [-1, 1]. ``phase`` and ``reached`` are (N,)
     state arrays updated in place.
     """
-    grade_sin_route = trains.direction[j] * profile_value(x, line.grade_breaks_m, line.grade_sin)
+    i = profile_index(x, line.grade_breaks_m, 1.0)
+    grade_sin_route = trains.direction[j] * line.grade_sin[i]
     mass_eff = trains.mass_eff_kg[j]
     brake_max = mass_eff * trains.max_decel_mps2[j]
     resistance, _ = running_resistance(
         v, trains.davis_a_N[j], trains.davis_b_N_per_mps[j], trains.davis_c_N_per_mps2[j])
+    resistance += (trains.mass_kg[j] * GRAVITY_MPS2 * line.curve_resistance[i]
+                   + tunnel_coefficient(line.tunnel_area_m2[i], j, trains) * v * v)
     opposing = resistance + trains.mass_kg[j] * GRAVITY_MPS2 * grade_sin_route
     traction_max, _, _ = voltage_scaled_force(
         v, e_prev, trains.base_voltage_V[j], trains.traction_speed_mps, trains.traction_force_N,
@@ -138,7 +142,7 @@ def driver_control(j, phase, reached, distance, v, x, e_prev, trains, line, driv
     if phase[j] == PHASE_POWER and reached[j] and distance >= driver.coast_start_m[j]:
         phase[j] = PHASE_COAST
     limit = limit_ahead(x, trains.direction[j], v, driver.brake_fraction[j] * trains.max_decel_mps2[j],
-                        line)
+                        trains.max_speed_mps[j], line)
     if phase[j] == PHASE_COAST:
         if v <= limit:
             return 0.0

@@ -31,6 +31,7 @@ Trains = namedtuple(
         "davis_a_N",               # running resistance A + B v + C v^2 [N]
         "davis_b_N_per_mps",       # [N s/m]
         "davis_c_N_per_mps2",      # [N s^2/m^2]
+        "max_speed_mps",           # the train's own top speed, inf if none: its limit is min(line, this) [m/s]
         "origin_m",                # route start in line coordinates [m]
         "direction",               # +1 towards increasing x, -1 otherwise [-]
         "route_length_m",          # route length along the line [m]
@@ -44,6 +45,9 @@ Trains = namedtuple(
         "brake_offset",            # (N + 1,) int64 into the brake table
         "brake_speed_mps",         # knots of B_max at base voltage [m/s]
         "brake_force_N",           # B_max at those knots [N]
+        "tunnel_offset",           # (N + 1,) int64 into the tunnel table (none: no tunnel resistance)
+        "tunnel_area_m2",          # knots: tunnel cross sections [m^2]
+        "tunnel_c_N_per_mps2",     # C v^2 added in a tunnel of that cross section [N s^2/m^2]
     ],
 )
 
@@ -115,11 +119,16 @@ def no_storages() -> Storages:
 # [breaks[i], breaks[i + 1]), breaks[0] = -inf and breaks[-1] = +inf. The
 # elevation h is their integral: h(x) = elevation_m[i] + grade_sin[i] *
 # (x - elevation_anchor_m[i]) on segment i, continuous across the breaks.
+# The grade segments are cut wherever a curve or a tunnel starts or ends, so
+# each segment also holds one curve resistance and one tunnel cross section
+# (whose added resistance each train's tunnel table gives).
 Line = namedtuple(
     "Line",
     [
         "grade_breaks_m",          # (G + 1,) [m]
         "grade_sin",               # (G,) sine of the slope, rising towards +x [-]
+        "curve_resistance",        # (G,) curve resistance per weight, opposing motion either way [N/N]
+        "tunnel_area_m2",          # (G,) the tunnel's cross section, 0 outside tunnels [m^2]
         "elevation_anchor_m",      # (G,) a point of segment i where h is given [m]
         "elevation_m",             # (G,) h at that point [m]
         "speed_limit_breaks_m",    # (S + 1,) [m]
@@ -129,15 +138,19 @@ Line = namedtuple(
 
 
 
-def make_line(grade_breaks_m, grade_sin, speed_limit_breaks_m, speed_limit_mps) -> Line:
+def make_line(grade_breaks_m, grade_sin, speed_limit_breaks_m, speed_limit_mps, curve_resistance=None,
+              tunnel_area_m2=None) -> Line:
     """A Line with its elevation integrated from the grade profile, h = 0 at
-    the first finite grade break (at x = 0 on a line of one grade)."""
+    the first finite grade break (at x = 0 on a line of one grade); no curves
+    or tunnels unless given."""
     breaks = np.asarray(grade_breaks_m, dtype=float)
     sin = np.asarray(grade_sin, dtype=float)
+    curve = np.zeros_like(sin) if curve_resistance is None else np.asarray(curve_resistance, dtype=float)
+    tunnel = np.zeros_like(sin) if tunnel_area_m2 is None else np.asarray(tunnel_area_m2, dtype=float)
     anchor = breaks[1:-1] if len(sin) > 1 else np.zeros(1)
     anchor = np.concatenate([anchor[:1], anchor])[:len(sin)]
     height = np.concatenate([[0.0, 0.0], np.cumsum(sin[1:-1] * np.diff(breaks[1:-1]))])[:len(sin)]
-    return Line(breaks, sin, anchor, height, np.asarray(speed_limit_breaks_m, dtype=float),
+    return Line(breaks, sin, curve, tunnel, anchor, height, np.asarray(speed_limit_breaks_m, dtype=float),
                 np.asarray(speed_limit_mps, dtype=float))
 
 

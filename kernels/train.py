@@ -28,7 +28,7 @@ StepResult = namedtuple("StepResult", [
 ])
 
 # What advance_on_line returns.
-Motion = namedtuple("Motion", ["v_next", "ds", "rise",
+Motion = namedtuple("Motion", ["v_next", "ds", "rise", "line_work",
                                "dvn_dv", "dvn_df", "dvn_ds", "dds_dv", "dds_df", "dds_ds"])
 
 
@@ -139,6 +139,18 @@ def elevation(x, i, line):
 
 
 @inline_kernel
+def tunnel_coefficient(area, j, trains):
+    """The C of the C v^2 train j meets in a tunnel of cross section ``area``
+    (0 outside tunnels, or without a tunnel table) [N s^2/m^2]."""
+    lo = trains.tunnel_offset[j]
+    hi = trains.tunnel_offset[j + 1]
+    if area <= 0.0 or hi <= lo:
+        return 0.0
+    c, _ = interpolate_table(area, trains.tunnel_area_m2, trains.tunnel_c_N_per_mps2, lo, hi)
+    return c
+
+
+@inline_kernel
 def segment_end(x, i, direction, breaks):
     """Route distance from x to the end of segment i ahead (inf past the last). [m]"""
     if direction > 0.0:
@@ -164,8 +176,9 @@ def advance_on_line(v, x, force, j, trains, line, dt):
     energy runs out stops where it does; a train at rest that the force
     cannot move stays (brakes and static friction).
 
-    Returns Motion: v_next [m/s], ds [m], rise h(x_end) - h(x) [m], and the
-    partials of v_next and ds by v, force and the route position s.
+    Returns Motion: v_next [m/s], ds [m], rise h(x_end) - h(x) [m], the work
+    done against curves and tunnels [J], and the partials of v_next and ds by
+    v, force and the route position s.
     """
     mass_eff = trains.mass_eff_kg[j]
     weight = trains.mass_kg[j] * GRAVITY_MPS2
@@ -174,42 +187,49 @@ def advance_on_line(v, x, force, j, trains, line, dt):
     walk = 1 if direction > 0.0 else -1
     i = profile_index(x, breaks, direction)
     h0 = elevation(x, i, line)
-    if v <= 0.0 and force - weight * direction * line.grade_sin[i] <= 0.0:
-        return Motion(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    if v <= 0.0 and force - weight * (direction * line.grade_sin[i] + line.curve_resistance[i]) <= 0.0:
+        return Motion(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     # Forward-mode partials by (v, force, s) of the speed u and the time
     # left r at the current point, and of the distance covered before it.
     u, u_v, u_f, u_s = v, 1.0, 0.0, 0.0
     r, r_v, r_f, r_s = dt, 0.0, 0.0, 0.0
     gone, gone_s = 0.0, 0.0   # distance to the current point; its partial by s
     a_f = 1.0 / mass_eff      # every segment's acceleration moves so with the force
+    work = 0.0                # done against curves and tunnels before the current point [J]
     while True:
-        a = (force - weight * direction * line.grade_sin[i]) * a_f
+        # Curve and tunnel resistance held over the step like the running
+        # resistance (the tunnel's C v^2 at the step's start speed), but
+        # per segment, so a step across a portal or a curve's end is continuous.
+        tunnel_c = tunnel_coefficient(line.tunnel_area_m2[i], j, trains)
+        drag = weight * line.curve_resistance[i] + tunnel_c * v * v
+        a = (force - weight * direction * line.grade_sin[i] - drag) * a_f
+        a_v = -2.0 * tunnel_c * v * a_f
         length = segment_end(x, i, direction, breaks) - gone
         length_s = -1.0 - gone_s  # the first break comes nearer as s grows; later ones do not move
         stops = a < 0.0 and u + a * r < 0.0
         reach = u * u / (-2.0 * a) if stops else u * r + 0.5 * a * r * r
         if reach <= length:
             if stops:
-                d_v = u * u_v / (-a)
+                d_v = u * u_v / (-a) + u * u / (2.0 * a * a) * a_v
                 d_f = u * u_f / (-a) + u * u / (2.0 * a * a) * a_f
                 d_s = u * u_s / (-a)
                 vn, vn_v, vn_f, vn_s = 0.0, 0.0, 0.0, 0.0
             else:
-                d_v = u_v * r + (u + a * r) * r_v
+                d_v = u_v * r + (u + a * r) * r_v + 0.5 * a_v * r * r
                 d_f = u_f * r + (u + a * r) * r_f + 0.5 * a_f * r * r
                 d_s = u_s * r + (u + a * r) * r_s
                 vn = u + a * r
-                vn_v = u_v + a * r_v
+                vn_v = u_v + a * r_v + a_v * r
                 vn_f = u_f + a_f * r + a * r_f
                 vn_s = u_s + a * r_s
             ds = gone + reach
-            return Motion(vn, ds, elevation(x + direction * ds, i, line) - h0,
+            return Motion(vn, ds, elevation(x + direction * ds, i, line) - h0, work + drag * reach,
                           vn_v, vn_f, vn_s, d_v, d_f, gone_s + d_s)
         # To the break: u_next^2 = u^2 + 2 a length, in the time 2 length / (u + u_next).
         u_next = math.sqrt(max(u * u + 2.0 * a * length, 0.0))
         if u_next <= 0.0:
             u_next = 1e-300  # a train that comes to rest just at the break (a knife edge)
-        n_v = u * u_v / u_next
+        n_v = (u * u_v + length * a_v) / u_next
         n_f = (u * u_f + length * a_f) / u_next
         n_s = (u * u_s + a * length_s) / u_next
         both = u + u_next
@@ -219,6 +239,7 @@ def advance_on_line(v, x, force, j, trains, line, dt):
         r_f += 2.0 * length * (u_f + n_f) / (both * both)
         r_s -= 2.0 * length_s / both - 2.0 * length * (u_s + n_s) / (both * both)
         u, u_v, u_f, u_s = u_next, n_v, n_f, n_s
+        work += drag * length
         gone += length
         gone_s += length_s
         i += walk
@@ -364,6 +385,8 @@ def step_train(a, b, v, e, x, traction_scale, j, trains, line, dt):
         dp_ds -= k * electric * dds_ds
     power = motoring - regen + aux
     grade_force = trains.mass_kg[j] * GRAVITY_MPS2 * (m.rise / ds if ds > 0.0 else 0.0)
+    # curves and tunnels as part of the running resistance, its mean over the step
+    resistance += m.line_work / ds if ds > 0.0 else 0.0
     return StepResult(m.v_next, ds, tractive, brake, electric, capacity, resistance, grade_force, power,
                       dvn_da, dvn_db, dvn_dv, dvn_de, dvn_ds,
                       dds_da, dds_db, dds_dv, dds_de, dds_ds,

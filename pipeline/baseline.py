@@ -45,16 +45,16 @@ def tune(case: CaseModel) -> Baseline:
     case = case.with_rule_storages()
     n = len(case.trains)
     settings = case.driver
-    top_speed = float(case.speed_limit_mps.max())
+    top_speed = np.array([t.top_speed_mps(float(case.speed_limit_mps.max())) for t in case.trains])
     route = np.array([t.route_length_m for t in case.trains])
     driver = layout.Driver(
-        enabled=np.ones(n, dtype=bool), coast_speed_mps=np.full(n, top_speed),
+        enabled=np.ones(n, dtype=bool), coast_speed_mps=top_speed.copy(),
         coast_start_m=np.zeros(n), brake_fraction=np.full(n, settings.brake_fraction))
     todo = np.ones(n, dtype=bool)
     # Two passes more than asked, for the trains a neighbour's final set
     # point left late (it moved while they were bisected).
     for _ in range(settings.tuning_passes + 2):
-        driver.coast_speed_mps[todo] = top_speed
+        driver.coast_speed_mps[todo] = top_speed[todo]
         driver.coast_start_m[todo] = 0.0
         # On time at full speed: bisect the speed; else hold the limit and
         # bisect where coasting starts.
@@ -96,7 +96,7 @@ def minimum_time_horizon_s(case: CaseModel, j: int) -> float:
     route at the top speed limit plus five minutes, or twice the schedule,
     at most MAX_HORIZON_S and MAX_HORIZON_STEPS."""
     train = case.trains[j]
-    at_top_speed_s = train.route_length_m / float(case.speed_limit_mps.max())
+    at_top_speed_s = train.route_length_m / train.top_speed_mps(float(case.speed_limit_mps.max()))
     return min(max(3.0 * at_top_speed_s + 300.0, 2.0 * train.run_time_s), MAX_HORIZON_S,
                MAX_HORIZON_STEPS * case.dt_s)
 
@@ -112,7 +112,7 @@ def minimum_running_time_s(case: CaseModel, j: int) -> float:
                                 present_from_s=0.0, present_until_s=horizon_s)
     solo = dataclasses.replace(case, trains=(alone,))
     flat_out = layout.Driver(enabled=np.ones(1, dtype=bool),
-                             coast_speed_mps=np.full(1, float(case.speed_limit_mps.max())),
+                             coast_speed_mps=np.full(1, alone.top_speed_mps(float(case.speed_limit_mps.max()))),
                              coast_start_m=np.full(1, alone.route_length_m),
                              brake_fraction=np.full(1, case.driver.brake_fraction))
     traj = simulation.run(solo, driver=flat_out)

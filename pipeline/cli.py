@@ -110,6 +110,8 @@ def _validate(args: argparse.Namespace) -> int:
         print(f"{args.study}: calibration study, valid")
         return 0
     loaded = study.load(args.study, smoke=args.smoke)
+    for warning in loaded.warnings:
+        print(f"warning: {warning}")
     print(f"{args.study}: {len(loaded.scenarios)} scenario(s), all valid")
     return 0
 

@@ -82,6 +82,22 @@ class ForceTable(Strict):
         return self
 
 
+class PowerLimited(Strict):
+    """F_max(v) = min(max_force_N, max_power_W / v) at base voltage: constant
+    force, then constant power, as TTOBench gives a train; tabulated as far as
+    the run needs."""
+    model: Literal["power_limited"] = Field(description="Selects this envelope; must be 'power_limited'.")
+    max_force_N: Positive = Field(description="Constant force at low speed [N].")
+    max_power_W: Positive = Field(description="Constant power above the corner speed max_power_W / max_force_N [W].")
+
+
+class TunnelResistance(Strict):
+    """One point of a train's added air resistance in tunnels, by cross section."""
+    cross_section_m2: Positive = Field(description="The tunnel's cross section [m^2].")
+    c_N_per_mps2: NonNegative = Field(description=(
+        "Added quadratic resistance term C_t in tunnels of that cross section, C_t v^2 [N/(m/s)^2]."))
+
+
 class JnrEmuResistance(Strict):
     """JNR EMU formula, R [kgf] = (a_M + b_M V) W_M + (a_T + b_T V) W_T
     + (c_front + c_car (n - 1)) V^2, V in km/h, W in t of motor / trailer cars."""
@@ -142,12 +158,22 @@ class Train(Strict):
     passenger_load_kg_per_car: NonNegative = Field(description="Passenger mass added to every car [kg].")
     max_decel_kmh_per_s: Positive = Field(description=(
         "Maximum blended (electric plus mechanical) deceleration b_max [km/h/s]."))
-    traction: Annotated[ParametricTraction | ForceTable, Field(discriminator="model", description=(
-        "Maximum tractive force F_max(v) at base voltage: a parametric envelope or a table."))]
-    electric_brake: Annotated[ParametricBrake | ForceTable, Field(discriminator="model", description=(
-        "Maximum electric brake force B_max(v) at base voltage: a parametric envelope or a table."))]
+    max_accel_kmh_per_s: Positive | None = Field(None, description=(
+        "Comfort limit on acceleration: the tractive force is capped at M_eff times this, so traction "
+        "alone never accelerates the train faster on level track; none for no cap [km/h/s]."))
+    max_speed_kmh: Positive | None = Field(None, description=(
+        "The train's own top speed: it runs at min(line limit, this) [km/h]; none for the line's limits alone."))
+    traction: Annotated[ParametricTraction | ForceTable | PowerLimited, Field(discriminator="model", description=(
+        "Maximum tractive force F_max(v) at base voltage: a parametric envelope, a table or "
+        "min(force, power / v)."))]
+    electric_brake: Annotated[ParametricBrake | ForceTable | PowerLimited, Field(discriminator="model", description=(
+        "Maximum electric brake force B_max(v) at base voltage: a parametric envelope, a table or "
+        "min(force, power / v)."))]
     running_resistance: Annotated[JnrEmuResistance | DavisResistance, Field(discriminator="model", description=(
         "Running resistance R(v): the JNR EMU formula or Davis coefficients."))]
+    tunnel_resistance: list[TunnelResistance] = Field(default_factory=list, description=(
+        "Added air resistance in tunnels by cross section, interpolated linearly between the points "
+        "(the end values beyond them), in increasing cross section; none for no tunnel resistance."))
     base_voltage_V: Positive = Field(1500.0, description=(
         "Line voltage e_base of the traction and brake characteristics; corner speeds scale with e / e_base [V]."))
     eta_motoring: Share = Field(description="Efficiency from pantograph to wheel when motoring [-].")
@@ -167,6 +193,9 @@ class Train(Strict):
                              f"(got {self.squeeze_end_V} <= {self.squeeze_start_V})")
         if self.destination_m == self.origin_m:
             raise ValueError(f"destination_m must differ from origin_m (got {self.origin_m} for both)")
+        areas = [p.cross_section_m2 for p in self.tunnel_resistance]
+        if any(b <= a for a, b in zip(areas, areas[1:])):
+            raise ValueError(f"tunnel_resistance: cross_section_m2 must increase (got {areas})")
         return self
 
 
@@ -275,6 +304,58 @@ class Station(Strict):
     position_m: float = Field(description="Line position of the station [m].")
 
 
+# Roeckl's curve resistance for standard gauge, as tabled by Wende
+# (Fahrdynamik des Schienenverkehrs, 2003) and Bruenger and Dahlhaus (Running
+# time estimation, in Hansen and Pachl, Railway Timetabling and Operations,
+# 2014): w = 650 / (r - 55) permille for r >= 300 m, 500 / (r - 30) below.
+ROECKL_SMALLEST_RADIUS_M = 30.0
+
+
+def roeckl_permille(radius_m: float) -> float:
+    """Roeckl's specific curve resistance [permille, N per kN of weight] of a curve of ``radius_m`` [m]."""
+    r = abs(radius_m)
+    return 650.0 / (r - 55.0) if r >= 300.0 else 500.0 / (r - 30.0)
+
+
+class Curve(Strict):
+    """A curve of constant radius from start_m to end_m; its resistance opposes motion either way."""
+    start_m: float = Field(description="Line position where the curve starts [m].")
+    end_m: float = Field(description="Line position where it ends, > start_m [m].")
+    radius_m: float | None = Field(None, description=(
+        "Its radius, either sign (left or right), |radius| > 30 m; sets the resistance by Roeckl's formula, "
+        "650 / (r - 55) permille for r >= 300 m, 500 / (r - 30) below [m]."))
+    resistance_permille: NonNegative | None = Field(None, description=(
+        "Its specific resistance by hand, N per kN of the train's weight, instead of Roeckl's from "
+        "radius_m [permille]."))
+
+    @model_validator(mode="after")
+    def _one_of_each(self):
+        if self.end_m <= self.start_m:
+            raise ValueError(f"end_m must be > start_m (got {self.end_m} <= {self.start_m})")
+        if (self.radius_m is None) == (self.resistance_permille is None):
+            raise ValueError("give exactly one of radius_m and resistance_permille")
+        if self.radius_m is not None and abs(self.radius_m) <= ROECKL_SMALLEST_RADIUS_M:
+            raise ValueError(f"radius_m: Roeckl's formula holds for |radius| > {ROECKL_SMALLEST_RADIUS_M:g} m; "
+                             f"give resistance_permille for a tighter curve (got {self.radius_m})")
+        return self
+
+    @property
+    def permille(self) -> float:
+        return self.resistance_permille if self.resistance_permille is not None else roeckl_permille(self.radius_m)
+
+
+class Tunnel(Strict):
+    """A tunnel of one cross section; trains meet their own tunnel_resistance in it."""
+    start_m: float = Field(description="Line position of its first portal [m].")
+    length_m: Positive = Field(description="Its length [m].")
+    cross_section_m2: Positive = Field(description="Its cross section [m^2].")
+
+
+def _overlapping(spans: list[tuple[float, float]]) -> int | None:
+    """Index of the first span that starts before the previous one ends, or None (spans in order)."""
+    return next((k for k in range(1, len(spans)) if spans[k][0] < spans[k - 1][1]), None)
+
+
 class Line(Strict):
     """Piecewise-constant profiles; each point's value holds from start_m to
     the next point (the first also before, the last also after)."""
@@ -285,6 +366,10 @@ class Line(Strict):
         "Speed-limit profile v_max(x), every value > 0 [km/h]."))
     stations: list[Station] = Field(default_factory=list, description=(
         "Named stations in increasing position, for stops and services."))
+    curves: list[Curve] = Field(default_factory=list, description=(
+        "Curves in increasing position, not overlapping; straight track elsewhere."))
+    tunnels: list[Tunnel] = Field(default_factory=list, description=(
+        "Tunnels in increasing position, not overlapping; open air elsewhere."))
 
     @model_validator(mode="after")
     def _profiles(self):
@@ -300,6 +385,12 @@ class Line(Strict):
         names = [s.name for s in self.stations]
         if len(set(names)) != len(names):
             raise ValueError(f"stations: names must be unique (got {names})")
+        for name, spans in (("curves", [(c.start_m, c.end_m) for c in self.curves]),
+                            ("tunnels", [(t.start_m, t.start_m + t.length_m) for t in self.tunnels])):
+            k = _overlapping(spans)
+            if k is not None:
+                raise ValueError(f"{name}[{k}]: starts at {spans[k][0]} m, before {name}[{k - 1}] ends at "
+                                 f"{spans[k - 1][1]} m; they must be in increasing position, not overlapping")
         return self
 
 
@@ -564,6 +655,8 @@ class Service(Strict):
     dwell_s: NonNegative = Field(description="Standing time at every intermediate stop [s].")
     section_run_times_s: list[Positive] = Field(min_length=1, description=(
         "Running time of each section between consecutive stations of the pattern [s]."))
+    max_speed_kmh: Positive | None = Field(None, description=(
+        "The top speed of the pattern's trains, as a train's max_speed_kmh; none to keep train_defaults' [km/h]."))
 
     @model_validator(mode="after")
     def _sections(self):
@@ -577,10 +670,11 @@ class Service(Strict):
         stops = [{"station": name, "run_time_s": run, "dwell_s": self.dwell_s}
                  for name, run in zip(self.stations[1:-1], self.section_run_times_s)]
         run_time = sum(self.section_run_times_s) + self.dwell_s * len(stops)
+        top = {} if self.max_speed_kmh is None else {"max_speed_kmh": self.max_speed_kmh}
         return [{"name": f"{self.name}_{i + 1:02d}", "origin_m": positions[self.stations[0]],
                  "destination_m": positions[self.stations[-1]],
                  "departure_s": self.first_departure_s + i * self.headway_s, "run_time_s": run_time,
-                 "stops": stops} for i in range(self.count)]
+                 "stops": stops, **top} for i in range(self.count)]
 
 
 def expand_services(raw: dict) -> dict:

@@ -54,6 +54,10 @@ class TrainModel:
     traction_force_N: np.ndarray
     brake_speed_mps: np.ndarray
     brake_force_N: np.ndarray
+    max_speed_mps: float = np.inf          # its own top speed [m/s]
+    # added C v^2 in tunnels, by cross section (empty: none) [m^2], [N s^2/m^2]
+    tunnel_area_m2: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0))
+    tunnel_c_N_per_mps2: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0))
     # A train with stops is one TrainModel per section, each in the circuit
     # from its departure until the next section's (its dwell) or its arrival.
     section: int = 0
@@ -71,6 +75,10 @@ class TrainModel:
     @property
     def arrival_s(self) -> float:
         return self.departure_s + self.run_time_s
+
+    def top_speed_mps(self, line_limit_mps: float) -> float:
+        """The fastest it may run on a line whose top limit is ``line_limit_mps``. [m/s]"""
+        return min(line_limit_mps, self.max_speed_mps)
 
 
 KernelInputs = namedtuple("KernelInputs", ["trains", "feeding", "line", "numerics"])
@@ -94,6 +102,10 @@ class CaseModel:
     numerics: config.Numerics
     driver: config.BaselineDriver
     optimizer: config.Optimizer
+    # On the grade segments (cut at every curve and tunnel end): curve
+    # resistance per weight [N/N] and tunnel cross section (0: open air) [m^2].
+    curve_resistance: np.ndarray | None = None
+    tunnel_area_m2: np.ndarray | None = None
 
     @property
     def dt_s(self) -> float:
@@ -147,6 +159,7 @@ class CaseModel:
 
         traction = packed("traction_speed_mps", "traction_force_N")
         brake = packed("brake_speed_mps", "brake_force_N")
+        tunnel = packed("tunnel_area_m2", "tunnel_c_N_per_mps2")
         return layout.Trains(
             mass_kg=column("mass_kg"), mass_eff_kg=column("mass_eff_kg"),
             max_decel_mps2=column("max_decel_mps2"), base_voltage_V=column("base_voltage_V"),
@@ -157,7 +170,8 @@ class CaseModel:
                                        for x in t]),
             max_current_A=column("max_current_A"), aux_power_W=column("aux_power_W"),
             davis_a_N=column("davis_a_N"), davis_b_N_per_mps=column("davis_b_N_per_mps"),
-            davis_c_N_per_mps2=column("davis_c_N_per_mps2"), origin_m=column("origin_m"),
+            davis_c_N_per_mps2=column("davis_c_N_per_mps2"), max_speed_mps=column("max_speed_mps"),
+            origin_m=column("origin_m"),
             direction=column("direction"), route_length_m=column("route_length_m"),
             departure_step=np.array([self.step_of(x.departure_s) for x in t], dtype=np.int64),
             arrival_step=np.array([self.step_of(x.arrival_s) for x in t], dtype=np.int64),
@@ -165,6 +179,7 @@ class CaseModel:
             present_until_step=np.array([self.step_of(x.present_until_s) for x in t], dtype=np.int64),
             traction_offset=traction[0], traction_speed_mps=traction[1], traction_force_N=traction[2],
             brake_offset=brake[0], brake_speed_mps=brake[1], brake_force_N=brake[2],
+            tunnel_offset=tunnel[0], tunnel_area_m2=tunnel[1], tunnel_c_N_per_mps2=tunnel[2],
         )
 
     def kernel_feeding(self) -> layout.Feeding:
@@ -173,8 +188,8 @@ class CaseModel:
                               float(self.min_voltage_V), *self.inverters, *self.storages)
 
     def kernel_line(self) -> layout.Line:
-        return layout.make_line(self.grade_breaks_m, self.grade_sin,
-                                self.speed_limit_breaks_m, self.speed_limit_mps)
+        return layout.make_line(self.grade_breaks_m, self.grade_sin, self.speed_limit_breaks_m,
+                                self.speed_limit_mps, self.curve_resistance, self.tunnel_area_m2)
 
     def kernel_numerics(self) -> layout.Numerics:
         n = self.numerics
@@ -274,7 +289,8 @@ def _force_table(table: config.ForceTable, train: config.Train, top_speed_mps: f
     if speed[-1] * _TABLE_REACH < top_speed_mps:
         raise config.StudyError([
             f"{where}.speed_kmh: the table must reach {top_speed_mps / _TABLE_REACH / KMH:.1f} km/h, "
-            f"the speed limit seen at min_voltage_V (got up to {table.speed_kmh[-1]})"])
+            f"the top speed (the line's, or max_speed_kmh if lower) seen at min_voltage_V "
+            f"(got up to {table.speed_kmh[-1]})"])
     return speed, np.asarray(table.force_N, dtype=float)
 
 
@@ -292,6 +308,24 @@ def _parametric_brake(brake: config.ParametricBrake, train: config.Train,
     # brake alone can give it
     force0_N = _mass_eff_kg(train) * _max_decel_mps2(train)
     return parametric_envelope(force0_N, [brake.constant_force_until_kmh * KMH], top_speed_mps)
+
+
+def _power_limited(envelope: config.PowerLimited, train: config.Train, top_speed_mps: float,
+                   where: str) -> Envelope:
+    return parametric_envelope(envelope.max_force_N, [envelope.max_power_W / envelope.max_force_N], top_speed_mps)
+
+
+def capped(envelope: Envelope, cap_N: float) -> Envelope:
+    """min(F(v), cap_N) of a piecewise-linear envelope, exact: a knot is added
+    wherever F crosses the cap between two knots."""
+    speed, force = envelope
+    above = force > cap_N
+    cross = np.flatnonzero(above[:-1] != above[1:])  # the cap is crossed within [k, k + 1]
+    share = (cap_N - force[cross]) / (force[cross + 1] - force[cross])
+    speed = np.concatenate([speed, speed[cross] + share * (speed[cross + 1] - speed[cross])])
+    force = np.concatenate([force, np.full(cross.size, cap_N)])
+    order = np.argsort(speed, kind="stable")
+    return speed[order], np.minimum(force[order], cap_N)
 
 
 def _jnr_emu_resistance(resistance: config.JnrEmuResistance, train: config.Train) -> Davis:
@@ -322,10 +356,12 @@ ResistanceBuilder = Callable[[Any, config.Train], Davis]
 TRACTION_BUILDERS: dict[str, EnvelopeBuilder] = {
     "parametric": _parametric_traction,
     "table": _force_table,
+    "power_limited": _power_limited,
 }
 ELECTRIC_BRAKE_BUILDERS: dict[str, EnvelopeBuilder] = {
     "parametric": _parametric_brake,
     "table": _force_table,
+    "power_limited": _power_limited,
 }
 RUNNING_RESISTANCE_BUILDERS: dict[str, ResistanceBuilder] = {
     "jnr_emu": _jnr_emu_resistance,
@@ -356,6 +392,8 @@ def train_model(spec: config.Train, top_speed_mps: float, where: str) -> TrainMo
     """
     traction = TRACTION_BUILDERS[spec.traction.model](
         spec.traction, spec, top_speed_mps, f"{where}.traction")
+    if spec.max_accel_kmh_per_s is not None:
+        traction = capped(traction, _mass_eff_kg(spec) * spec.max_accel_kmh_per_s * KMH)
     brake = ELECTRIC_BRAKE_BUILDERS[spec.electric_brake.model](
         spec.electric_brake, spec, top_speed_mps, f"{where}.electric_brake")
     davis = RUNNING_RESISTANCE_BUILDERS[spec.running_resistance.model](spec.running_resistance, spec)
@@ -371,6 +409,9 @@ def train_model(spec: config.Train, top_speed_mps: float, where: str) -> TrainMo
         departure_s=spec.departure_s, run_time_s=spec.run_time_s,
         traction_speed_mps=traction[0], traction_force_N=traction[1],
         brake_speed_mps=brake[0], brake_force_N=brake[1],
+        max_speed_mps=np.inf if spec.max_speed_kmh is None else spec.max_speed_kmh * KMH,
+        tunnel_area_m2=np.array([p.cross_section_m2 for p in spec.tunnel_resistance], dtype=float),
+        tunnel_c_N_per_mps2=np.array([p.c_N_per_mps2 for p in spec.tunnel_resistance], dtype=float),
     )
 
 
@@ -417,15 +458,48 @@ def storages(specs: list[config.Storage]) -> layout.Storages:
                               for name in layout.Storages._fields})
 
 
+def line_segments(line: config.Line) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The grade profile cut wherever a curve or a tunnel starts or ends.
+
+    Returns
+    -------
+    breaks : (G + 1,) ndarray
+        The segments' ends, the first and last +-inf. [m]
+    grade_permille, curve_resistance, tunnel_area_m2 : (G,) ndarray
+        Each segment's grade [permille], curve resistance per weight [N/N]
+        and tunnel cross section (0 outside tunnels) [m^2].
+    """
+    grade_breaks, grade_permille = _profile(line.grade_permille, 1.0)
+    curves = [(c.start_m, c.end_m, c.permille / 1000.0) for c in line.curves]
+    tunnels = [(t.start_m, t.start_m + t.length_m, t.cross_section_m2) for t in line.tunnels]
+    cuts = [x for start, end, _ in curves + tunnels for x in (start, end)]
+    breaks = np.union1d(grade_breaks, cuts)
+    # a point inside each segment, for its values
+    inner = np.where(np.isfinite(breaks[:-1]), breaks[:-1], np.where(np.isfinite(breaks[1:]), breaks[1:] - 1.0, 0.0))
+
+    def spans(items: list[tuple[float, float, float]]) -> np.ndarray:
+        values = np.zeros(inner.size)
+        for start, end, value in items:
+            values[(inner >= start) & (inner < end)] = value
+        return values
+
+    grade = grade_permille[np.minimum(np.searchsorted(grade_breaks, inner, side="right") - 1, grade_permille.size - 1)]
+    return breaks, grade, spans(curves), spans(tunnels)
+
+
 def case_model(scenario: config.Scenario) -> CaseModel:
     """The SI model of a validated scenario."""
-    grade_breaks, grade_permille = _profile(scenario.line.grade_permille, 1.0)
+    grade_breaks, grade_permille, curve_resistance, tunnel_area_m2 = line_segments(scenario.line)
     limit_breaks, limit_mps = _profile(scenario.line.speed_limit_kmh, KMH)
     feeding = scenario.feeding
-    top_speed = limit_mps.max() * max(t.base_voltage_V for t in scenario.trains) / feeding.min_voltage_V
+
+    def table_reach_mps(train: config.Train) -> float:
+        # the fastest it may run, at the lowest voltage's corner speeds
+        top = limit_mps.max() if train.max_speed_kmh is None else min(limit_mps.max(), train.max_speed_kmh * KMH)
+        return top * train.base_voltage_V / feeding.min_voltage_V * _TABLE_REACH
+
     trains = tuple(section for j, t in enumerate(scenario.trains)
-                   for section in train_sections(t, scenario.line.stations, top_speed * _TABLE_REACH,
-                                                 f"trains[{j}]"))
+                   for section in train_sections(t, scenario.line.stations, table_reach_mps(t), f"trains[{j}]"))
     return CaseModel(
         trains=trains,
         substation_position_m=np.array([s.position_m for s in feeding.substations]),
@@ -438,4 +512,5 @@ def case_model(scenario: config.Scenario) -> CaseModel:
         grade_breaks_m=grade_breaks, grade_sin=np.sin(np.arctan(grade_permille / 1000.0)),
         speed_limit_breaks_m=limit_breaks, speed_limit_mps=limit_mps,
         numerics=scenario.numerics, driver=scenario.baseline_driver, optimizer=scenario.optimizer,
+        curve_resistance=curve_resistance, tunnel_area_m2=tunnel_area_m2,
     )

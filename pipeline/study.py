@@ -49,6 +49,8 @@ class Study:
     # Scenario ids along ``sweep.warm_start``, each line ordered by it
     # (sweep.warm_lines); one line per scenario without it.
     lines: tuple[tuple[str, ...], ...] = ()
+    # What the study's open data hold that the model does not use, one line each.
+    warnings: tuple[str, ...] = ()
 
     @property
     def chains(self) -> list[list[str]]:
@@ -127,7 +129,12 @@ def read_study(path: str | Path) -> dict:
     it, so a sweep can vary train_defaults too (:func:`apply_train_defaults`).
     An ``open_data`` block is replaced by the TTOBench files it names, merged
     under ``line`` and ``train_defaults`` (:func:`ttobench.apply_open_data`)."""
-    return ttobench.apply_open_data(_read_with_bases(Path(path)), path)
+    return read_study_warnings(path)[0]
+
+
+def read_study_warnings(path: str | Path) -> tuple[dict, list[str]]:
+    """:func:`read_study`, and a warning for each key of its open data the model does not use."""
+    return ttobench.resolve_open_data(_read_with_bases(Path(path)), path)
 
 
 _NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]*")
@@ -153,7 +160,7 @@ def load(path: str | Path, smoke: bool = False) -> Study:
     scenario is validated and gets its id from the validated config.
     """
     source = str(path)
-    raw = read_study(path)
+    raw, warnings = read_study_warnings(path)
     name = study_name(raw, path)
     specs: list[sweep.ScenarioSpec] = []
     problems: list[str] = []
@@ -182,7 +189,7 @@ def load(path: str | Path, smoke: bool = False) -> Study:
     along = (raw.get("sweep") or {}).get("warm_start")
     lines = tuple(tuple(specs[i].scenario_id for i in line)
                   for line in sweep.warm_lines([p for p, _ in expanded], along))
-    return Study(name, source, tuple(specs), reference, lines)
+    return Study(name, source, tuple(specs), reference, lines, tuple(warnings))
 
 
 def spec_of(study_name: str, parameters: dict, swept: dict) -> sweep.ScenarioSpec:

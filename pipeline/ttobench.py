@@ -18,7 +18,12 @@ from its tracks/README.md, trains/README.md and utils/validate_*.py:
   powers in W, kW or MW; forces in N or kN, braking ones positive;
   ``rolling resistance r0, r1, r2`` the train's whole resistance
   r0 + r1 v + r2 v^2 in kN with v in km/h (or N, m/s), not per unit mass;
-  efficiencies in % or as a share; decelerations in m/s^2, positive.
+  efficiencies in % or as a share; decelerations in m/s^2, positive;
+- ``curvatures`` as (position, radius at start, radius at end), either sign,
+  "infinity" for straight track, the curvature linear in between (a
+  clothoid); ``tunnels`` as (position, length, cross section in m^2); a
+  train's ``tunnel resistance`` as (cross section, added quadratic
+  coefficient), here read as added to r2 inside a tunnel of that section.
 
 Neither kind of file gives a line voltage: a ``voltage`` quantity (V or kV)
 is read if present, otherwise the study gives ``train_defaults.base_voltage_V``.
@@ -30,8 +35,6 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
-
-import numpy as np
 
 from pipeline import config
 
@@ -51,19 +54,27 @@ R0_TO_N = FORCE_TO_N
 R1_TO_N_PER_MPS = {"N/(m/s)": 1.0, "kN/(m/s)": 1e3, "N/(km/h)": 3.6, "kN/(km/h)": 3.6e3}
 R2_TO_N_PER_MPS2 = {"N/(m/s)^2": 1.0, "kN/(m/s)^2": 1e3, "N/(km/h)^2": 3.6**2, "kN/(km/h)^2": 3.6**2 * 1e3}
 
-# Force tables: every TABLE_STEP_KMH up to TABLE_TOP_SPEED_KMH, plus the
-# corner where constant force gives way to constant power (so the kink is a knot).
-TABLE_STEP_KMH = 2.0
-TABLE_TOP_SPEED_KMH = 200.0
+AREA_TO_M2 = {"m^2": 1.0}
 # TTOBench makes efficiencies optional; absent, this share is assumed each way.
 DEFAULT_EFFICIENCY = 0.9
 # Squeezing is not in TTOBench: it starts and ends at these multiples of the
 # base voltage unless the study says otherwise.
 SQUEEZE_START_PER_BASE = 1.15
 SQUEEZE_END_PER_BASE = 1.25
+# A clothoid (radius changing along it) becomes curves of constant radius at
+# most this long, each at the curvature of its middle.
+CLOTHOID_PIECE_M = 25.0
 
-TRACK_UNUSED = ("altitude", "curvatures", "tunnels", "ETCS braking data")
-TRAIN_UNUSED = ("num seats", "num coaches", "length", "max acceleration", "tunnel resistance", "ETCS braking data")
+# What the files hold that the model does not use, and why (validate warns).
+UNUSED_WHY = {
+    "altitude": "only height differences matter, and the gradients give them",
+    "ETCS braking data": "ETCS braking curves are not modelled; the driver brakes at max_decel_kmh_per_s",
+    "num seats": "passenger load is passenger_load_kg_per_car",
+    "num coaches": "the train is one car group of its whole mass",
+    "length": "the train is a point mass: grades, curves and tunnels act at its position",
+}
+TRACK_UNUSED = ("altitude", "ETCS braking data")
+TRAIN_UNUSED = ("num seats", "num coaches", "length", "ETCS braking data")
 
 
 @dataclass(frozen=True)
@@ -73,8 +84,9 @@ class TrackData:
     Attributes
     ----------
     line : dict
-        ``grade_permille``, ``speed_limit_kmh`` (lists of ``{start_m, value}``)
-        and ``stations`` (list of ``{name, position_m}``, in line order).
+        ``grade_permille``, ``speed_limit_kmh`` (lists of ``{start_m, value}``),
+        ``stations`` (list of ``{name, position_m}``, in line order) and, if
+        the file has them, ``curves`` and ``tunnels``.
     length_m : float
         The track's length [m].
     voltage_V : float or None
@@ -97,7 +109,7 @@ class TrainData:
     keys : dict
         Train keys of ``pipeline.config.Train`` (all but name, route and schedule).
     max_speed_kmh : float
-        The vehicle's top speed, which our model does not enforce [km/h].
+        The vehicle's top speed, also in ``keys`` [km/h].
     unused : tuple of str
         Keys of the file that are not converted.
     """
@@ -294,6 +306,96 @@ def stations(data: dict, path: Path | str) -> list[dict[str, Any]]:
     return found
 
 
+def _radius(value: object, to_m: float, path: Path | str, where: str) -> float:
+    """A TTOBench radius (a number, either sign, or "infinity") in m; inf for straight track."""
+    if value == "infinity":
+        return math.inf
+    radius = _number(value, path, where) * to_m
+    if radius == 0:
+        raise _error(path, where, "a radius must not be 0 (straight track is \"infinity\")", value)
+    return radius
+
+
+def _curvature_profile(data: dict, path: Path | str) -> list[tuple[float, float, float]]:
+    """``curvatures`` as (start [m], radius at start [m], radius at end [m]), positions increasing."""
+    entry = _item(data, "curvatures", dict, path, "curvatures")
+    units = _item(entry, "units", dict, path, "curvatures.units")
+    to_m = [_factor(_item(units, key, str, path, f"curvatures.units.{key}"), POSITION_TO_M, path,
+                    f"curvatures.units.{key}") for key in ("position", "radius at start", "radius at end")]
+    rows = []
+    for k, triple in enumerate(_item(entry, "values", list, path, "curvatures.values")):
+        where = f"curvatures.values[{k}]"
+        if not isinstance(triple, list) or len(triple) != 3:
+            raise _error(path, where, "must be a [position, radius at start, radius at end] triple", triple)
+        rows.append((_clean(_number(triple[0], path, f"{where}[0]") * to_m[0]),
+                     _radius(triple[1], to_m[1], path, f"{where}[1]"),
+                     _radius(triple[2], to_m[2], path, f"{where}[2]")))
+    _increasing([r[0] for r in rows], path, "curvatures.values")
+    return rows
+
+
+def curves(profile: list[tuple[float, float, float]], length_m: float) -> list[dict[str, float]]:
+    """Our ``line.curves`` from a curvature profile: each section to the next
+    (the last to ``length_m``) at constant radius, or, where the radius
+    changes (a clothoid: curvature linear in distance), in pieces of at most
+    CLOTHOID_PIECE_M at the curvature of each piece's middle; straight track
+    gives none."""
+    result = []
+    ends = [row[0] for row in profile[1:]] + [length_m]
+    for (start, r0, r1), end in zip(profile, ends):
+        k0, k1 = 1.0 / r0, 1.0 / r1   # curvature [1/m], 0 where straight
+        pieces = 1 if k0 == k1 else max(1, math.ceil((end - start) / CLOTHOID_PIECE_M - 1e-9))
+        for n in range(pieces):
+            a = start + (end - start) * n / pieces
+            b = start + (end - start) * (n + 1) / pieces
+            k = k0 + (k1 - k0) * (n + 0.5) / pieces
+            if k != 0.0:
+                result.append({"start_m": _clean(a), "end_m": _clean(b), "radius_m": _clean(1.0 / k)})
+    return result
+
+
+def tunnels(data: dict, path: Path | str) -> list[dict[str, float]]:
+    """``tunnels`` as our ``line.tunnels``: ``[{start_m, length_m, cross_section_m2}]``."""
+    entry = _item(data, "tunnels", dict, path, "tunnels")
+    units = _item(entry, "units", dict, path, "tunnels.units")
+    factors = [_factor(_item(units, key, str, path, f"tunnels.units.{key}"), table, path, f"tunnels.units.{key}")
+               for key, table in (("position", POSITION_TO_M), ("length", POSITION_TO_M),
+                                  ("cross section", AREA_TO_M2))]
+    result = []
+    for k, triple in enumerate(_item(entry, "values", list, path, "tunnels.values")):
+        where = f"tunnels.values[{k}]"
+        if not isinstance(triple, list) or len(triple) != 3:
+            raise _error(path, where, "must be a [position, length, cross section] triple", triple)
+        values = [_clean(_number(v, path, f"{where}[{i}]") * f) for i, (v, f) in enumerate(zip(triple, factors))]
+        if values[1] <= 0 or values[2] <= 0:
+            raise _error(path, where, "length and cross section must be > 0", triple)
+        result.append(dict(zip(("start_m", "length_m", "cross_section_m2"), values)))
+    _increasing([t["start_m"] for t in result], path, "tunnels.values")
+    return result
+
+
+def tunnel_resistance(data: dict, path: Path | str) -> list[dict[str, float]]:
+    """A train's ``tunnel resistance`` (added C v^2 by tunnel cross section) as our
+    ``tunnel_resistance``: ``[{cross_section_m2, c_N_per_mps2}]``, areas increasing."""
+    entry = _item(data, "tunnel resistance", dict, path, "tunnel resistance")
+    units = _item(entry, "units", dict, path, "tunnel resistance.units")
+    to_m2 = _factor(_item(units, "cross section", str, path, "tunnel resistance.units.cross section"),
+                    AREA_TO_M2, path, "tunnel resistance.units.cross section")
+    to_c = _factor(_item(units, "coefficient", str, path, "tunnel resistance.units.coefficient"),
+                   R2_TO_N_PER_MPS2, path, "tunnel resistance.units.coefficient")
+    result = []
+    for k, pair in enumerate(_item(entry, "values", list, path, "tunnel resistance.values")):
+        where = f"tunnel resistance.values[{k}]"
+        if not isinstance(pair, list) or len(pair) != 2:
+            raise _error(path, where, "must be a [cross section, coefficient] pair", pair)
+        area, c = (_number(v, path, f"{where}[{i}]") for i, v in enumerate(pair))
+        if area <= 0 or c < 0:
+            raise _error(path, where, "cross section must be > 0 and coefficient >= 0", pair)
+        result.append({"cross_section_m2": _clean(area * to_m2), "c_N_per_mps2": _clean(c * to_c)})
+    result.sort(key=lambda p: p["cross_section_m2"])
+    return result
+
+
 def _optional_voltage(data: dict, path: Path | str) -> float | None:
     return quantity(data, "voltage", VOLTAGE_TO_V, path) if "voltage" in data else None
 
@@ -339,50 +441,39 @@ def track_to_line(path: Path | str) -> TrackData:
          if "gradients" in data else [{"start_m": 0.0, "value": 0.0}]),
         ("length_m", lambda: quantity(data, "length", POSITION_TO_M, path) if "length" in data else None),
         ("voltage_V", lambda: _optional_voltage(data, path)),
+        ("curvatures", lambda: _curvature_profile(data, path) if "curvatures" in data else []),
+        ("tunnels", lambda: tunnels(data, path) if "tunnels" in data else []),
     )
     problems = [f"{path}: speed limits.values[{k}][1]: must be > 0 (got {p['value']})"
                 for k, p in enumerate(parts["speed_limit_kmh"]) if p["value"] <= 0]
     length_m = parts["length_m"] if parts["length_m"] is not None else parts["stations"][-1]["position_m"]
-    for key, points in (("speed limits", parts["speed_limit_kmh"]), ("gradients", parts["grade_permille"])):
+    curvature_starts = [{"start_m": start} for start, _, _ in parts["curvatures"]]
+    for key, points in (("speed limits", parts["speed_limit_kmh"]), ("gradients", parts["grade_permille"]),
+                        ("curvatures", curvature_starts)):
         if key in data and not 0 <= points[0]["start_m"] <= points[-1]["start_m"] < length_m:
             problems.append(f"{path}: {key}.values: positions must lie in [0, {length_m}) m, the track "
                             f"(got {points[0]['start_m']} to {points[-1]['start_m']})")
     if not 0 <= parts["stations"][0]["position_m"] <= parts["stations"][-1]["position_m"] <= length_m:
         problems.append(f"{path}: stops: positions must lie in [0, {length_m}] m, the track (got "
                         f"{parts['stations'][0]['position_m']} to {parts['stations'][-1]['position_m']})")
+    for k, tunnel in enumerate(parts["tunnels"]):
+        if not 0 <= tunnel["start_m"] < tunnel["start_m"] + tunnel["length_m"] <= length_m:
+            problems.append(f"{path}: tunnels.values[{k}]: must lie in [0, {length_m}] m, the track (got "
+                            f"{tunnel['start_m']} to {tunnel['start_m'] + tunnel['length_m']})")
     if problems:
         raise config.StudyError(problems)
     line = {key: parts[key] for key in ("grade_permille", "speed_limit_kmh", "stations")}
+    if parts["curvatures"]:
+        line["curves"] = curves(parts["curvatures"], length_m)
+    if parts["tunnels"]:
+        line["tunnels"] = parts["tunnels"]
     return TrackData(line, length_m, parts["voltage_V"], tuple(k for k in TRACK_UNUSED if k in data))
 
 
-def force_table(max_force_N: float, max_power_W: float, top_speed_kmh: float = TABLE_TOP_SPEED_KMH,
-                step_kmh: float = TABLE_STEP_KMH) -> dict[str, Any]:
-    """A force table ``min(F_max, P_max / v)`` at every ``step_kmh`` and at the corner.
-
-    Parameters
-    ----------
-    max_force_N : float
-        Constant force at low speed [N].
-    max_power_W : float
-        Constant power above the corner speed P_max / F_max [W].
-    top_speed_kmh : float
-        Last speed of the table [km/h].
-    step_kmh : float
-        Spacing of the table's speeds [km/h].
-
-    Returns
-    -------
-    dict
-        ``{"model": "table", "speed_kmh": [...], "force_N": [...]}``, from 0 km/h.
-    """
-    grid_kmh = np.arange(0.0, top_speed_kmh + step_kmh / 2, step_kmh)
-    corner_kmh = max_power_W / max_force_N / KMH
-    if corner_kmh < top_speed_kmh and not np.any(np.isclose(grid_kmh, corner_kmh, rtol=0.0, atol=1e-9)):
-        grid_kmh = np.sort(np.append(grid_kmh, corner_kmh))
-    with np.errstate(divide="ignore"):
-        force_N = np.minimum(max_force_N, max_power_W / (grid_kmh * KMH))
-    return {"model": "table", "speed_kmh": [_clean(v) for v in grid_kmh], "force_N": [_clean(f) for f in force_N]}
+def power_limited(max_force_N: float, max_power_W: float) -> dict[str, Any]:
+    """TTOBench's min(F_max, P_max / v) as our envelope: tabulated by the model
+    as far as the study's speeds and voltages need (pipeline.model)."""
+    return {"model": "power_limited", "max_force_N": max_force_N, "max_power_W": max_power_W}
 
 
 def _efficiency(data: dict, key: str, path: Path | str) -> float:
@@ -411,11 +502,13 @@ def train_to_keys(path: Path | str, base_voltage_V: float | None = None,
     """A TTOBench train file as our Train keys.
 
     One car group (count 1) of the train's mass, no passenger load; traction
-    and electric (regenerative) brake as tables min(F_max, P_max / v); the
-    Davis terms in SI; the blended deceleration from ``max deceleration``, or,
+    and electric (regenerative) brake as min(F_max, P_max / v); the Davis
+    terms in SI; the blended deceleration from ``max deceleration``, or,
     without one, from the regenerative plus pneumatic brake forces over the
-    effective mass. Squeezing, not in TTOBench, from SQUEEZE_START_PER_BASE
-    and SQUEEZE_END_PER_BASE times the base voltage.
+    effective mass; ``max acceleration``, ``max speed`` and ``tunnel
+    resistance`` as max_accel_kmh_per_s, max_speed_kmh and
+    tunnel_resistance. Squeezing, not in TTOBench, from
+    SQUEEZE_START_PER_BASE and SQUEEZE_END_PER_BASE times the base voltage.
 
     Parameters
     ----------
@@ -452,6 +545,9 @@ def train_to_keys(path: Path | str, base_voltage_V: float | None = None,
         ("decel_mps2", lambda: q(data, "max deceleration", ACCEL_TO_MPS2, path)
          if "max deceleration" in data else None),
         ("max_speed_kmh", lambda: q(data, "max speed", SPEED_TO_KMH, path)),
+        ("accel_mps2", lambda: q(data, "max acceleration", ACCEL_TO_MPS2, path)
+         if "max acceleration" in data else None),
+        ("tunnel", lambda: tunnel_resistance(data, path) if "tunnel resistance" in data else []),
         ("resistance", lambda: _davis(data, path)),
         ("eta_motoring", lambda: _efficiency(data, "efficiency traction", path)),
         ("eta_braking", lambda: _efficiency(data, "efficiency reg brake", path)),
@@ -471,10 +567,11 @@ def train_to_keys(path: Path | str, base_voltage_V: float | None = None,
                   "motored": True}],
         "passenger_load_kg_per_car": 0.0,
         "max_decel_kmh_per_s": _clean(decel_mps2 / KMH),
-        "traction": force_table(parts["traction_N"], parts["traction_W"]),
+        "traction": power_limited(parts["traction_N"], parts["traction_W"]),
         # TTOBench's regenerative brake is our electric brake; its pneumatic
         # brake only enters the blended deceleration above.
-        "electric_brake": force_table(parts["regen_N"], parts["regen_W"]),
+        "electric_brake": power_limited(parts["regen_N"], parts["regen_W"]),
+        "max_speed_kmh": parts["max_speed_kmh"],
         "running_resistance": parts["resistance"],
         "eta_motoring": parts["eta_motoring"],
         "eta_braking": parts["eta_braking"],
@@ -482,11 +579,26 @@ def train_to_keys(path: Path | str, base_voltage_V: float | None = None,
         "squeeze_start_V": _clean(SQUEEZE_START_PER_BASE * voltage_V),
         "squeeze_end_V": _clean(SQUEEZE_END_PER_BASE * voltage_V),
     }
+    if parts["accel_mps2"] is not None:
+        keys["max_accel_kmh_per_s"] = _clean(parts["accel_mps2"] / KMH)
+    if parts["tunnel"]:
+        keys["tunnel_resistance"] = parts["tunnel"]
     return TrainData(keys, parts["max_speed_kmh"], tuple(k for k in TRAIN_UNUSED if k in data))
 
 
 def apply_open_data(raw: dict, study_path: Path | str) -> dict:
-    """``raw`` with its ``open_data`` block replaced by the files it names.
+    """``raw`` with its ``open_data`` block replaced by the files it names
+    (:func:`resolve_open_data` without its warnings)."""
+    return resolve_open_data(raw, study_path)[0]
+
+
+def _unused(path: Path, keys: tuple[str, ...]) -> list[str]:
+    return [f"{path}: {key}: not used ({UNUSED_WHY[key]})" for key in keys]
+
+
+def resolve_open_data(raw: dict, study_path: Path | str) -> tuple[dict, list[str]]:
+    """``raw`` with its ``open_data`` block replaced by the files it names,
+    and a warning for each key of those files the model does not use.
 
     ``open_data: {track: <file>, train: <file>}`` (either may be absent; paths
     relative to ``study_path``): the track's profiles and stations are merged
@@ -506,6 +618,8 @@ def apply_open_data(raw: dict, study_path: Path | str) -> dict:
     -------
     dict
         A new mapping without ``open_data``; ``raw`` itself is not changed.
+    list of str
+        ``file: key: not used (why)`` for each key of the files not converted.
 
     Raises
     ------
@@ -513,7 +627,7 @@ def apply_open_data(raw: dict, study_path: Path | str) -> dict:
         If the block or a file it names is malformed.
     """
     if "open_data" not in raw:
-        return raw
+        return raw, []
     resolved = dict(raw)
     block = resolved.pop("open_data")
     if not isinstance(block, dict) or set(block) - {"track", "train"} or not all(
@@ -528,9 +642,11 @@ def apply_open_data(raw: dict, study_path: Path | str) -> dict:
         if not (folder / name).is_file():
             what = "is not a file" if (folder / name).exists() else "no such file"
             raise config.StudyError([f"{study_path}: open_data.{key}: {what}: {name!r} (looked for {folder / name})"])
+    warnings = []
     track = track_to_line(folder / block["track"]) if "track" in block else None
     if track is not None:
         resolved["line"] = config.deep_merge(track.line, resolved.get("line", {}))
+        warnings += _unused(folder / block["track"], track.unused)
     if "train" in block:
         defaults = resolved.get("train_defaults", {})
         # a study value that is not a number is left to the Train validator
@@ -538,4 +654,5 @@ def apply_open_data(raw: dict, study_path: Path | str) -> dict:
         voltage_V = voltage_V if isinstance(voltage_V, int | float) and not isinstance(voltage_V, bool) else None
         train = train_to_keys(folder / block["train"], voltage_V, track.voltage_V if track is not None else None)
         resolved["train_defaults"] = config.deep_merge(train.keys, defaults)
-    return resolved
+        warnings += _unused(folder / block["train"], train.unused)
+    return resolved, warnings

@@ -39,7 +39,7 @@ def make_trains(n=1, **overrides):
         eta_motoring=0.856, eta_braking=0.856, squeeze_start_V=1750.0, squeeze_end_V=1850.0,
         squeeze_smoothing_V=2.0, electric_blend_N=0.005 * mass_eff * 4.0 * KMH,
         max_current_A=np.inf, aux_power_W=0.0, davis_a_N=5000.0, davis_b_N_per_mps=200.0,
-        davis_c_N_per_mps2=12.0, origin_m=0.0, direction=1.0, route_length_m=2000.0,
+        davis_c_N_per_mps2=12.0, max_speed_mps=np.inf, origin_m=0.0, direction=1.0, route_length_m=2000.0,
     )
     steps = {"departure_step": overrides.pop("departure_step", np.zeros(n)),
              "arrival_step": overrides.pop("arrival_step", np.full(n, 10**9)),
@@ -55,6 +55,7 @@ def make_trains(n=1, **overrides):
         traction_speed_mps=np.tile(traction[0], n), traction_force_N=np.tile(traction[1], n),
         brake_offset=np.arange(n + 1, dtype=np.int64) * len(brake[0]),
         brake_speed_mps=np.tile(brake[0], n), brake_force_N=np.tile(brake[1], n),
+        tunnel_offset=np.zeros(n + 1, dtype=np.int64), tunnel_area_m2=np.zeros(0), tunnel_c_N_per_mps2=np.zeros(0),
     )
 
 

@@ -30,12 +30,36 @@ def rugged_line(seed=7, length_m=2000.0):
                             np.concatenate([[-np.inf], limit_breaks, [np.inf]]), limits)
 
 
+def curved_line(seed=1):
+    """rugged_line with curves (1-3 permille per weight) and tunnels (24-40 m^2)
+    on some of its segments: the kernel sees them per grade segment, as the
+    model cuts the segments at every curve and tunnel end. (Seeds 1-6 tried
+    in the Taylor test: all but 3 fall at slope 1.96-2.18; on seed 3 the
+    step 1e-4 crosses a kink, its second remainder 2.8e-4 of the first as at
+    1e-5, slope 1.62 over the four steps.)"""
+    rugged = rugged_line()
+    rng = np.random.default_rng(seed)
+    n = rugged.grade_sin.size
+    curve = np.where(rng.random(n) < 0.5, rng.uniform(1e-3, 3e-3, n), 0.0)
+    tunnel = np.where(rng.random(n) < 0.3, rng.uniform(24.0, 40.0, n), 0.0)
+    return layout.make_line(rugged.grade_breaks_m, rugged.grade_sin, rugged.speed_limit_breaks_m,
+                            rugged.speed_limit_mps, curve, tunnel)
+
+
 LINES = {"level": level_line(70.0),  # below the driver's peak: the overspeed term is active
-         "rugged": rugged_line()}
+         "rugged": rugged_line(),
+         "curved": curved_line()}
+# On the curved line the trains meet tunnel resistance (C v^2 of 60 and 30
+# N/(m/s)^2 in tunnels of 24 and 40 m^2) and their own top speed, 80 km/h,
+# below some of the line's limits: that cap's overspeed term is active.
+TRAIN_FIELDS = {"curved": dict(max_speed_mps=np.full(2, 80.0 * KMH), tunnel_offset=np.array([0, 2, 4]),
+                               tunnel_area_m2=np.array([24.0, 40.0, 24.0, 40.0]),
+                               tunnel_c_N_per_mps2=np.array([60.0, 30.0, 60.0, 30.0]))}
 # On the rugged line a second substation at the far end keeps both trains
 # above min_voltage_V (the traction cut has its own test).
 FEEDINGS = {"level": make_feeding(), "rugged": make_feeding(positions=(0.0, 2000.0), emf=(1500.0, 1500.0),
                                                             resistance=(0.05, 0.05))}
+FEEDINGS["curved"] = FEEDINGS["rugged"]
 
 
 # One 0.1 ohm substation, 0.2 mohm/m, min_voltage_V 1100 V: driven_run's
@@ -43,11 +67,12 @@ FEEDINGS = {"level": make_feeding(), "rugged": make_feeding(positions=(0.0, 2000
 WEAK = make_feeding(resistance=(0.1,), line=2e-4, min_voltage=1100.0)
 
 
-def driven_run(line, feeding):
+def driven_run(line, feeding, **train_fields):
     """Train 1 runs 0 -> 2000 m from t = 0; train 2 runs 2000 -> 0 m from
-    t = 100 s, as train 1 brakes; both have 130 s, driven by the baseline rule."""
+    t = 100 s, as train 1 brakes; both have 130 s, driven by the baseline
+    rule; ``train_fields`` replace the trains' kernel fields."""
     trains = make_trains(2, origin_m=[0.0, 2000.0], direction=[1.0, -1.0],
-                         departure_step=[0, 1000], arrival_step=[1300, 2300])
+                         departure_step=[0, 1000], arrival_step=[1300, 2300])._replace(**train_fields)
     traj = empty_trajectory(2, len(feeding.substation_emf_V), 2300)
     # Hold the target speed (or the limit) to the braking point, so both trains arrive.
     driver = layout.Driver(np.ones(2, dtype=bool), np.full(2, 25.0), np.full(2, 1e4), np.full(2, 0.9))
@@ -61,13 +86,13 @@ def problem(request):
     regeneration is squeezed, the overspeed and terminal terms are active.
     The step is smooth in each command through 0 (traction a F_max, brake b
     M b_max), so the directions may move commands that sit at 0 either way."""
-    return noisy_commands(LINES[request.param], FEEDINGS[request.param])
+    return noisy_commands(LINES[request.param], FEEDINGS[request.param], **TRAIN_FIELDS.get(request.param, {}))
 
 
-def noisy_commands(line, feeding):
+def noisy_commands(line, feeding, **train_fields):
     """driven_run's trains with noisy commands near the driver's, and a
     smooth direction in them."""
-    trains, feeding, traj = driven_run(line, feeding)
+    trains, feeding, traj = driven_run(line, feeding, **train_fields)
     rng = np.random.default_rng(1)
     u = traj.traction_command - traj.brake_command
     u = np.clip(u * 0.95 + 0.03 * rng.standard_normal(u.shape), -0.98, 0.98)

@@ -51,6 +51,11 @@ LEVEL = level_line()
 GRADED = layout.make_line([-np.inf, 3.0, 5.5, 9.0, 30.0, np.inf],
                           np.sin(np.arctan(np.array([0.0, 35.0, -20.0, 10.0, -35.0]) / 1000.0)),
                           [-np.inf, np.inf], [100 * KMH])
+# GRADED with curves (per weight) and tunnels (cross sections) on its
+# segments, and a train whose tunnel table adds C v^2 there.
+CURVED = layout.make_line(GRADED.grade_breaks_m, GRADED.grade_sin, GRADED.speed_limit_breaks_m,
+                          GRADED.speed_limit_mps, [0.0, 2e-3, 0.0, 5e-3, 1e-3], [0.0, 30.0, 30.0, 0.0, 45.0])
+TUNNEL_TABLE = dict(tunnel_area_m2=[20.0, 40.0], tunnel_c_N_per_mps2=[80.0, 40.0])
 # Names of the partials in StepResult: output prefix and input suffix.
 OUTPUTS = {"v_next": "dvn", "ds": "dds", "power": "dp"}
 INPUTS = (("a", "da", 1e-6), ("b", "db", 1e-6), ("v", "dv", 1e-6), ("e", "de", 1e-3), ("x", "ds", 1e-6))
@@ -63,9 +68,26 @@ def motion(v, x, force, line=LEVEL, dt=0.1, direction=1.0):
 
 @functools.cache
 def one_train(direction):
-    """One train running in ``direction``, built once: building it takes ~1 ms,
-    the step it is used for a microsecond (the kernels only read it)."""
-    return make_trains(1, direction=[direction])
+    """One train running in ``direction``, with TUNNEL_TABLE, built once:
+    building it takes ~1 ms, the step it is used for a microsecond (the
+    kernels only read it)."""
+    return make_trains(1, direction=[direction])._replace(
+        tunnel_offset=np.array([0, 2]), **{k: np.array(v) for k, v in TUNNEL_TABLE.items()})
+
+
+def line_work(x, ds, direction, v, trains):
+    """Work against CURVED's curves and tunnels over [x, x + direction ds] at
+    the tunnel term of start speed v, summed piece by piece. [J]"""
+    lo, hi = sorted((x, x + direction * ds))
+    breaks = CURVED.grade_breaks_m
+    total = 0.0
+    for i in range(len(CURVED.grade_sin)):
+        overlap = min(breaks[i + 1], hi) - max(breaks[i], lo)
+        area = CURVED.tunnel_area_m2[i]
+        c = np.interp(area, TUNNEL_TABLE["tunnel_area_m2"], TUNNEL_TABLE["tunnel_c_N_per_mps2"]) if area else 0.0
+        if overlap > 0:
+            total += overlap * (trains.mass_kg[0] * 9.80665 * CURVED.curve_resistance[i] + c * v * v)
+    return total
 
 
 def elevation(x):
@@ -113,13 +135,36 @@ def test_work_against_gravity_is_the_elevation_gained(direction, v, force):
 
 
 @pytest.mark.parametrize("direction", [1.0, -1.0])
-def test_the_step_is_continuous_as_its_start_crosses_grade_breaks(direction):
+@pytest.mark.parametrize("v, force", [(8.0, 1e5), (8.0, -3e5), (0.4, -4e5), (0.0, 2e5), (30.0, 0.0)])
+def test_work_against_curves_and_tunnels_is_their_resistance_over_the_distance(direction, v, force):
+    # Kinetic energy gained = held force x distance - gravity's work - the
+    # work against curves and tunnels, and that work is theirs piece by piece.
+    for x in np.linspace(-2.0, 32.0, 69):
+        m, trains = motion(v, x, force, CURVED, dt=0.5, direction=direction)
+        assert m.rise == pytest.approx(elevation(x + direction * m.ds) - elevation(x), abs=1e-12)
+        assert m.line_work == pytest.approx(line_work(x, m.ds, direction, v, trains), rel=1e-12, abs=1e-9)
+        kinetic = 0.5 * trains.mass_eff_kg[0] * (m.v_next**2 - v**2)
+        work = force * m.ds - trains.mass_kg[0] * 9.80665 * m.rise - m.line_work
+        assert kinetic == pytest.approx(work, abs=1e-9 * trains.mass_eff_kg[0] * max(v, 1.0) ** 2)
+
+
+def test_a_train_at_rest_in_a_curve_moves_only_when_the_force_beats_it():
+    trains = one_train(1.0)
+    # on [9, 30) m: 10 permille up and a curve of 5 permille
+    held = trains.mass_kg[0] * 9.80665 * (CURVED.grade_sin[3] + CURVED.curve_resistance[3])
+    assert motion(0.0, 12.0, 0.99 * held, CURVED)[0][:2] == (0.0, 0.0)
+    assert motion(0.0, 12.0, 1.01 * held, CURVED)[0].ds > 0.0
+
+
+@pytest.mark.parametrize("line", [GRADED, CURVED], ids=["graded", "curved"])
+@pytest.mark.parametrize("direction", [1.0, -1.0])
+def test_the_step_is_continuous_as_its_start_crosses_grade_breaks(direction, line):
     # ds and v_next sampled every 1.6 mm of start position. Their slopes are
     # up to ~0.1 per m here (the step's mean grade changes as it slides over a
     # break), so neighbours differ by < 2e-4; a grade taken at the step's
     # start would jump by c M g (grade change) ~ 0.06 m in ds, 0.25 m/s in v.
     xs = np.linspace(0.0, 32.0, 20001)
-    rows = np.array([motion(6.0, x, 5e4, GRADED, dt=0.5, direction=direction)[0][:2] for x in xs])
+    rows = np.array([motion(6.0, x, 5e4, line, dt=0.5, direction=direction)[0][:2] for x in xs])
     assert np.abs(np.diff(rows, axis=0)).max() < 3e-4
 
 
@@ -136,19 +181,20 @@ def test_a_train_cresting_at_walking_pace_ends_its_step_continuously(direction, 
     assert np.abs(np.diff(rows, axis=0)).max() < 50 * step
 
 
+@pytest.mark.parametrize("line", [GRADED, CURVED], ids=["graded", "curved"])
 @pytest.mark.parametrize("v, x, force", [(10.0, 2.0, 1e5), (10.0, 2.9, -1e5), (0.4, 4.0, -4e5),
                                          (3.0, 8.9, 5e4), (0.0, 4.0, 3e5)])
-def test_partials_of_motion_match_finite_differences(v, x, force):
-    m, _ = motion(v, x, force, GRADED, dt=0.5)
+def test_partials_of_motion_match_finite_differences(v, x, force, line):
+    m, _ = motion(v, x, force, line, dt=0.5)
     for name, h, partials in (("v", 1e-6, (m.dvn_dv, m.dds_dv)), ("force", 1e-1, (m.dvn_df, m.dds_df)),
                               ("x", 1e-7, (m.dvn_ds, m.dds_ds))):
         if name == "v" and v == 0.0:
             continue  # one-sided at rest
         args = {"v": v, "x": x, "force": force}
         args[name] += h
-        plus = motion(args["v"], args["x"], args["force"], GRADED, dt=0.5)[0]
+        plus = motion(args["v"], args["x"], args["force"], line, dt=0.5)[0]
         args[name] -= 2 * h
-        minus = motion(args["v"], args["x"], args["force"], GRADED, dt=0.5)[0]
+        minus = motion(args["v"], args["x"], args["force"], line, dt=0.5)[0]
         for index, partial in enumerate(partials):
             numeric = (plus[index] - minus[index]) / (2 * h)
             assert partial == pytest.approx(numeric, rel=1e-5, abs=1e-9), (name, index)

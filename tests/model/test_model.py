@@ -222,7 +222,8 @@ def test_force_table_short_of_the_needed_speed(part):
     short = {"model": "table", "speed_kmh": [0.0, 45.0, 80.0], "force_N": [2.0e5, 2.0e5, 1.0e5]}
     with pytest.raises(config.StudyError,
                        match=rf"^trains\[0\]\.{part}\.speed_kmh: the table must reach 90\.0 km/h, "
-                             r"the speed limit seen at min_voltage_V \(got up to 80\.0\)$"):
+                             r"the top speed \(the line's, or max_speed_kmh if lower\) seen at min_voltage_V "
+                             r"\(got up to 80\.0\)$"):
         model.case_model(scenario(**SLOW_LINE, train_defaults={part: short}))
 
 
@@ -278,3 +279,62 @@ def test_builders_cover_exactly_the_schema_tags(field, builders):
     # the JSON Schema editors see names the same tags
     mapping = config.Train.model_json_schema()["properties"][field]["discriminator"]["mapping"]
     assert set(mapping) == tags
+
+
+# --- curves, tunnels, top speed and acceleration limit ------------------------------------
+
+def test_curves_and_tunnels_cut_the_grade_segments():
+    # Roeckl: 650 / (1055 - 55) = 0.65 permille at 1055 m, 500 / (230 - 30) = 2.5 at 230 m.
+    line = {"grade_permille": [{"start_m": 0.0, "value": 0.0}, {"start_m": 500.0, "value": 10.0}],
+            "speed_limit_kmh": [{"start_m": 0.0, "value": 100.0}],
+            "curves": [{"start_m": 300.0, "end_m": 600.0, "radius_m": -1055.0},
+                       {"start_m": 800.0, "end_m": 900.0, "radius_m": 230.0},
+                       {"start_m": 1000.0, "end_m": 1100.0, "resistance_permille": 4.0}],
+            "tunnels": [{"start_m": 550.0, "length_m": 300.0, "cross_section_m2": 40.0}]}
+    case = model.case_model(scenario(line=line))
+    assert case.grade_breaks_m.tolist() == [-math.inf, 300.0, 500.0, 550.0, 600.0, 800.0, 850.0, 900.0,
+                                            1000.0, 1100.0, math.inf]
+    grades = [0, 0, 0.01, 0.01, 0.01, 0.01, 0.01, 0.01, 0.01, 0.01]
+    assert case.grade_sin == pytest.approx(np.sin(np.arctan(grades)), rel=EXACT)
+    assert case.curve_resistance == pytest.approx([0, 6.5e-4, 6.5e-4, 6.5e-4, 0, 2.5e-3, 2.5e-3, 0, 4e-3, 0],
+                                                  rel=EXACT)
+    assert case.tunnel_area_m2.tolist() == [0, 0, 0, 40, 40, 40, 0, 0, 0, 0]
+    assert config.roeckl_permille(300.0) == pytest.approx(650 / 245, rel=EXACT)
+
+
+@pytest.mark.parametrize("line, match", [
+    ({"curves": [{"start_m": 0.0, "end_m": 10.0, "radius_m": 25.0}]}, r"Roeckl's formula holds for \|radius\| > 30 m"),
+    ({"curves": [{"start_m": 0.0, "end_m": 10.0}]}, "give exactly one of radius_m and resistance_permille"),
+    ({"curves": [{"start_m": 0.0, "end_m": 10.0, "radius_m": 500.0},
+                 {"start_m": 5.0, "end_m": 20.0, "radius_m": 500.0}]},
+     r"curves\[1\]: starts at 5.0 m, before curves\[0\] ends at 10.0 m"),
+    ({"tunnels": [{"start_m": 0.0, "length_m": 10.0, "cross_section_m2": 40.0},
+                  {"start_m": 5.0, "length_m": 20.0, "cross_section_m2": 40.0}]}, r"tunnels\[1\]: starts at 5.0 m"),
+])
+def test_bad_curves_and_tunnels_are_refused(line, match):
+    with pytest.raises(config.StudyError, match=match):
+        scenario(line=line)
+
+
+def test_acceleration_limit_caps_the_traction_envelope_exactly():
+    # M_eff x 2.0 km/h/s = 523354.2 / 1.8 N, below F0 = M_eff x 3.0 km/h/s; the
+    # cap meets the constant-power part at F0 v1 / cap = 40 x 3 / 2 = 60 km/h.
+    (train,) = model.case_model(scenario(train_defaults={"max_accel_kmh_per_s": 2.0})).trains
+    cap = MASS_EFF_KG * 2.0 * KMH
+    speed, force = train.traction_speed_mps, train.traction_force_N
+    assert force.max() == pytest.approx(cap, rel=EXACT)
+    assert np.any(np.isclose(speed, 60 * KMH, rtol=1e-12))  # the new corner is a knot
+    uncapped = next(iter(model.case_model(scenario()).trains))
+    np.testing.assert_allclose(force, np.minimum(cap, np.interp(speed, uncapped.traction_speed_mps,
+                                                                uncapped.traction_force_N)), rtol=1e-12)
+
+
+def test_top_speed_lowers_the_needed_table_reach():
+    # A table to 100 km/h is short of the line's 100 km/h at 900 V (166.7 km/h)
+    # but reaches a 60 km/h train's 100 km/h there.
+    table = {"model": "table", "speed_kmh": [0.0, 40.0, 100.0], "force_N": [3e5, 3e5, 1.2e5]}
+    with pytest.raises(config.StudyError, match=r"the table must reach 166\.7 km/h"):
+        model.case_model(scenario(train_defaults={"traction": table}))
+    (train,) = model.case_model(scenario(train_defaults={"traction": table, "max_speed_kmh": 60.0})).trains
+    assert train.max_speed_mps == pytest.approx(60 * KMH, rel=EXACT)
+    assert train.top_speed_mps(100 * KMH) == pytest.approx(60 * KMH, rel=EXACT)

@@ -62,6 +62,17 @@ feeding:
        charge_above_V: 1600.0, discharge_below_V: 1400.0, droop_ohm: 0.05, taper_soc: 0.1, control: optimised,
        command_fade_V: 100.0}
 """ + OUT_AND_BACK,
+    # Curves (Roeckl's resistance and one by hand), two tunnels the trains
+    # meet with their own C v^2, and a top speed of 80 km/h below the line's 100.
+    "curves, tunnels and a top speed": """
+line:
+  curves: [{start_m: 300.0, end_m: 700.0, radius_m: 400.0}, {start_m: 1500.0, end_m: 1600.0, resistance_permille: 3.0}]
+  tunnels: [{start_m: 600.0, length_m: 500.0, cross_section_m2: 30.0},
+            {start_m: 1800.0, length_m: 200.0, cross_section_m2: 45.0}]
+train_defaults:
+  max_speed_kmh: 80.0
+  tunnel_resistance: [{cross_section_m2: 25.0, c_N_per_mps2: 40.0}, {cross_section_m2: 45.0, c_N_per_mps2: 20.0}]
+""" + OUT_AND_BACK,
     "a stop and a dwell": """
 line:
   stations: [{name: A, position_m: 0.0}, {name: B, position_m: 1200.0}, {name: C, position_m: 2180.0}]

@@ -5,6 +5,7 @@ import json
 import shutil
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from pipeline import config, model, study, ttobench
@@ -58,17 +59,19 @@ def test_beijing_train_converts_and_validates():
     assert (keys["eta_motoring"], keys["eta_braking"]) == (0.7, 0.8)
     assert (keys["base_voltage_V"], keys["squeeze_start_V"], keys["squeeze_end_V"]) == (750.0, 862.5, 937.5)
     assert train.max_speed_kmh == 80.0
-    traction, brake = keys["traction"], keys["electric_brake"]
-    assert traction["speed_kmh"][0] == 0.0 and traction["speed_kmh"][-1] == 200.0
-    force = dict(zip(traction["speed_kmh"], traction["force_N"]))
-    assert force[0.0] == force[36.0] == 310e3  # 3100 kW / 310 kN = 10 m/s = 36 km/h
-    assert force[72.0] == pytest.approx(3100e3 / 20.0)
-    corner_kmh = 4333e3 / 260e3 * 3.6  # not on the 2 km/h grid: a knot of its own
-    (corner,) = [k for k, v in enumerate(brake["speed_kmh"]) if v == pytest.approx(corner_kmh)]
-    assert brake["force_N"][corner] == pytest.approx(260e3)
-    assert dict(zip(brake["speed_kmh"], brake["force_N"]))[80.0] == pytest.approx(4333e3 / (80 / 3.6))
+    assert keys["max_speed_kmh"] == 80.0  # the driver and the optimiser hold it
+    assert "max_accel_kmh_per_s" not in keys and "tunnel_resistance" not in keys  # not in the file
+    assert keys["traction"] == {"model": "power_limited", "max_force_N": 310e3, "max_power_W": 3100e3}
+    assert keys["electric_brake"] == {"model": "power_limited", "max_force_N": 260e3, "max_power_W": 4333e3}
     validated = config.Train.model_validate({**keys, **ROUTE})
-    assert validated.traction.model == "table" and validated.running_resistance.model == "davis"
+    assert validated.traction.model == "power_limited" and validated.running_resistance.model == "davis"
+    # Tabulated as far as the run needs: min(F, P / v) at its knots, the corner one of them.
+    trained = model.train_model(validated, top_speed_mps=200.0, where="trains[0]")
+    speed, force = trained.traction_speed_mps, trained.traction_force_N
+    assert speed[-1] >= 200.0 and force[0] == 310e3
+    np.testing.assert_allclose(force, np.minimum(310e3, 3100e3 / np.maximum(speed, 1e-9)), rtol=1e-12)
+    assert 10.0 in speed  # 3100 kW / 310 kN = 10 m/s
+    assert trained.max_speed_mps == pytest.approx(80.0 / 3.6)
 
 
 def test_train_voltage_needs_a_source():
