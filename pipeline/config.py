@@ -775,6 +775,8 @@ def study_json_schema() -> dict:
                       "its characteristics become train_defaults."}},
             "description": "Open data read into the study (pipeline.ttobench); the study's own keys win."},
     })
+    from pipeline import line_csv  # here, not at the top: line_csv imports this module
+    line_csv.add_to_json_schema(schema)
     schema["title"] = "runcurve study"
     return schema
 

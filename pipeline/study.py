@@ -11,7 +11,7 @@ import numpy as np
 import yaml
 from pydantic import ValidationError
 
-from pipeline import baseline, config, model, sweep, tables, ttobench
+from pipeline import baseline, config, line_csv, model, sweep, tables, ttobench
 
 # --smoke: the whole pipeline on a coarse grid with a short optimiser budget
 # and a few scenarios spread over the sweep; for checking that a study runs
@@ -99,6 +99,8 @@ def _read_with_bases(path: Path, reading: tuple[Path, ...] = ()) -> dict:
         raise config.StudyError([f"{path}: cannot read the study file ({error})"]) from None
     if not isinstance(raw, dict):
         raise config.StudyError([f"{path}: must be a mapping of keys (got {type(raw).__name__})"])
+    # each file's CSV tables before its bases: its paths are relative to it, its lists override theirs
+    raw = line_csv.apply_line_csv(raw, path)
     bases = raw.pop("base", [])
     bases = [bases] if isinstance(bases, str) else bases
     if not isinstance(bases, list) or not all(isinstance(b, str) for b in bases):
@@ -128,7 +130,9 @@ def read_study(path: str | Path) -> dict:
     win). Returns the raw mapping, ``train_defaults`` and ``sweep`` still in
     it, so a sweep can vary train_defaults too (:func:`apply_train_defaults`).
     An ``open_data`` block is replaced by the TTOBench files it names, merged
-    under ``line`` and ``train_defaults`` (:func:`ttobench.apply_open_data`)."""
+    under ``line`` and ``train_defaults`` (:func:`ttobench.apply_open_data`);
+    CSV tables (``line.grades_csv``, ...) are read into the lists they replace
+    in each file before its bases are merged (:func:`line_csv.apply_line_csv`)."""
     return read_study_warnings(path)[0]
 
 
