@@ -8,6 +8,8 @@ Both differentiate the same discrete objective the forward sweep evaluates:
        + speed_penalty dt sum_k mean over step k of
              max(0, v_k - v_max(x))^2                              (eqn 7)
        + sum_s eta_d,s C_s (SOC_s,0 - SOC_s,K)
+       + sum_p (max(0, mu_p + rho_p g_p)^2 - mu_p^2) / (2 rho_p),
+         g_p = sense_p (s_j(p),k(p) - d_p)
 
 with c_m = E_m while substation m draws and, where its inverter takes
 current (I < 0), the credited share of the e_m I it returns to the grid
@@ -17,6 +19,8 @@ speed-limit change. The last term prices what the run takes out of each
 wayside storage (capacity C_s, state of charge SOC) as if the substations
 had delivered it at the storage's discharge efficiency eta_d (and credits
 what it leaves in at the same rate), so no run gains by draining a storage.
+The last holds the passing points' time windows (kernels.layout.Passing):
+a bound on a train's position at one step each.
 The controls are the traction and brake commands (kernels.train), and each
 sweep writes dJ'/da and dJ'/db. Where the simulator cut traction to hold
 min_voltage_V, the exact adjoint follows the share it kept as it moves
@@ -76,6 +80,14 @@ def terminal_cost(j, distance, speed, trains, terminal):
             + 0.5 * terminal.position_weight_J_per_m2[j] * gap * gap
             + terminal.speed_multiplier_J_per_mps[j] * speed
             + 0.5 * terminal.speed_weight_J_per_mps2[j] * speed * speed)
+
+
+@inline_kernel
+def passing_pull(p, distance, passing):
+    """max(0, mu + rho g) of passing bound p, g = sense (s_k - d): the
+    term's slope in g, so its part of J' is (pull^2 - mu^2) / (2 rho). [J/m]"""
+    g = passing.sense[p] * (distance[passing.train[p], passing.step[p]] - passing.distance_m[p])
+    return max(0.0, passing.multiplier_J_per_m[p] + passing.weight_J_per_m2[p] * g)
 
 
 @inline_kernel
@@ -184,7 +196,7 @@ def traction_cut_multipliers(k, scale, trains, feeding, traj, states, order, slo
 
 
 @kernel
-def sweep_adjoint(trains, feeding, line, numerics, traj, terminal, speed_penalty,
+def sweep_adjoint(trains, feeding, line, numerics, traj, terminal, speed_penalty, passing,
                   out_grad_traction, out_grad_brake, out_grad_charge, out_grad_discharge):
     """Exact gradient of J' by every command a[j, k], b[j, k], and by every
     commanded storage's charge and discharge commands, through the circuit
@@ -208,6 +220,8 @@ def sweep_adjoint(trains, feeding, line, numerics, traj, terminal, speed_penalty
     terminal : kernels.layout.Terminal
     speed_penalty : float
         Weight of the overspeed term. [J / (m/s)^2 / s]
+    passing : kernels.layout.Passing
+        The passing points' time windows.
     out_grad_traction, out_grad_brake : (N, K) float arrays
         dJ'/da and dJ'/db; zero where a train is not running. [J]
     out_grad_charge, out_grad_discharge : (S, K) float arrays
@@ -258,6 +272,9 @@ def sweep_adjoint(trains, feeding, line, numerics, traj, terminal, speed_penalty
                                            trains, terminal)
                 lam_s[j] += gs
                 lam_v[j] += gv
+        for p in range(passing.step.shape[0]):
+            if passing.step[p] == k + 1:
+                lam_s[passing.train[p]] += passing_pull(p, traj.distance_m, passing) * passing.sense[p]
         line_positions(trains, traj.distance_m, k, train_x)
         n_active = gather_nodes(order, n_active, k, trains, states, present, n_sub)
         place_nodes(feeding, train_x, position, order, seg_r, n_active)
@@ -558,7 +575,7 @@ def sweep_costate_frozen(j, a, b, voltage, price, traction_scale, distance, spee
 
 
 @kernel
-def objective_value(trains, feeding, line, numerics, traj, terminal, speed_penalty):
+def objective_value(trains, feeding, line, numerics, traj, terminal, speed_penalty, passing):
     """J' of a forward run: the quantity sweep_adjoint differentiates. [J]"""
     dt = numerics.dt_s
     total = 0.0
@@ -577,4 +594,8 @@ def objective_value(trains, feeding, line, numerics, traj, terminal, speed_penal
             total += speed_penalty * dt * excess2
         last = trains.arrival_step[j]
         total += terminal_cost(j, traj.distance_m[j, last], traj.speed_mps[j, last], trains, terminal)
+    for p in range(passing.step.shape[0]):
+        pull = passing_pull(p, traj.distance_m, passing)
+        mu = passing.multiplier_J_per_m[p]
+        total += (pull * pull - mu * mu) / (2.0 * passing.weight_J_per_m2[p])
     return total

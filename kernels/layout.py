@@ -210,6 +210,29 @@ Trajectory = namedtuple(
     ],
 )
 
+# Passing points' time windows, each a bound g = sense (s_k - distance_m) <= 0
+# on one train section's route position at one step: a train that must pass
+# distance_m no earlier than t is at most there at t (sense +1), one that
+# must pass it no later than t at least there (sense -1). Held by the
+# augmented-Lagrangian term (max(0, mu + rho g)^2 - mu^2) / (2 rho), with
+# mu = multiplier_J_per_m and rho = weight_J_per_m2. Each field is (P,).
+Passing = namedtuple(
+    "Passing",
+    [
+        "train",                   # the train section (int64) [-]
+        "step",                    # the step k whose start state s_k is bounded (int64) [-]
+        "distance_m",              # the point's route distance from the section's origin [m]
+        "sense",                   # +1: s_k <= distance_m; -1: s_k >= distance_m [-]
+        "multiplier_J_per_m",      # mu >= 0 [J/m]
+        "weight_J_per_m2",         # rho > 0 [J/m^2]
+    ],
+)
+
+
+def no_passing() -> Passing:
+    return Passing(np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), *(np.zeros(0) for _ in range(4)))
+
+
 # Terminal conditions (eqn 5) as an augmented-Lagrangian term per train:
 # mu_s g_s + rho_s g_s^2 / 2 + mu_v g_v + rho_v g_v^2 / 2, with
 # g_s = s(t_f) - L and g_v = v(t_f). The paper's penalty (eqn 11) is mu = 0,

@@ -140,6 +140,27 @@ class Stop(Strict):
         return self
 
 
+class PassingPoint(Strict):
+    """A timing point the train runs through: a window of times, and of speeds."""
+    position_m: float = Field(description="Line position of the point, strictly inside one section of the route [m].")
+    earliest_s: NonNegative | None = Field(None, description=(
+        "The train passes it no earlier than this; none for no bound. Held by the optimiser [s]."))
+    latest_s: NonNegative | None = Field(None, description=(
+        "The train passes it no later than this; none for no bound. Held by the optimiser [s]."))
+    min_speed_kmh: NonNegative | None = Field(None, description=(
+        "Lowest speed to pass it at; none for no bound. Checked and reported, not held [km/h]."))
+    max_speed_kmh: Positive | None = Field(None, description=(
+        "Highest speed to pass it at; none for no bound. Checked and reported, not held [km/h]."))
+
+    @model_validator(mode="after")
+    def _windows(self):
+        for low, high in (("earliest_s", "latest_s"), ("min_speed_kmh", "max_speed_kmh")):
+            a, b = getattr(self, low), getattr(self, high)
+            if a is not None and b is not None and b < a:
+                raise ValueError(f"{high} must be >= {low} (got {b} < {a})")
+        return self
+
+
 class Train(Strict):
     """One train: route, timetable, formation and characteristics (MODEL.md sec. 1)."""
     name: str = Field(description="The train's name in results and reports.")
@@ -154,6 +175,8 @@ class Train(Strict):
     stops: list[Stop] = Field(default_factory=list, description=(
         "Intermediate stops in running order, strictly between origin and destination; the last "
         "section's time is what run_time_s leaves."))
+    passing_points: list[PassingPoint] = Field(default_factory=list, description=(
+        "Points the train runs through inside windows of time (held) and speed (checked), in running order."))
     cars: list[Car] = Field(min_length=1, description="The formation, as groups of identical cars.")
     passenger_load_kg_per_car: NonNegative = Field(description="Passenger mass added to every car [kg].")
     max_decel_kmh_per_s: Positive = Field(description=(
@@ -462,6 +485,9 @@ class Optimizer(Strict):
     speed_penalty_J_per_mps2: Positive = Field(1e7, description=(
         "Terminal speed penalty weight p_j2 of eqn (11), the same for every train; the exact methods "
         "soften it for trains whose arrival is more sensitive than the paper's [J/(m/s)^2]."))
+    passing_penalty_J_per_m2: Positive = Field(1e6, description=(
+        "Weight of a passing point's time window, weight / 2 (metres on the wrong side of the point at "
+        "the window's edge)^2 [J/m^2]."))
     # Speed limit (7) as dt * weight * (mean over the step of max(0, v - v_max)^2).
     overspeed_penalty_J_per_mps2_s: Positive = Field(1e7, description=(
         "Weight of the speed-limit penalty, dt * weight * mean of max(0, v - v_max)^2 per step [J/((m/s)^2 s)]."))
@@ -487,6 +513,12 @@ class Scenario(Strict):
         problems += [f"trains[{j}].name: {name!r} is also trains[{names.index(name)}]'s; names must be unique"
                      for j, name in enumerate(names) if names.index(name) != j]
         problems += substation_problems(self)
+        problems += passing_problems(self)
+        if self.optimizer.method == "algorithm3":
+            problems += [f"trains[{j}].passing_points: a time window needs an exact method (optimizer.method "
+                         f"lbfgsb or exact_cg): algorithm3's per-train costates do not hold it"
+                         for j, t in enumerate(self.trains)
+                         if any(p.earliest_s is not None or p.latest_s is not None for p in t.passing_points)]
         if problems:
             raise ValueError("; ".join(problems))
         return self
@@ -591,12 +623,67 @@ def route_problems(train: Train, stations: list[Station]) -> list[str]:
             problems.append(f"stops[{i}]: at {position} m, not between the previous stop ({previous} m) "
                             f"and destination_m ({train.destination_m} m) in running order")
         previous = position
-    for i, section in enumerate(sections(train, stations)):
+    parts = sections(train, stations)
+    for i, section in enumerate(parts):
         if section.run_time_s <= 0.0:
             where = f"stops[{i}]" if i < len(train.stops) else "run_time_s"
             problems.append(f"{where}: section {i} from {section.origin_m} m to {section.destination_m} m "
                             f"has {section.run_time_s:g} s to run (it must be > 0)")
+    for i, point in enumerate(train.passing_points):
+        if passing_section(point, parts) is None:
+            problems.append(f"passing_points[{i}].position_m: {point.position_m} m is not strictly inside a "
+                            f"section of the route (its stops: {[s.origin_m for s in parts[1:]]} m, from "
+                            f"{train.origin_m} to {train.destination_m} m)")
     return problems
+
+
+def least_time_s(line: Line, top_speed_kmh: float | None, a_m: float, b_m: float) -> float:
+    """A lower bound on the time from line position a_m to b_m: each metre at
+    the speed limit there (or the train's top speed if lower). [s]"""
+    low, high = min(a_m, b_m), max(a_m, b_m)
+    starts = [p.start_m for p in line.speed_limit_kmh]
+    total = 0.0
+    for k, point in enumerate(line.speed_limit_kmh):
+        start = -math.inf if k == 0 else point.start_m
+        end = starts[k + 1] if k + 1 < len(starts) else math.inf
+        length = min(end, high) - max(start, low)
+        if length > 0:
+            total += length / (min(point.value, top_speed_kmh or math.inf) / 3.6)
+    return total
+
+
+def passing_problems(scenario: Scenario) -> list[str]:
+    """Passing-point windows no train could keep: reaching the point by its
+    latest time, or the section's end from it by the arrival, faster than
+    the speed limits allow (a lower bound on the time: the limits, or the
+    train's top speed, all the way)."""
+    problems = []
+    for j, train in enumerate(scenario.trains):
+        parts = sections(train, scenario.line.stations)
+        for i, point in enumerate(train.passing_points):
+            k = passing_section(point, parts)
+            if k is None:
+                continue  # route_problems says so
+            part, where = parts[k], f"trains[{j}].passing_points[{i}]"
+            before = least_time_s(scenario.line, train.max_speed_kmh, part.origin_m, point.position_m)
+            after = least_time_s(scenario.line, train.max_speed_kmh, point.position_m, part.destination_m)
+            arrival = part.departure_s + part.run_time_s
+            if point.latest_s is not None and part.departure_s + before > point.latest_s:
+                problems.append(f"{where}.latest_s: {point.latest_s:g} s, but from its departure at "
+                                f"{part.departure_s:g} s the {abs(point.position_m - part.origin_m):g} m to "
+                                f"{point.position_m:g} m take at least {before:.1f} s at the speed limits")
+            if point.earliest_s is not None and point.earliest_s + after > arrival:
+                problems.append(f"{where}.earliest_s: {point.earliest_s:g} s, but the "
+                                f"{abs(part.destination_m - point.position_m):g} m from {point.position_m:g} m to "
+                                f"the stop at {part.destination_m:g} m take at least {after:.1f} s at the speed "
+                                f"limits, past its arrival at {arrival:g} s")
+    return problems
+
+
+def passing_section(point: PassingPoint, parts: list[Section]) -> int | None:
+    """The section whose run passes ``point`` strictly between its ends, if any."""
+    return next((i for i, s in enumerate(parts)
+                 if min(s.origin_m, s.destination_m) < point.position_m < max(s.origin_m, s.destination_m)), None)
 
 
 class CalibrationCase(Strict):

@@ -29,6 +29,17 @@ _KNOT_RATIO = 1.005
 _TABLE_REACH = 2.0
 
 
+class PassingModel(NamedTuple):
+    """A passing point of a train section: its route distance from the
+    section's origin [m], its window of times [s] (-inf, inf where open) and
+    of speeds [m/s] (0, inf where open)."""
+    distance_m: float
+    earliest_s: float
+    latest_s: float
+    min_speed_mps: float
+    max_speed_mps: float
+
+
 @dataclass(frozen=True)
 class TrainModel:
     """One train in SI units, with its route and schedule."""
@@ -58,6 +69,7 @@ class TrainModel:
     # added C v^2 in tunnels, by cross section (empty: none) [m^2], [N s^2/m^2]
     tunnel_area_m2: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0))
     tunnel_c_N_per_mps2: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0))
+    passing_points: tuple[PassingModel, ...] = ()  # in this section's run
     # A train with stops is one TrainModel per section, each in the circuit
     # from its departure until the next section's (its dwell) or its arrival.
     section: int = 0
@@ -420,10 +432,19 @@ def train_sections(spec: config.Train, stations: list[config.Station], top_speed
     """One TrainModel per section of the train's route (config.sections), in running order."""
     whole = train_model(spec, top_speed_mps, where)
     parts = config.sections(spec, stations)
+
+    def passing(i: int) -> tuple[PassingModel, ...]:
+        def bound(value: float | None, open_value: float, scale: float = 1.0) -> float:
+            return open_value if value is None else value * scale
+        return tuple(PassingModel(abs(p.position_m - parts[i].origin_m), bound(p.earliest_s, -np.inf),
+                                  bound(p.latest_s, np.inf), bound(p.min_speed_kmh, 0.0, KMH),
+                                  bound(p.max_speed_kmh, np.inf, KMH))
+                     for p in spec.passing_points if config.passing_section(p, parts) == i)
+
     return [dataclasses.replace(
         whole, origin_m=part.origin_m, destination_m=part.destination_m, departure_s=part.departure_s,
         run_time_s=part.run_time_s, section=i, present_from_s=part.departure_s,
-        present_until_s=part.departure_s + part.run_time_s + part.dwell_after_s)
+        present_until_s=part.departure_s + part.run_time_s + part.dwell_after_s, passing_points=passing(i))
         for i, part in enumerate(parts)]
 
 

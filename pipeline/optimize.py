@@ -42,7 +42,7 @@ import threadpoolctl
 from kernels import layout
 from kernels.costate import integrate_train_frozen, objective_value, price_current, sweep_adjoint, sweep_costate_frozen
 from kernels.intervals import gather, spread
-from pipeline import baseline, config, energy, simulation
+from pipeline import baseline, config, energy, passing, simulation
 from pipeline.model import CaseModel
 
 MJ = 1e-6
@@ -143,6 +143,7 @@ class Problem:
         self.penalty = layout.Terminal(
             np.zeros(n), np.full(n, 2.0 * settings.position_penalty_J_per_m2),
             np.zeros(n), np.full(n, 2.0 * settings.speed_penalty_J_per_mps2))
+        self.passing = passing.kernel_passing(case, settings.passing_penalty_J_per_m2)
         self.function_evaluations = 0
         self.gradient_evaluations = 0
 
@@ -243,7 +244,7 @@ class Problem:
     def objective_args(self, traj: layout.Trajectory, terminal: layout.Terminal) -> tuple:
         """What objective_value takes; sweep_adjoint takes these and four gradient arrays (adjoint_args)."""
         return (self.trains, self.feeding, self.line, self.numerics, traj, terminal,
-                self.settings.overspeed_penalty_J_per_mps2_s)
+                self.settings.overspeed_penalty_J_per_mps2_s, self.passing)
 
     def adjoint_args(self, traj: layout.Trajectory, terminal: layout.Terminal) -> tuple:
         """objective_args and zeroed dJ'/d(a, b) by step and dJ'/d(charge, discharge) by step."""
@@ -518,8 +519,10 @@ def above_the_start(problem: Problem, start: layout.Trajectory, end: layout.Traj
     one iteration while J rose 4.6 J, the gaps moving by 3e-5 m, a trade
     worth up to 10.4 J. A start off target (a neighbour's optimum,
     warm_start) is no bound: meeting the terminal conditions from there can
-    cost energy."""
-    if not problem.terminal_met(start):
+    cost energy; nor is one outside a passing point's window (the baseline
+    driver does not steer by them)."""
+    if not problem.terminal_met(start) or (passing.window_excess_m(problem.passing, start)
+                                           > problem.settings.position_tolerance_m):
         return False
     gap0, speed0 = problem.terminal_gaps(start)
     gap1, speed1 = problem.terminal_gaps(end)
@@ -538,6 +541,10 @@ def _result(problem: Problem, method: str, x: np.ndarray, traj: layout.Trajector
     start_energy = energy_MJ(problem, start)
     if status == "converged" and above_the_start(problem, start, traj, terminal):
         status, reason = "stalled", f"stationary but above the start ({value:.6f} > {start_energy:.6f} MJ)"
+    missed_m = passing.window_excess_m(problem.passing, traj)
+    if status == "converged" and missed_m > problem.settings.position_tolerance_m:
+        status, reason = "stalled", (f"stationary, but a passing point's time window is missed by {missed_m:.3g} m "
+                                     f"(more than position_tolerance_m)")
     return OptimizationResult(
         method=method, traction=a, brake=b, trajectory=traj, energy_MJ=value,
         start_energy_MJ=start_energy, objective_MJ=MJ * problem.objective(traj, terminal),
@@ -803,8 +810,10 @@ def _exact(case: CaseModel, start: WarmStart, method: str, inner: _InnerSolver) 
         ran_out = used >= budget
         history.append(energy_MJ(problem, traj))
         gap, speed = problem.terminal_gaps(traj)
+        bound = passing.bound_values(problem.passing, traj)
         violation = max(np.max(np.abs(gap)) / settings.position_tolerance_m,
-                        np.max(speed) / settings.speed_tolerance_mps)
+                        np.max(speed) / settings.speed_tolerance_mps,
+                        np.max(bound, initial=0.0) / settings.position_tolerance_m)
         if violation <= 1.0:
             status = "converged" if reason in STATIONARY else "stalled"
             if reason in STATIONARY:
@@ -841,7 +850,12 @@ def _exact(case: CaseModel, start: WarmStart, method: str, inner: _InnerSolver) 
             continue
         mu_s += rho_s * gap
         mu_v += rho_v * speed
-        if violation > 0.25 * previous_violation:
+        grown = violation > 0.25 * previous_violation
+        problem.passing = problem.passing._replace(
+            multiplier_J_per_m=np.maximum(0.0, problem.passing.multiplier_J_per_m
+                                          + problem.passing.weight_J_per_m2 * bound),
+            weight_J_per_m2=problem.passing.weight_J_per_m2 * (10.0 if grown else 1.0))
+        if grown:
             rho_s *= 10.0
             rho_v *= 10.0
         previous_violation = violation

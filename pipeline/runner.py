@@ -33,7 +33,7 @@ from tqdm import tqdm
 
 from kernels import layout
 from kernels.integrate import STEP_NO_SOLUTION
-from pipeline import baseline, config, energy, io, optimize, retry, study, tables
+from pipeline import baseline, config, energy, io, optimize, passing, retry, study, tables
 from pipeline.sweep import ScenarioSpec
 
 log = logging.getLogger(__name__)
@@ -96,8 +96,11 @@ def run_warm(spec: ScenarioSpec, warm: _Warm) -> _Outcome:
         bad = first_nonfinite(traj, case.dt_s)
         if bad:
             return _failure(spec, "error", bad, started, baseline_energy_MJ=start["energy_MJ"]), {}, None
+        time_error, speed_error = passing.errors(case, traj)
         row = tables.summary_row(
             spec, status, message, method=result.method, **energy.totals(case, traj),
+            passing_time_error_s=time_error, passing_speed_error_kmh=speed_error,
+            baseline_passing_time_error_s=passing.errors(case, tuned.trajectory)[0],
             baseline_energy_MJ=start["energy_MJ"], iterations=result.iterations,
             function_evaluations=result.function_evaluations,
             gradient_evaluations=result.gradient_evaluations,

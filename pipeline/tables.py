@@ -175,6 +175,11 @@ SUMMARY = Table("summary", {
     "gradient_evaluations": INT,
     "terminal_position_error_m": FLOAT,
     "terminal_speed_error_mps": FLOAT,
+    # How far outside its windows the worst passing point was passed (0 inside
+    # them, or without passing points), by the optimum and by the baseline driver.
+    "passing_time_error_s": FLOAT,
+    "passing_speed_error_kmh": FLOAT,
+    "baseline_passing_time_error_s": FLOAT,
     "max_voltage_change_V": FLOAT,
     "stationarity": FLOAT,    # max projected |dJ'/dcommand| / J'; large at a kink, where the message says so
     "warm_start_from": TEXT,  # the scenario whose optimum this run started from (sweep.warm_start), "" if cold

@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -66,14 +67,15 @@ SQUEEZE_END_PER_BASE = 1.25
 CLOTHOID_PIECE_M = 25.0
 
 # What the files hold that the model does not use, and why (validate warns).
+# (A track's altitude is not among them: only height differences matter, and
+# the gradients give them.)
 UNUSED_WHY = {
-    "altitude": "only height differences matter, and the gradients give them",
     "ETCS braking data": "ETCS braking curves are not modelled; the driver brakes at max_decel_kmh_per_s",
     "num seats": "passenger load is passenger_load_kg_per_car",
     "num coaches": "the train is one car group of its whole mass",
     "length": "the train is a point mass: grades, curves and tunnels act at its position",
 }
-TRACK_UNUSED = ("altitude", "ETCS braking data")
+TRACK_UNUSED = ("ETCS braking data",)
 TRAIN_UNUSED = ("num seats", "num coaches", "length", "ETCS braking data")
 
 
@@ -586,6 +588,119 @@ def train_to_keys(path: Path | str, base_voltage_V: float | None = None,
     return TrainData(keys, parts["max_speed_kmh"], tuple(k for k in TRAIN_UNUSED if k in data))
 
 
+TIME_TO_S = {"s": 1.0, "min": 60.0, "h": 3600.0}
+_JOURNEY_COLUMNS = ("position", "lower time constraint", "upper time constraint", "lower speed constraint",
+                    "upper speed constraint")
+
+
+@dataclass(frozen=True)
+class JourneyData:
+    """A TTOBench journey as one of our trains, and the track it runs on.
+
+    Attributes
+    ----------
+    train : dict
+        Train keys: ``name`` (the journey's id), ``origin_m``,
+        ``destination_m``, ``departure_s``, ``run_time_s``, ``stops`` and
+        ``passing_points``.
+    track_id : str
+        The journey's ``associated track``, a file of ``tracks/``.
+    """
+    train: dict[str, Any]
+    track_id: str
+
+
+def _timing_points(data: dict, path: Path | str) -> list[tuple]:
+    """``timing points`` as (position [m], t_lo, t_hi [s], v_lo, v_hi [km/h]), None where open."""
+    entry = _item(data, "timing points", dict, path, "timing points")
+    units = _item(entry, "units", dict, path, "timing points.units")
+    tables = (POSITION_TO_M, TIME_TO_S, TIME_TO_S, SPEED_TO_KMH, SPEED_TO_KMH)
+    factors = [_factor(_item(units, key, str, path, f"timing points.units.{key}"), table, path,
+                       f"timing points.units.{key}") for key, table in zip(_JOURNEY_COLUMNS, tables)]
+    rows = []
+    for k, point in enumerate(_item(entry, "values", list, path, "timing points.values")):
+        where = f"timing points.values[{k}]"
+        if not isinstance(point, list) or len(point) != 5:
+            raise _error(path, where, "must be [position, lower time, upper time, lower speed, upper speed]", point)
+        if point[0] is None:
+            raise _error(path, f"{where}[0]", "a timing point needs a position", point)
+        row = tuple(None if v is None else _clean(_number(v, path, f"{where}[{i}]") * f)
+                    for i, (v, f) in enumerate(zip(point, factors)))
+        for low, high, what in ((1, 2, "time"), (3, 4, "speed")):
+            if row[low] is not None and row[high] is not None and row[high] < row[low]:
+                raise _error(path, where, f"its upper {what} constraint is below its lower one", point)
+        rows.append(row)
+    if len(rows) < 2:
+        raise _error(path, "timing points.values", "must hold at least two timing points", len(rows))
+    return rows
+
+
+def _stopping(row: tuple) -> bool:
+    return row[3] == 0.0 and row[4] == 0.0
+
+
+def journey_to_train(path: Path | str) -> JourneyData:
+    """A TTOBench journey file as one train of ours, run as late as its
+    windows allow at every stop and as early as they allow from it (the most
+    running time the timetable gives).
+
+    The first timing point is the departure (its lower time, or its upper if
+    it has none), the last the arrival (its upper time, or its lower); an
+    intermediate station's two stopping points at one position are a stop,
+    arriving at the first's upper time and leaving at the second's lower one
+    (not before arriving). Every other point is a passing point with its
+    windows of time (held by the optimiser) and speed (checked).
+
+    Raises
+    ------
+    config.StudyError
+        A malformed file, points out of order, a stop without a time, or the
+        first or last point not a stopping point.
+    """
+    data = load_json(path)
+    metadata = _item(data, "metadata", dict, path, "metadata")
+    track_id = _item(metadata, "associated track", str, path, "metadata.associated track")
+    name = _item(metadata, "id", str, path, "metadata.id")
+    rows = _timing_points(data, path)
+    positions = [r[0] for r in rows]
+    for k, (a, b) in enumerate(zip(positions, positions[1:]), start=1):
+        if b < a or (b == a and not (_stopping(rows[k - 1]) and _stopping(rows[k]))):
+            raise _error(path, f"timing points.values[{k}]", "positions must not decrease, and only a station's "
+                         f"two stopping points may share one (got {b} m after {a} m)")
+    for k in (0, len(rows) - 1):
+        if not _stopping(rows[k]):
+            raise _error(path, f"timing points.values[{k}]", "the first and last timing points must be stopping "
+                         "points (both speed constraints 0)", list(rows[k]))
+
+    def time(k: int, first: int, second: int) -> float:
+        value = rows[k][first] if rows[k][first] is not None else rows[k][second]
+        if value is None:
+            raise _error(path, f"timing points.values[{k}]", "a stopping point needs a time constraint", list(rows[k]))
+        return value
+
+    departure = time(0, 1, 2)
+    stops, passing, k = [], [], 1
+    while k < len(rows) - 1:
+        row = rows[k]
+        if _stopping(row):
+            arrival = time(k, 2, 1)
+            leave = k + 1 if k + 1 < len(rows) - 1 and rows[k + 1][0] == row[0] else k
+            leaving = max(arrival, rows[leave][1] if rows[leave][1] is not None else arrival)
+            stops.append({"position_m": row[0], "arrival_s": arrival, "dwell_s": _clean(leaving - arrival)})
+            k = leave + 1
+            continue
+        point = {"position_m": row[0]}
+        for key, value in zip(("earliest_s", "latest_s", "min_speed_kmh", "max_speed_kmh"), row[1:]):
+            if value is not None:
+                point[key] = value
+        passing.append(point)
+        k += 1
+    train = {"name": name, "origin_m": rows[0][0], "destination_m": rows[-1][0], "departure_s": departure,
+             "run_time_s": _clean(time(len(rows) - 1, 2, 1) - departure), "stops": stops,
+             "passing_points": passing}
+    return JourneyData(train, track_id)
+
+
 def apply_open_data(raw: dict, study_path: Path | str) -> dict:
     """``raw`` with its ``open_data`` block replaced by the files it names
     (:func:`resolve_open_data` without its warnings)."""
@@ -593,17 +708,21 @@ def apply_open_data(raw: dict, study_path: Path | str) -> dict:
 
 
 def _unused(path: Path, keys: tuple[str, ...]) -> list[str]:
-    return [f"{path}: {key}: not used ({UNUSED_WHY[key]})" for key in keys]
+    return [f"{os.path.normpath(path)}: {key}: not used ({UNUSED_WHY[key]})" for key in keys]
 
 
 def resolve_open_data(raw: dict, study_path: Path | str) -> tuple[dict, list[str]]:
     """``raw`` with its ``open_data`` block replaced by the files it names,
     and a warning for each key of those files the model does not use.
 
-    ``open_data: {track: <file>, train: <file>}`` (either may be absent; paths
-    relative to ``study_path``): the track's profiles and stations are merged
-    under ``line`` and the train's keys under ``train_defaults``; the keys
-    already in ``raw`` (the study's and its base files') win. The train's base
+    ``open_data: {track: <file>, train: <file>, journey: <file>}`` (any may
+    be absent; paths relative to ``study_path``): the track's profiles and
+    stations are merged under ``line`` and the train's keys under
+    ``train_defaults``; the keys already in ``raw`` (the study's and its base
+    files') win. A journey is a train of its own (:func:`journey_to_train`),
+    put first among the study's trains, or merged under the study's train
+    of its name (the id in its metadata), whose keys win; without a ``track``, its
+    associated track is read from ``../tracks/`` beside it. The train's base
     voltage is ``train_defaults.base_voltage_V`` if ``raw`` has it, else the
     train file's, else the track file's.
 
@@ -630,10 +749,10 @@ def resolve_open_data(raw: dict, study_path: Path | str) -> tuple[dict, list[str
         return raw, []
     resolved = dict(raw)
     block = resolved.pop("open_data")
-    if not isinstance(block, dict) or set(block) - {"track", "train"} or not all(
+    if not isinstance(block, dict) or set(block) - {"track", "train", "journey"} or not all(
             isinstance(v, str) for v in block.values()):
-        raise config.StudyError([f"{study_path}: open_data: must be a mapping of track and/or train to file "
-                                 f"names (got {block!r})"])
+        raise config.StudyError([f"{study_path}: open_data: must be a mapping of track, train and/or journey "
+                                 f"to file names (got {block!r})"])
     for key in ("line", "train_defaults"):
         if not isinstance(resolved.get(key, {}), dict):
             raise config.StudyError([f"{study_path}: {key}: must be a mapping (got {resolved[key]!r})"])
@@ -643,6 +762,25 @@ def resolve_open_data(raw: dict, study_path: Path | str) -> tuple[dict, list[str
             what = "is not a file" if (folder / name).exists() else "no such file"
             raise config.StudyError([f"{study_path}: open_data.{key}: {what}: {name!r} (looked for {folder / name})"])
     warnings = []
+    if "journey" in block:
+        journey = journey_to_train(folder / block["journey"])
+        trains = resolved.get("trains", [])
+        trains = trains if isinstance(trains, list) else []
+        # a study train of the journey's name amends it (its keys win); else the journey runs first
+        named = [k for k, t in enumerate(trains) if isinstance(t, dict) and t.get("name") == journey.train["name"]]
+        if named:
+            trains = list(trains)
+            trains[named[0]] = config.deep_merge(journey.train, trains[named[0]])
+        else:
+            trains = [journey.train] + trains
+        resolved["trains"] = trains
+        if "track" not in block:
+            block = dict(block, track=os.path.join(os.path.dirname(block["journey"]), "..", "tracks",
+                                                   f"{journey.track_id}.json"))
+            if not (folder / block["track"]).is_file():
+                raise config.StudyError([f"{study_path}: open_data.journey: its associated track "
+                                         f"{journey.track_id!r} is not at {os.path.normpath(folder / block['track'])}; "
+                                         f"name it as open_data.track"])
     track = track_to_line(folder / block["track"]) if "track" in block else None
     if track is not None:
         resolved["line"] = config.deep_merge(track.line, resolved.get("line", {}))

@@ -114,7 +114,7 @@ def run(trains, feeding, line, commands):
     traj.traction_command[:] = commands[0]
     traj.brake_command[:] = commands[1]
     simulate(trains, feeding, line, NUMERICS, driver_for(commands.shape[1], enabled=False), traj)
-    return objective_value(trains, feeding, line, NUMERICS, traj, TERMINAL, SPEED_PENALTY), traj
+    return objective_value(trains, feeding, line, NUMERICS, traj, TERMINAL, SPEED_PENALTY, layout.no_passing()), traj
 
 
 def exact_gradient(trains, feeding, line, traj, storage_grad=None):
@@ -123,8 +123,8 @@ def exact_gradient(trains, feeding, line, traj, storage_grad=None):
     grad = np.zeros((2,) + traj.traction_command.shape)
     if storage_grad is None:
         storage_grad = np.zeros((2,) + traj.storage_charge_command.shape)
-    singular = sweep_adjoint(trains, feeding, line, NUMERICS, traj, TERMINAL, SPEED_PENALTY, grad[0], grad[1],
-                             storage_grad[0], storage_grad[1])
+    singular = sweep_adjoint(trains, feeding, line, NUMERICS, traj, TERMINAL, SPEED_PENALTY, layout.no_passing(),
+                             grad[0], grad[1], storage_grad[0], storage_grad[1])
     return grad, singular
 
 
@@ -320,3 +320,32 @@ def test_price_is_the_emf_with_one_substation_and_zero_when_it_blocks():
     assert conducting.any() and (~conducting).any()
     np.testing.assert_allclose(price[:, conducting], 1500.0, rtol=1e-12)
     np.testing.assert_array_equal(price[:, ~conducting], 0.0)
+
+
+@compiled_only
+def test_taylor_remainders_with_passing_point_bounds():
+    """Two passing points' bounds (kernels.layout.Passing), both violated by
+    the noisy run so their terms are active: one bounding train 1 from above
+    at step 600 (it must not yet be past), with a multiplier, one bounding
+    train 2 from below at step 1700 (it must already be past), without."""
+    trains, feeding, line, commands, direction = noisy_commands(LINES["rugged"], FEEDINGS["rugged"])
+    _, traj = run(trains, feeding, line, commands)
+    at = traj.distance_m[0, 600], traj.distance_m[1, 1700]
+    passing = layout.Passing(np.array([0, 1]), np.array([600, 1700]), np.array([at[0] - 40.0, at[1] + 30.0]),
+                             np.array([1.0, -1.0]), np.array([2e5, 0.0]), np.full(2, 1e6))
+
+    def objective(h):
+        _, shifted = run(trains, feeding, line, commands + h * direction)
+        return objective_value(trains, feeding, line, NUMERICS, shifted, TERMINAL, SPEED_PENALTY, passing)
+
+    value = objective(0.0)
+    without = objective_value(trains, feeding, line, NUMERICS, traj, TERMINAL, SPEED_PENALTY, layout.no_passing())
+    # (max(0, mu + rho g)^2 - mu^2) / (2 rho) with g = 40 m (mu = 2e5 J/m) and 30 m (mu = 0)
+    assert value - without == pytest.approx(((2e5 + 4e7) ** 2 - 4e10) / 2e6 + 0.5e6 * 30.0**2, rel=1e-9)
+    grad = np.zeros((2,) + traj.traction_command.shape)
+    storage = np.zeros((2,) + traj.storage_charge_command.shape)
+    assert sweep_adjoint(trains, feeding, line, NUMERICS, traj, TERMINAL, SPEED_PENALTY, passing,
+                         grad[0], grad[1], storage[0], storage[1]) == 0
+    first, second = taylor_remainders(objective, value, np.sum(grad * direction))
+    assert slope(STEPS, first) == pytest.approx(1.0, abs=0.05)
+    assert slope(STEPS, second) >= 1.8

@@ -194,7 +194,8 @@ def run(trains, feeding, commands):
     traj.traction_command[:] = commands[0]
     traj.brake_command[:] = commands[1]
     simulate(trains, feeding, level_line(), NUMERICS, driver_for(2, enabled=False), traj)
-    return objective_value(trains, feeding, level_line(), NUMERICS, traj, TERMINAL, SPEED_PENALTY), traj
+    value = objective_value(trains, feeding, level_line(), NUMERICS, traj, TERMINAL, SPEED_PENALTY, layout.no_passing())
+    return value, traj
 
 
 def test_taylor_remainders_through_a_charging_and_discharging_storage():

@@ -5,6 +5,7 @@ its energy identity and SOC bounds, and the exact gradient by its commands
 import numpy as np
 import pytest
 
+from kernels import layout
 from kernels.circuit import CIRCUIT_OK, storage_exchange
 from kernels.costate import objective_value
 from kernels.integrate import simulate
@@ -186,7 +187,8 @@ def run_joint(trains, feeding, commands, schedule):
     traj.storage_charge_command[:] = schedule[0]
     traj.storage_discharge_command[:] = schedule[1]
     simulate(trains, feeding, level_line(), NUMERICS, driver_for(2, enabled=False), traj)
-    return objective_value(trains, feeding, level_line(), NUMERICS, traj, TERMINAL, SPEED_PENALTY), traj
+    value = objective_value(trains, feeding, level_line(), NUMERICS, traj, TERMINAL, SPEED_PENALTY, layout.no_passing())
+    return value, traj
 
 
 @pytest.fixture(scope="module")
