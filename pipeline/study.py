@@ -137,8 +137,20 @@ def read_study(path: str | Path) -> dict:
 
 
 def read_study_warnings(path: str | Path) -> tuple[dict, list[str]]:
-    """:func:`read_study`, and a warning for each key of its open data the model does not use."""
-    return ttobench.resolve_open_data(_read_with_bases(Path(path)), path)
+    """:func:`read_study`, and a warning for each key of its open data the model
+    does not use; a study whose sweep varies its ``open_data`` keeps the block
+    (each scenario reads its own files, :func:`load`)."""
+    raw = _read_with_bases(Path(path))
+    return (raw, []) if sweeps_open_data(raw) else ttobench.resolve_open_data(raw, path)
+
+
+def sweeps_open_data(raw: dict) -> bool:
+    """Whether a sweep axis varies the ``open_data`` files (then each scenario
+    reads its own, after the sweep; else the study reads them once, before)."""
+    axes = raw.get("sweep") if isinstance(raw.get("sweep"), dict) else {}
+    return any(isinstance(block, dict) and any(isinstance(path, str) and path.split(".")[0] == "open_data"
+                                               for path in block)
+               for block in (axes.get("grid"), axes.get("zip")))
 
 
 _NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]*")
@@ -160,11 +172,13 @@ def load(path: str | Path, smoke: bool = False) -> Study:
     SMOKE_SCENARIOS scenarios, each in :func:`smoke_form`.
 
     Order matters: the sweep applies to the raw study, so it can vary
-    ``train_defaults``; then those are merged under the trains; then each
-    scenario is validated and gets its id from the validated config.
+    ``train_defaults`` (and the ``open_data`` files, then read per scenario);
+    then those are merged under the trains; then each scenario is validated
+    and gets its id from the validated config.
     """
     source = str(path)
     raw, warnings = read_study_warnings(path)
+    per_scenario = sweeps_open_data(raw)
     name = study_name(raw, path)
     specs: list[sweep.ScenarioSpec] = []
     problems: list[str] = []
@@ -179,6 +193,9 @@ def load(path: str | Path, smoke: bool = False) -> Study:
         label = ", ".join(f"{k}={v}" for k, v in parameters.items())
         where = f"{source}: " + (f"scenario {label}: " if label else "")
         try:
+            if per_scenario:
+                swept, found = ttobench.resolve_open_data(swept, path)
+                warnings += [w for w in found if w not in warnings]
             specs.append(spec_of(name, parameters, swept))
         except config.StudyError as error:
             problems += [where + p for p in error.problems if where + p not in problems]
