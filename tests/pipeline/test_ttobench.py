@@ -214,7 +214,8 @@ def test_study_line_keys_win(tmp_path):
 def test_bad_open_data_block(tmp_path):
     path = tmp_path / "s.yaml"
     path.write_text("open_data: {trak: x.json}\n")
-    with pytest.raises(config.StudyError, match=r"s\.yaml: open_data: must be a mapping of track, train and/or journey"):
+    with pytest.raises(config.StudyError,
+                       match=r"s\.yaml: open_data: must be a mapping of track, train and/or journey"):
         study.read_study(path)
     path.write_text("open_data: {track: missing.json}\n")
     with pytest.raises(config.StudyError, match=r"open_data.track: no such file: .missing\.json."):
