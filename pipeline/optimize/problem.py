@@ -1,0 +1,211 @@
+"""J' of a case as a function of the interval commands, and what starts a run.
+
+``Problem`` maps the commands x = (a, b, c, d) to the per-step arrays the
+kernels take and back (expand, reduce, average), runs the case, and gives
+J', its exact gradient through the netting u = a - b and the terminal
+conditions; ``WarmStart`` is a neighbour's optimum to start from; ``MJ``
+is joules to megajoules.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from kernels import layout
+from kernels.costate import objective_value, sweep_adjoint
+from kernels.intervals import gather, spread
+from pipeline import energy, passing, simulation
+from pipeline.model import CaseModel
+
+MJ = 1e-6
+
+
+@dataclass(frozen=True)
+class WarmStart:
+    """A neighbouring scenario's optimum to start from: its interval commands
+    (each train's counted from its own departure, so a shifted departure
+    keeps them) and its terminal terms. The multipliers are what pays: the
+    commands alone start the first subproblem at multipliers 0, whose optimum
+    is far from feasible, and L-BFGS-B walks away from them
+    (the runs: docs/optimiser_speed.md)."""
+    commands: np.ndarray
+    intervals_per_train: tuple
+    terminal: layout.Terminal
+
+
+class Problem:
+    """J' of a case as a function of interval commands x = (a, b, c, d), and
+    its gradients, counting evaluations: each train's traction and brake
+    commands per control interval, then each optimised storage's charge
+    commands c and discharge commands d, one per time step (its converter
+    takes a set-point each step; kernels.circuit.storage_exchange)."""
+
+    def __init__(self, case: CaseModel):
+        self.case = case
+        self.settings = settings = case.optimizer
+        k = case.kernels
+        self.trains, self.feeding, self.line, self.numerics = k.trains, k.feeding, k.line, k.numerics
+        n = len(case.trains)
+        per_interval = max(1, case.step_of(settings.control_interval_s))
+        starts, owner, lengths = [], [], []
+        self.train_slices = []
+        for j, train in enumerate(case.trains):
+            first, last = case.step_of(train.departure_s), case.step_of(train.arrival_s)
+            begin = len(starts)
+            for k0 in range(first, last, per_interval):
+                starts.append(k0)
+                owner.append(j)
+                lengths.append(min(per_interval, last - k0))
+            self.train_slices.append(slice(begin, len(starts)))
+        self.size = len(starts)  # intervals; x holds a then b for each
+        self.intervals_per_train = tuple(part.stop - part.start for part in self.train_slices)
+        self.interval_train = np.array(owner)
+        self.interval_length = np.array(lengths)
+        self.interval_first = np.array(starts, dtype=np.int64)  # first step of each interval
+        self._offsets = np.concatenate([[0], np.cumsum(self.interval_length)[:-1]]).astype(np.int64)
+        self._gathered = np.empty(int(self.interval_length.sum()))
+        self.shape = (n, case.n_steps)
+        self.storage_rows = case.commanded_storages
+        self.storage_size = len(self.storage_rows) * case.n_steps  # commands of each kind
+        self.penalty = layout.Terminal(
+            np.zeros(n), np.full(n, 2.0 * settings.position_penalty_J_per_m2),
+            np.zeros(n), np.full(n, 2.0 * settings.speed_penalty_J_per_mps2))
+        self.passing = passing.kernel_passing(case, settings.passing_penalty_J_per_m2)
+        self.function_evaluations = 0
+        self.gradient_evaluations = 0
+
+    def net(self, x: np.ndarray) -> np.ndarray:
+        """Commands x with each interval's traction and brake netted into
+        one of them, u = a - b: the same point of J', since a train applies
+        only the net command (expand)."""
+        u = x[:self.size] - x[self.size:2 * self.size]
+        return np.concatenate([np.maximum(u, 0.0), np.maximum(-u, 0.0), x[2 * self.size:]])
+
+    def expand(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Commands x -> the trains' per-step (a, b), (N, K) each, netted:
+        a driver's one lever never powers and brakes at once. Left free to
+        do both, L-BFGS-B ended its graded lines with both on in most
+        intervals, at points far above the netted optimum."""
+        a = np.zeros(self.shape)
+        b = np.zeros(self.shape)
+        self._expand_into(x, a, b)
+        return a, b
+
+    def _expand_into(self, x: np.ndarray, a: np.ndarray, b: np.ndarray) -> None:
+        """expand, into per-step arrays of zeros."""
+        z = self.net(x)
+        intervals = self.interval_train, self.interval_first, self.interval_length
+        spread(z[:self.size], *intervals, a)
+        spread(z[self.size:2 * self.size], *intervals, b)
+
+    def train_steps(self, j: int, u_train: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Train j's interval u in [-1, 1] -> its per-step (a, b), (K,) each:
+        its rows of expand, without the other trains' work."""
+        part, first, last = self._train_span(j)
+        rows = np.zeros((2, self.shape[1]))
+        for row, command in zip(rows, simulation.split_control(u_train)):
+            row[first:last] = np.repeat(command, self.interval_length[part])
+        return rows[0], rows[1]
+
+    def _train_span(self, j: int) -> tuple[slice, int, int]:
+        """Train j's slice of the intervals, and the steps [first, last) they tile."""
+        part = self.train_slices[j]
+        if part.stop == part.start:
+            return part, 0, 0
+        first = int(self.interval_first[part.start])
+        return part, first, first + int(self.interval_length[part].sum())
+
+    def command_steps(self) -> np.ndarray:
+        """The first step each command of x acts on."""
+        storage = np.tile(np.arange(self.shape[1]), 2 * len(self.storage_rows))
+        return np.concatenate([np.tile(self.interval_first, 2), storage])
+
+    def blocks(self) -> list[np.ndarray]:
+        """The indices into x of each train's commands (a and b), then of
+        each optimised storage's (charge and discharge)."""
+        trains = [np.r_[part, self.size + np.arange(part.start, part.stop)] for part in self.train_slices]
+        steps = self.shape[1]
+        storages = [2 * self.size + np.r_[np.arange(r * steps, (r + 1) * steps),
+                                          self.storage_size + np.arange(r * steps, (r + 1) * steps)]
+                    for r in range(len(self.storage_rows))]
+        return trains + storages
+
+    def _storage_commands_into(self, x: np.ndarray, charge: np.ndarray, discharge: np.ndarray) -> None:
+        """Commands x -> the storages' per-step (charge, discharge) commands, (S, K) each, into
+        arrays of zeros (left zero for storages on their voltage law)."""
+        own = x[2 * self.size:]
+        charge[self.storage_rows] = own[:self.storage_size].reshape(-1, self.shape[1])
+        discharge[self.storage_rows] = own[self.storage_size:].reshape(-1, self.shape[1])
+
+    def reduce(self, grad_a: np.ndarray, grad_b: np.ndarray) -> np.ndarray:
+        """Per-step gradients (N, K) -> the gradient by the interval commands."""
+        intervals = self.interval_train, self.interval_first, self.interval_length
+        sums = []
+        for g in (grad_a, grad_b):
+            gather(g, *intervals, self._gathered)
+            sums.append(np.add.reduceat(self._gathered, self._offsets) if self.size else self._gathered[:0])
+        return np.concatenate(sums)
+
+    def reduce_train(self, j: int, grad_a: np.ndarray, grad_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Train j's per-step gradients (K,) -> by its interval commands (a, b),
+        the same sums as its entries of reduce."""
+        part, first, last = self._train_span(j)
+        if part.stop == part.start:
+            return np.zeros(0), np.zeros(0)
+        offsets = self._offsets[part] - self._offsets[part.start]
+        return np.add.reduceat(grad_a[first:last], offsets), np.add.reduceat(grad_b[first:last], offsets)
+
+    def average(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Per-step commands -> interval commands, each interval's mean."""
+        return self.reduce(a, b) / np.tile(self.interval_length, 2)
+
+    def run(self, x: np.ndarray) -> layout.Trajectory:
+        self.function_evaluations += 1
+        # Written straight into the run's own arrays, not copied there.
+        traj = self.case.empty_trajectory()
+        self._expand_into(x, traj.traction_command, traj.brake_command)
+        self._storage_commands_into(x, traj.storage_charge_command, traj.storage_discharge_command)
+        return simulation.replay(self.case, traj)
+
+    def objective_args(self, traj: layout.Trajectory, terminal: layout.Terminal) -> tuple:
+        """What objective_value takes; sweep_adjoint takes these and four gradient arrays (adjoint_args)."""
+        return (self.trains, self.feeding, self.line, self.numerics, traj, terminal,
+                self.settings.overspeed_penalty_J_per_mps2_s, self.passing)
+
+    def adjoint_args(self, traj: layout.Trajectory, terminal: layout.Terminal) -> tuple:
+        """objective_args and zeroed dJ'/d(a, b) by step and dJ'/d(charge, discharge) by step."""
+        return (*self.objective_args(traj, terminal), np.zeros(self.shape), np.zeros(self.shape),
+                np.zeros_like(traj.storage_charge_command), np.zeros_like(traj.storage_charge_command))
+
+    def objective(self, traj: layout.Trajectory, terminal: layout.Terminal) -> float:
+        return objective_value(*self.objective_args(traj, terminal))
+
+    def gradient(self, traj: layout.Trajectory, terminal: layout.Terminal) -> np.ndarray:
+        """dJ'/dx by the interval commands. [J]"""
+        self.gradient_evaluations += 1
+        args = self.adjoint_args(traj, terminal)
+        sweep_adjoint(*args)
+        grad_a, grad_b, grad_charge, grad_discharge = args[-4:]
+        return np.concatenate([self.through_net(traj, self.reduce(grad_a, grad_b)),
+                               grad_charge[self.storage_rows].ravel(), grad_discharge[self.storage_rows].ravel()])
+
+    def through_net(self, traj: layout.Trajectory, by_applied: np.ndarray) -> np.ndarray:
+        """dJ'/d(applied a, b) -> dJ'/dx through the netting, u = a - b.
+        While an interval powers, x's a and b move J' by +-its applied
+        traction's slope; while it brakes, by -+its brake's; at u = 0 each
+        by its own (the one-sided slopes into powering and braking)."""
+        n = self.size
+        applied = self.reduce(traj.traction_command, traj.brake_command)  # sums: the signs are the means'
+        powering, braking = applied[:n] > 0.0, applied[n:] > 0.0
+        by_a, by_b = by_applied[:n], by_applied[n:]
+        return np.concatenate([np.where(braking, -by_b, by_a), np.where(powering, -by_a, by_b)])
+
+    def terminal_gaps(self, traj: layout.Trajectory) -> tuple[np.ndarray, np.ndarray]:
+        """S - L [m] and v [m/s] of every train at its arrival, (N,) each."""
+        return energy.terminal_gaps(self.case, traj)
+
+    def terminal_met(self, traj: layout.Trajectory) -> bool:
+        gap, speed = self.terminal_gaps(traj)
+        return bool(np.all(np.abs(gap) <= self.settings.position_tolerance_m)
+                    and np.all(speed <= self.settings.speed_tolerance_mps))
