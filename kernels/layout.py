@@ -94,7 +94,7 @@ def no_inverters(n: int) -> Inverters:
     return Inverters(np.full(n, np.inf), np.ones(n), np.zeros(n), np.zeros(n), np.zeros(n))
 
 
-# The wayside storages, (S,) each (MODEL.md sec. 6; kernels.circuit.storage_current
+# The wayside storages, (S,) each (docs/model.md sec. 2; kernels.circuit.storage_current
 # states the control law). A storage is a node at position_m holding
 # capacity_J at state of charge 1; its SOC [-] starts at initial_soc and stays
 # in [soc_min, soc_max]. Above charge_above_V it draws (e - charge_above_V) /

@@ -4,7 +4,7 @@ The step holds every force but gravity constant over the step (zero-order
 hold); gravity does the work M g (h(x_end) - h(x_start)) of the line's
 elevation h: the motion is integrated exactly on each grade segment the step
 runs over, so nothing jumps when a step's end crosses a grade break, a crest
-included (MODEL.md sec. 6). Work and kinetic energy
+included (docs/model.md sec. 1). Work and kinetic energy
 balance to round-off within the step. Equation numbers are the paper's.
 
 The control is a traction command a and a brake command b, both in [0, 1]

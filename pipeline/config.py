@@ -162,7 +162,7 @@ class PassingPoint(Strict):
 
 
 class Train(Strict):
-    """One train: route, timetable, formation and characteristics (MODEL.md sec. 1)."""
+    """One train: route, timetable, formation and characteristics (docs/model.md sec. 1)."""
     name: str = Field(description="The train's name in results and reports.")
     origin_m: float = Field(description="Line position the train departs from [m].")
     destination_m: float = Field(description=(
@@ -223,7 +223,7 @@ class Train(Strict):
 
 
 class Inverter(Strict):
-    """A reversible substation's inverter (MODEL.md sec. 6): above start_V it
+    """A reversible substation's inverter (docs/model.md sec. 2): above start_V it
     takes current (e - start_V) / droop_ohm from the line, up to a cap, and
     returns ``efficiency`` of the power e I it takes to the grid."""
     start_V: Positive = Field(description="Line voltage above which the inverter takes current, > the EMF [V].")
@@ -255,7 +255,7 @@ class Substation(Strict):
 
 
 class Storage(Strict):
-    """A wayside storage (MODEL.md sec. 6): a node at position_m that charges
+    """A wayside storage (docs/model.md sec. 2): a node at position_m that charges
     from the line above charge_above_V and discharges into it below
     discharge_below_V, each by a droop line (1 A per droop_ohm volts past the
     threshold) capped at max_power_W, the current tapered linearly to zero
@@ -306,7 +306,7 @@ class Storage(Strict):
 
 
 class Feeding(Strict):
-    """The DC feeding circuit (MODEL.md sec. 2)."""
+    """The DC feeding circuit (docs/model.md sec. 2)."""
     line_resistance_ohm_per_m: NonNegative = Field(description=(
         "Loop resistance r per metre of line, feeder plus rail, tracks tied [ohm/m]."))
     min_voltage_V: Positive = Field(description=(
@@ -450,7 +450,7 @@ class BaselineDriver(Strict):
 
 
 class Optimizer(Strict):
-    """How the optimal controls are found (pipeline.optimize, MODEL.md sec. 4)."""
+    """How the optimal controls are found (pipeline.optimize, docs/model.md sec. 5)."""
     method: Literal["lbfgsb", "exact_cg", "algorithm3"] = Field("lbfgsb", description=(
         "Method: L-BFGS-B or conjugate gradients on the exact gradient, or the paper's Algorithm III."))
     max_iterations: Annotated[int, Field(ge=1)] = Field(2000, description=(

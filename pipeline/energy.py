@@ -1,4 +1,4 @@
-"""Energy accounting of a simulated run (MODEL.md sec. 3), in MJ, and its terminal errors.
+"""Energy accounting of a simulated run (docs/model.md sec. 3), in MJ, and its terminal errors.
 
 Every power is held over its step, like the forces in the kernels, so each
 term is a plain sum of power times dt, and the mechanical terms balance the

@@ -1,7 +1,7 @@
 # yaml-language-server: $schema=./schema.json
 name: calibration
 description: >
-  Fit the passenger load (the unknown of MODEL.md sec. 5) and one value of
+  Fit the passenger load (the unknown of docs/model.md sec. 6) and one value of
   the paper's missing Figure 2 by least squares on the optimal energies of
   the paper's three cases (t_s = 90, 65, 40 s); the sensitivity of every
   candidate value is tabled first, and each case is then predicted from a

@@ -3,8 +3,8 @@ name: reversible_substation
 description: >
   The t_s = 65 s paper case, where a third of the regeneration is squeezed
   away, with the substation made reversible: an inverter beside its diode
-  returns the line's surplus to the grid above a start voltage (MODEL.md
-  sec. 6), credited to J in full. Off, then on at three start voltages, all
+  returns the line's surplus to the grid above a start voltage (docs/model.md
+  sec. 2), credited to J in full. Off, then on at three start voltages, all
   below the trains' squeezing start (1750 V). The inverter's figures are
   assumed (a 2 MW, 95 % inverter with a stiff droop).
 base: base/ko_miyatake_2006.yaml

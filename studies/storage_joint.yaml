@@ -5,7 +5,7 @@ description: >
   sizes), each run twice: on its voltage law (control: rule), and with a
   schedule of charge and discharge commands on top of that law, one each
   per time step, optimised jointly with the trains' controls (control:
-  optimised, MODEL.md sec. 6). Each command raises its path from what the
+  optimised, docs/model.md sec. 2). Each command raises its path from what the
   law asks towards the storage's power limit; the scheduled part fades
   over 50 V as the line falls to discharge_below_V (1450 V) or rises to
   the substation's EMF (1500 V). The optimised run starts from the rule's

@@ -2,7 +2,7 @@
 name: storage_sweep
 description: >
   The t_s = 65 s paper case, where about 88 MJ of regeneration is squeezed
-  away, with one wayside storage (MODEL.md sec. 6) at 3 positions (at the
+  away, with one wayside storage (docs/model.md sec. 2) at 3 positions (at the
   substation, mid-line, at the far terminal) x 3 sizes, and without one.
   The storage charges above 1600 V (between the 1500 V EMF and the trains'
   1750 V squeezing start) and discharges below 1450 V, each along a 0.02 ohm

@@ -1,4 +1,4 @@
-"""Energy-optimal commands of all trains (MODEL.md sec. 4).
+"""Energy-optimal commands of all trains (docs/model.md sec. 5).
 
 The controls are each train's traction command a and brake command b, held
 over intervals of ``control_interval_s`` (the paper's u is a - b). Three

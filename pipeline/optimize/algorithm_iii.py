@@ -25,7 +25,7 @@ from pipeline.optimize.results import OptimizationResult, _result, energy_MJ, ma
 def algorithm3(case: CaseModel, start: WarmStart) -> OptimizationResult:
     """The paper's Algorithm III (see the module docstring): one CG step per
     train at the frozen voltages and prices, then the circuit, until the
-    voltages, J' and the terminal errors settle (MODEL.md sec. 4)."""
+    voltages, J' and the terminal errors settle (docs/model.md sec. 5)."""
     started = time.perf_counter()
     problem = Problem(case)
     if problem.storage_size:

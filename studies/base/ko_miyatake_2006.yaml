@@ -1,6 +1,6 @@
 # yaml-language-server: $schema=../schema.json
 # The paper's line (Ko & Miyatake 2006, sec. 4) with the assumptions of
-# shared/MODEL.md sec. 5 for what its missing Figures 1 and 2 held.
+# docs/model.md sec. 6 for what its missing Figures 1 and 2 held.
 feeding:
   line_resistance_ohm_per_m: 4.0e-5      # stated: 0.04 mohm/m, feeder plus rail
   min_voltage_V: 900.0                   # assumed: traction cut below this
