@@ -859,7 +859,10 @@ def study_json_schema() -> dict:
             "track": {"type": "string", "description": "A TTOBench track JSON, relative to the study file: "
                       "its grades, speed limits and stops become line keys."},
             "train": {"type": "string", "description": "A TTOBench train JSON, relative to the study file: "
-                      "its characteristics become train_defaults."}},
+                      "its characteristics become train_defaults."},
+            "journey": {"type": "string", "description": "A TTOBench journey JSON, relative to the study file: "
+                        "one train (run first, or amended by the study's train of its name) whose stops and "
+                        "timing points become stops and passing_points; its track too, unless track is given."}},
             "description": "Open data read into the study (pipeline.ttobench); the study's own keys win."},
     })
     from pipeline import line_csv  # here, not at the top: line_csv imports this module
