@@ -1,7 +1,9 @@
 """The baseline driver tuned to the timetable: the optimiser's u^0.
 
 Each train powers to a target speed, coasts, and brakes to stop exactly at
-its destination. The target speed is bisected for the latest on-time arrival;
+its destination. The target speed is bisected for the latest on-time arrival
+that passes every passing point by its latest time (it does not steer by
+their earliest times);
 if even the speed limit is too slow, the train holds the limit and the point
 where it starts coasting is bisected instead. All trains are bisected
 together, so tuning costs the same few dozen simulations for two trains or
@@ -15,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from kernels import layout
-from pipeline import energy, simulation
+from pipeline import energy, passing, simulation
 from pipeline.model import CaseModel
 
 
@@ -29,11 +31,13 @@ class Baseline:
 
 
 def _arrivals(case: CaseModel, driver: layout.Driver) -> np.ndarray:
-    """Which trains are at rest at their destination by their arrival time.
-    The driver stops exactly, so the tuning asks for rest, not just the tolerance."""
+    """Which trains are at rest at their destination by their arrival time,
+    having passed each passing point by its latest time. The driver stops
+    exactly, so the tuning asks for rest, not just the tolerance."""
     traj = simulation.run(case, driver=driver)
     position, speed = energy.terminal_errors(case, traj)
-    return (position <= case.optimizer.position_tolerance_m) & (speed == 0.0)
+    tolerance = case.optimizer.position_tolerance_m
+    return (position <= tolerance) & (speed == 0.0) & passing.latest_kept(case, traj, tolerance)
 
 
 def tune(case: CaseModel) -> Baseline:

@@ -47,6 +47,16 @@ def bound_values(passing: layout.Passing, traj: layout.Trajectory) -> np.ndarray
     return passing.sense * (traj.distance_m[passing.train, passing.step] - passing.distance_m)
 
 
+def latest_kept(case: CaseModel, traj: layout.Trajectory, tolerance_m: float) -> np.ndarray:
+    """Which train sections pass each of their points by its latest time,
+    to ``tolerance_m``. (N,) bool"""
+    bounds = kernel_passing(case, 1.0)
+    late = (bounds.sense < 0.0) & (bound_values(bounds, traj) > tolerance_m)
+    kept = np.ones(len(case.trains), dtype=bool)
+    kept[bounds.train[late]] = False
+    return kept
+
+
 def window_excess_m(passing: layout.Passing, traj: layout.Trajectory) -> float:
     """The most any train is on the wrong side of a passing point at its bound's step, 0 if none. [m]"""
     return float(np.max(bound_values(passing, traj), initial=0.0))

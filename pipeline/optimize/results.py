@@ -85,7 +85,7 @@ def above_the_start(problem: Problem, start: layout.Trajectory, end: layout.Traj
     (docs/optimiser_speed.md). A start off target (a neighbour's optimum,
     warm_start) is no bound: meeting the terminal conditions from there can
     cost energy; nor is one outside a passing point's window (the baseline
-    driver does not steer by them)."""
+    driver keeps their latest times only)."""
     if not problem.terminal_met(start) or (passing.window_excess_m(problem.passing, start)
                                            > problem.settings.position_tolerance_m):
         return False
