@@ -50,19 +50,48 @@ TIME_TOLERANCE_S = 1e-6
 TAU_TOLERANCE = 1e-9
 # More tick labels than this on the breakdown's axis overlap; show every k-th.
 MAX_TICK_LABELS = 50
+# A step at which no train draws or returns more than this is one of an idle
+# line [W], and a train with |u| below COAST_U coasts [-]. A coasting train
+# on an idle line carries no current at any pantograph voltage from the
+# no-load EMF up to the squeeze end, so the circuit solve lands on either end
+# as the sign of a vanishing u flips: its voltage is not drawn.
+IDLE_POWER_W = 1e3
+COAST_U = 1e-3
 
-# (column or None for the motor-loss difference, legend label), bottom to top.
-BREAKDOWN_TERMS = (
-    ("traction_work_MJ", "useful traction work"),
-    (None, "motor losses"),
-    ("line_loss_MJ", "line loss"),
-    ("substation_loss_MJ", "substation loss"),
-    ("regen_squeezed_MJ", "squeezed regeneration"),
-    ("mechanical_brake_MJ", "mechanical brake"),
-    ("returned_to_grid_MJ", "returned to the grid (inverters)"),
-    ("inverter_loss_MJ", "inverter loss"),
-    ("storage_loss_MJ", "storage loss"),
-)
+# Sources against sinks differing by more than this get the difference printed [MJ].
+BALANCE_TOLERANCE_MJ = 1e-3
+# Pairs of bars labelled with their total [MJ] up to this many scenarios; beyond, the labels overlap.
+MAX_TOTAL_LABELS = 12
+# Regeneration is on both sides of the flow (made from traction work, fed back
+# to the line), so both of its segments take this colour.
+REGENERATION_COLOR = "#55a868"
+# The flow's terms, bottom to top: legend label -> colour (energy_flows gives the heights).
+SOURCE_COLORS = {
+    "drawn from the substations": "#4c72b0",
+    "discharged by the storages": "#64b5cd",
+    "potential energy released (downhill)": "#8c8c8c",
+    "kinetic energy released": "#b8b8b8",
+    "regeneration delivered to the line": REGENERATION_COLOR,
+}
+SINK_COLORS = {
+    "substation loss": "#c44e52",
+    "line loss": "#dd8452",
+    "inverter loss": "#937860",
+    "returned to the grid (inverters)": "#da8bc3",
+    "charged into the storages": "#64b5cd",
+    "auxiliary": "#ccb974",
+    "motor losses": "#f2c14e",
+    "traction work → running resistance": "#8172b3",
+    "traction work → potential energy (uphill)": "#8c8c8c",
+    "traction work → kinetic energy gained": "#b8b8b8",
+    "traction work → mechanical brake": "#6b4c3b",
+    "traction work → electric brake's conversion loss": "#a5d6a7",
+    "traction work → regenerated into the line": REGENERATION_COLOR,
+}
+# Drawn hatched over the mechanical brake's segment: the part of it the
+# electric brake would have regenerated, had squeezing not cut it.
+SQUEEZED_LABEL = "of which squeezed regeneration (hatched)"
+
 # Where the regenerated energy went, bottom to top: the electric brake's
 # output split into what reached the line and what squeezing cut. Storages
 # charge only above their charge_above_V, above every EMF (pipeline.config),
@@ -216,6 +245,67 @@ def normalised_time(trains: pd.DataFrame) -> pd.Series:
     return (trains["time_s"] - trains["departure_s"]) / trains["run_time_s"]
 
 
+def running_steps(trains: pd.DataFrame) -> pd.Series:
+    """True at the steps that start within their section's run, from its
+    departure up to (not at) its arrival: the step starting at the arrival
+    is the train's first at a stand.
+
+    Parameters
+    ----------
+    trains : DataFrame
+        Rows with ``time_s``, ``departure_s`` and ``run_time_s`` [s] (those
+        of each step's section).
+
+    Returns
+    -------
+    Series of bool
+    """
+    time, departure = trains["time_s"], trains["departure_s"]
+    return (time >= departure - TIME_TOLERANCE_S) & (time < departure + trains["run_time_s"] - TIME_TOLERANCE_S)
+
+
+def idle_line(trains: pd.DataFrame) -> pd.Series:
+    """True at the steps at which no train of the scenario draws or returns
+    more than ``IDLE_POWER_W``, for each row of ``trains`` (``time_s``,
+    ``power_W`` [W], and ``scenario_id`` where several scenarios are held)."""
+    keys = [trains[c] for c in ("scenario_id", "time_s") if c in trains]
+    return trains["power_W"].abs().groupby(keys).transform("max") < IDLE_POWER_W
+
+
+def drawn_voltage(trains: pd.DataFrame) -> pd.Series:
+    """Each row's pantograph voltage [V] where the figures draw it, NaN
+    elsewhere: only at running steps (:func:`running_steps`), and not where
+    the train coasts (|u| < ``COAST_U``) on an idle line (:func:`idle_line`),
+    where the circuit leaves its voltage anywhere from the no-load EMF to the
+    squeeze end. Standing, or out of the circuit, a train's row holds the
+    line's voltage at its position, or the substations' no-load voltage.
+
+    Parameters
+    ----------
+    trains : DataFrame
+        Rows of ``trains.parquet``: ``time_s``, ``departure_s``,
+        ``run_time_s`` [s], ``u`` [-], ``power_W`` [W], ``voltage_V`` [V],
+        and all trains of a scenario at each step (for the idle line).
+
+    Returns
+    -------
+    Series
+        ``voltage_V``, masked.
+    """
+    coasting_on_idle_line = (trains["u"].abs() < COAST_U) & idle_line(trains)
+    return trains["voltage_V"].where(running_steps(trains) & ~coasting_on_idle_line)
+
+
+# The run curves' panels: (quantity of a train's rows, axis label, a step's
+# value rather than a state at its start, so not drawn at the arrival).
+RUN_CURVE_PANELS = (
+    (lambda rows: rows["speed_mps"] * MPS_TO_KMH, "speed [km/h]", False),
+    (lambda rows: rows["u"], "control u [-]", True),
+    (lambda rows: rows["drawn_voltage_V"], "pantograph voltage [V]\n(running, not coasting on an idle line)", True),
+    (lambda rows: rows["current_A"], "line current [A]", True),
+)
+
+
 def plot_run_curves(trains: pd.DataFrame, *, title: str = "", path: str | Path | None = None) -> Figure:
     """Speed, control, pantograph voltage and line current of every train
     against normalised time, like Ko & Miyatake (2006), Figure 3.
@@ -223,10 +313,13 @@ def plot_run_curves(trains: pd.DataFrame, *, title: str = "", path: str | Path |
     Parameters
     ----------
     trains : DataFrame
-        One scenario's rows of ``trains.parquet``: ``train``, ``time_s`` [s],
-        ``departure_s`` [s], ``run_time_s`` [s], ``speed_mps`` [m/s], ``u`` [-],
-        ``voltage_V`` [V], ``current_A`` [A]. Only steps with 0 <= tau <= 1
-        are drawn.
+        One scenario's rows of ``trains.parquet``: ``train``, ``section``,
+        ``time_s`` [s], ``departure_s`` [s], ``run_time_s`` [s],
+        ``speed_mps`` [m/s], ``u`` [-], ``voltage_V`` [V], ``current_A`` [A],
+        ``power_W`` [W]. Only steps with 0 <= tau <= 1 are drawn, one line per
+        train and section of its route (a train's in its colour, the legend
+        naming it once); the steps' values (u, voltage, current) up to the
+        arrival, not at it, and the voltage as :func:`drawn_voltage` masks it.
     title : str
         Figure title.
     path : str or Path, optional
@@ -242,19 +335,19 @@ def plot_run_curves(trains: pd.DataFrame, *, title: str = "", path: str | Path |
                          f"{sorted(trains['scenario_id'].unique())}")
     figure = Figure(figsize=(7.5, 8.5), layout="constrained")
     axes = figure.subplots(4, 1, sharex=True)
-    panels = (
-        (lambda rows: rows["speed_mps"] * MPS_TO_KMH, "speed [km/h]"),
-        (lambda rows: rows["u"], "control u [-]"),
-        (lambda rows: rows["voltage_V"], "pantograph voltage [V]"),
-        (lambda rows: rows["current_A"], "line current [A]"),
-    )
     tau = normalised_time(trains)
-    running = trains[(tau >= -TAU_TOLERANCE) & (tau <= 1 + TAU_TOLERANCE)].assign(tau=tau)
-    for name in pd.unique(trains["train"]):
-        rows = running[running["train"] == name].sort_values("tau")
-        for ax, (quantity, _) in zip(axes, panels):
-            ax.plot(rows["tau"], quantity(rows), label=str(name), linewidth=1.2)
-    for ax, (_, label) in zip(axes, panels):
+    marked = trains.assign(tau=tau, drawn_voltage_V=drawn_voltage(trains), _before_arrival=tau < 1 - TAU_TOLERANCE)
+    running = marked[(tau >= -TAU_TOLERANCE) & (tau <= 1 + TAU_TOLERANCE)]
+    sections = running["section"] if "section" in running else pd.Series(0, index=running.index)
+    for index, name in enumerate(pd.unique(trains["train"])):
+        own = running[running["train"] == name]
+        for number, (_, rows) in enumerate(own.groupby(sections[own.index], sort=True)):
+            rows = rows.sort_values("tau")
+            for ax, (quantity, _, per_step) in zip(axes, RUN_CURVE_PANELS):
+                values = quantity(rows)
+                ax.plot(rows["tau"], values.where(rows["_before_arrival"]) if per_step else values,
+                        color=f"C{index % 10}", label=str(name) if number == 0 else "_nolegend_", linewidth=1.2)
+    for ax, (_, label, _) in zip(axes, RUN_CURVE_PANELS):
         ax.set_ylabel(label)
         ax.grid(True, alpha=0.3)
     axes[1].set_ylim(-1.1, 1.1)
@@ -346,11 +439,59 @@ def _column(summary: pd.DataFrame, column: str) -> np.ndarray:
     return np.nan_to_num(values.to_numpy(dtype=float), nan=0.0)
 
 
-def breakdown_terms(summary: pd.DataFrame) -> dict[str, np.ndarray]:
-    """Stacked-bar heights [MJ] per breakdown label."""
-    return {label: (_column(summary, "traction_energy_MJ") - _column(summary, "traction_work_MJ")
-                    if column is None else _column(summary, column))
-            for column, label in BREAKDOWN_TERMS}
+def _positive(values: np.ndarray) -> np.ndarray:
+    return np.maximum(values, 0.0)
+
+
+def energy_flows(summary: pd.DataFrame) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """Each scenario's energy as sources and sinks [MJ], bottom to top,
+    labelled as in ``SOURCE_COLORS`` and ``SINK_COLORS``.
+
+    Two balances of pipeline.energy make the sides equal. The circuit's: what
+    enters the line (drawn_MJ, storage_discharged_MJ, regen_delivered_MJ)
+    leaves it (substation_loss_MJ, line_loss_MJ, inverter_loss_MJ,
+    returned_to_grid_MJ, storage_charged_MJ, aux_energy_MJ and
+    traction_energy_MJ at the pantographs), to the circuit solve's
+    tolerance. The trains': traction_work_MJ (traction_energy_MJ less the
+    motor losses) goes into brake_work_MJ, resistance_work_MJ, grade_work_MJ
+    and kinetic_energy_change_MJ, to round-off (kinetic_balance_MJ); the
+    brake work is mechanical_brake_MJ, the regeneration delivered and the
+    electric brake's conversion loss (the rest). A net release of potential
+    or kinetic energy (a change < 0) is a source. The regeneration is on
+    both sides: made from traction work, it re-enters the line.
+
+    Parameters
+    ----------
+    summary : DataFrame
+        The study's summary table; NaN (failed rows) and absent columns count as 0.
+
+    Returns
+    -------
+    sources, sinks : dict of str to ndarray
+        Label -> one value per row [MJ].
+    """
+    def column(name: str) -> np.ndarray:
+        return _column(summary, name)
+
+    grade, kinetic = column("grade_work_MJ"), column("kinetic_energy_change_MJ")
+    regenerated = column("regen_delivered_MJ")
+    sources = dict(zip(SOURCE_COLORS, (
+        column("drawn_MJ"), column("storage_discharged_MJ"), _positive(-grade), _positive(-kinetic),
+        regenerated)))
+    sinks = dict(zip(SINK_COLORS, (
+        column("substation_loss_MJ"), column("line_loss_MJ"), column("inverter_loss_MJ"),
+        column("returned_to_grid_MJ"), column("storage_charged_MJ"), column("aux_energy_MJ"),
+        column("traction_energy_MJ") - column("traction_work_MJ"), column("resistance_work_MJ"),
+        _positive(grade), _positive(kinetic), column("mechanical_brake_MJ"),
+        column("brake_work_MJ") - column("mechanical_brake_MJ") - regenerated, regenerated)))
+    return sources, sinks
+
+
+def flow_mismatch_MJ(summary: pd.DataFrame) -> np.ndarray:
+    """Sources less sinks of each row's energy flow [MJ]: zero up to the
+    circuit solve's tolerance."""
+    sources, sinks = energy_flows(summary)
+    return sum(sources.values()) - sum(sinks.values())
 
 
 def regeneration_terms(summary: pd.DataFrame) -> dict[str, np.ndarray]:
@@ -403,6 +544,11 @@ def plot_scenario_bars(summary: pd.DataFrame, terms: dict[str, np.ndarray], *, y
         bottom += heights
     for label, values in (marks or {}).items():
         ax.plot(positions, values, "D", color="black", markersize=4, linestyle="none", label=label)
+    tallest = max([float(np.max(bottom, initial=0.0)),
+                   *(float(np.nanmax(v, initial=0.0)) for v in (marks or {}).values())])
+    # Explicit: zero-height segments on top of a stack are sticky edges that
+    # would stop autoscaling's margin, so the tallest bar would touch the top.
+    ax.set_ylim(min(0.0, float(np.min(bottom, initial=0.0))) * 1.05, (tallest if tallest > 0 else 1.0) * 1.05)
     labels = [label if status == "converged" else f"{label} [{status}]"
               for label, status in zip(scenario_labels(summary, parameters), summary["status"])]
     step = max(1, math.ceil(count / MAX_TICK_LABELS))
@@ -418,16 +564,109 @@ def plot_scenario_bars(summary: pd.DataFrame, terms: dict[str, np.ndarray], *, y
     return figure
 
 
+def _stack(ax: Axes, positions: np.ndarray, terms: dict[str, np.ndarray], colors: dict[str, str],
+           width: float) -> dict[str, np.ndarray]:
+    """Stacked bars of the terms that are not zero everywhere, in the legend
+    where they show (above ``BALANCE_TOLERANCE_MJ`` somewhere); each term's
+    bottoms, and the stack's tops under the key None."""
+    bottoms: dict = {}
+    bottom = np.zeros(len(positions))
+    for label, heights in terms.items():
+        bottoms[label] = bottom
+        if np.any(heights != 0.0):
+            shown = np.any(np.abs(heights) > BALANCE_TOLERANCE_MJ)
+            ax.bar(positions, heights, bottom=bottom, width=width, color=colors[label],
+                   label=label if shown else f"_{label}", edgecolor="white", linewidth=0.3)
+        bottom = bottom + heights
+    bottoms[None] = bottom
+    return bottoms
+
+
 def plot_energy_breakdown(summary: pd.DataFrame, *, parameters: Sequence[str] | None = None,
                           path: str | Path | None = None) -> Figure:
-    """Where each scenario's energy goes, with ``energy_MJ`` marked. The bars
-    are gross terms (traction work, motor losses, line and substation loss,
-    squeezed regeneration, mechanical braking, what inverters took), so they
-    do not add up to ``energy_MJ``, which is net of regeneration delivered to
-    other trains and of the inverters' credit, and includes auxiliary power."""
-    return plot_scenario_bars(summary, breakdown_terms(summary), ylabel="energy [MJ]", parameters=parameters,
-                              marks={"energy at substations (energy_MJ)": _column(summary, "energy_MJ")},
-                              path=path)
+    """Where each scenario's energy goes: a pair of stacked bars, its sources
+    (left) against its sinks (right), from :func:`energy_flows`, so the two
+    are equally tall; where they differ by more than ``BALANCE_TOLERANCE_MJ``,
+    the difference is printed above the pair. J (``energy_MJ``) is marked on
+    the sources, beside what was drawn: it is less the inverters' credit and
+    plus the storages' end price. Terms that are zero in every scenario are
+    not drawn, and those below ``BALANCE_TOLERANCE_MJ`` not in the legend;
+    failed rows get empty bars and their status in the tick label. The hatch over the mechanical brake
+    is the regeneration squeezing cut (``regen_squeezed_MJ``): the
+    mechanical brake took it up.
+
+    Parameters
+    ----------
+    summary : DataFrame
+        The study's summary table.
+    parameters : sequence of str, optional
+        Swept columns used for the tick labels; by default those named by a
+        dotted path; without any, the scenario ids.
+    path : str or Path, optional
+        Where to save the PNG.
+
+    Returns
+    -------
+    Figure
+        One axes: the sources' bars first, then the sinks', one container
+        per drawn term, and the y axis fitting the tallest bar.
+    """
+    parameters = parameter_columns(summary) if parameters is None else list(parameters)
+    sources, sinks = energy_flows(summary)
+    count = len(summary)
+    positions = np.arange(count)
+    width = 0.36  # each bar's; the pair's centres are 0.4 apart, so a gap shows within and between pairs
+    figure = Figure(figsize=(min(max(8.0, 4.5 + 0.35 * count), 24.0), 6.0), layout="constrained")
+    ax = figure.subplots()
+    left, right = positions - 0.2, positions + 0.2
+    inflow = _stack(ax, left, sources, SOURCE_COLORS, width)[None]
+    source_handles = ax.get_legend_handles_labels()[0]
+    sink_bottoms = _stack(ax, right, sinks, SINK_COLORS, width)
+    outflow = sink_bottoms[None]
+    brake = "traction work → mechanical brake"
+    squeezed = np.clip(_column(summary, "regen_squeezed_MJ"), 0.0, sinks[brake])
+    if np.any(squeezed > 0.0):
+        ax.bar(right, squeezed, bottom=sink_bottoms[brake], width=width,
+               color=SINK_COLORS[brake], hatch="///", edgecolor="white", linewidth=0.0, label=SQUEEZED_LABEL)
+    marks = ax.plot(left, summary["energy_MJ"].to_numpy(dtype=float), "D", color="black", markersize=4,
+                    linestyle="none", label="J, the objective (energy_MJ)")
+    # Reversed, so each legend reads top to bottom like its stack; the hatch under its segment.
+    handles = dict(zip(*ax.get_legend_handles_labels()[::-1]))
+    order = [label for name in reversed(sinks) for label in ((name, SQUEEZED_LABEL) if name == brake else (name,))]
+    sink_handles = [handles[label] for label in order if label in handles]
+    mismatch = inflow - outflow
+    top = float(np.max(np.maximum(inflow, outflow), initial=0.0))
+    bottom = float(np.min(np.minimum(inflow, outflow), initial=0.0))
+    for x, total, difference in zip(positions, np.maximum(inflow, outflow), mismatch):
+        text = f"{total:.0f}" if count <= MAX_TOTAL_LABELS and total > 0 else ""
+        if abs(difference) > BALANCE_TOLERANCE_MJ:
+            text += f"\nΔ = {difference:+.3g}"
+        if text:
+            ax.annotate(text, (x, total), xytext=(0, 2), textcoords="offset points", ha="center",
+                        va="bottom", fontsize="x-small",
+                        color="C3" if abs(difference) > BALANCE_TOLERANCE_MJ else "0.2")
+    # Explicit limits: zero-height segments on top of a stack are sticky edges
+    # that would stop autoscaling's margin, so the tallest bar would touch the top.
+    ax.set_ylim(bottom * 1.1, (top if top > 0 else 1.0) * 1.12)
+    labels = [label if status == "converged" else f"{label} [{status}]"
+              for label, status in zip(scenario_labels(summary, parameters), summary["status"])]
+    step = max(1, math.ceil(count / MAX_TICK_LABELS))
+    ax.set_xticks(positions[::step], labels[::step], rotation=90, fontsize="small")
+    if count <= MAX_TOTAL_LABELS:  # each bar named under it, the scenario under the pair
+        ax.set_xticks(np.concatenate([left, right]), ["in"] * count + ["out"] * count, minor=True,
+                      fontsize="x-small")
+        ax.tick_params(axis="x", which="major", length=0, pad=14)
+    ax.set_xlim(-0.6, count - 0.4)
+    ax.set_xlabel(", ".join(parameters) if parameters else "scenario")
+    ax.set_ylabel("energy [MJ]")
+    ax.set_title("where the energy goes: sources (in) against sinks (out), per scenario [MJ]", fontsize="medium")
+    ax.grid(True, axis="y", alpha=0.3)
+    figure.legend(handles=[*source_handles[::-1], *marks], title="sources (in)", loc="outside right upper",
+                  fontsize="small", title_fontsize="small")
+    figure.legend(handles=sink_handles, title="sinks (out)", loc="outside right lower",
+                  fontsize="small", title_fontsize="small")
+    save_figure(figure, path)
+    return figure
 
 
 def plot_regeneration(summary: pd.DataFrame, *, parameters: Sequence[str] | None = None,
@@ -542,10 +781,13 @@ def plot_paper_figure(summary: pd.DataFrame, trains: pd.DataFrame, parameters: S
     case's best converged run solid, Algorithm III dashed. None when the
     method is not swept.
 
-    A train out of the circuit is drawn at the substations' no-load voltage,
-    as the tables hold it; so is a line at rest, which the circuit solve
-    settles at the highest EMF (a lone regenerating train whose braking is
-    all squeezed holds its line at the squeeze end).
+    A train's voltage is drawn while it runs (:func:`drawn_voltage`): not
+    before its departure or after its arrival, where the tables hold the
+    line's voltage at its position or, out of the circuit, the no-load
+    voltage; nor where it coasts on an idle line, where the voltage sits at
+    either the highest EMF or the squeeze end as a vanishing u changes sign.
+    A lone regenerating train whose braking is all squeezed holds its line
+    at the squeeze end, and is drawn there.
 
     Parameters
     ----------
@@ -576,10 +818,12 @@ def plot_paper_figure(summary: pd.DataFrame, trains: pd.DataFrame, parameters: S
         for run, style in drawn:
             rows = trains[trains["scenario_id"] == run["scenario_id"]]
             horizon = rows["time_s"].max() + time_step_s(rows["time_s"])
+            rows = rows.assign(drawn_voltage_V=drawn_voltage(rows))
             for index, name in enumerate(names):
                 own = rows[rows["train"] == name].sort_values("time_s")
                 tau = own["time_s"] / horizon
-                for ax, values in zip(axes[:, column], (own["speed_mps"] * MPS_TO_KMH, own["u"], own["voltage_V"])):
+                for ax, values in zip(axes[:, column],
+                                      (own["speed_mps"] * MPS_TO_KMH, own["u"], own["drawn_voltage_V"])):
                     ax.plot(tau, values, style, color=f"C{index}", linewidth=1.1,
                             label=f"{name}, {run['method']}")
         band = squeezing_band_V(resolved or {}, best["scenario_id"])
@@ -589,7 +833,7 @@ def plot_paper_figure(summary: pd.DataFrame, trains: pd.DataFrame, parameters: S
                                   fontsize="small")
         axes[2, column].set_xlabel("τ = t / T [-]")
         axes[1, column].set_ylim(-1.1, 1.1)
-    for ax, label in zip(axes[:, 0], ("speed [km/h]", "control u [-]", "pantograph voltage [V]")):
+    for ax, label in zip(axes[:, 0], ("speed [km/h]", "control u [-]", RUN_CURVE_PANELS[2][1])):
         ax.set_ylabel(label)
     for ax in axes.flat:
         ax.grid(True, alpha=0.3)
@@ -937,6 +1181,29 @@ def failure_lines(summary: pd.DataFrame) -> list[str]:
             for _, row in failed.iterrows()]
 
 
+def balance_lines(summary: pd.DataFrame) -> list[str]:
+    """The energy breakdown's caption: what its two bars are, and how far
+    the two sides of each scenario's flow differ (:func:`flow_mismatch_MJ`)."""
+    lines = ["Where each scenario's energy goes, in MJ: the left bar the sources (drawn from the substations, "
+             "storages discharged, regeneration delivered to the line), the right bar the sinks (losses, "
+             "auxiliary, and the traction work by where it went, regeneration fed back included)."]
+    mismatch = flow_mismatch_MJ(summary)
+    finite = np.isfinite(summary["energy_MJ"].to_numpy(dtype=float)) if "energy_MJ" in summary else \
+        np.zeros(len(summary), dtype=bool)
+    if not finite.any():
+        return lines
+    worst = int(np.argmax(np.where(finite, np.abs(mismatch), -1.0)))
+    largest = f"{mismatch[worst]:+.2g} MJ (`{summary['scenario_id'].iloc[worst]}`)"
+    off = finite & (np.abs(mismatch) > BALANCE_TOLERANCE_MJ)
+    if off.any():
+        lines[0] += (f" In {int(off.sum())} of {int(finite.sum())} scenarios the two sides differ by more "
+                     f"than {BALANCE_TOLERANCE_MJ:g} MJ, at most by {largest}: the difference is printed above "
+                     "the pair.")
+    else:
+        lines[0] += f" The two sides balance in every scenario, to {largest} at most."
+    return lines
+
+
 class WholeLine(NamedTuple):
     """The scenario the whole-line section shows and its rows of each per-step table."""
     scenario: pd.Series  # its summary row
@@ -1128,7 +1395,9 @@ def report_text(study: str, summary: pd.DataFrame, parameters: Sequence[str],
         lines += ["## Methods against the best converged run of each case", "", markdown_table(gaps), ""]
         lines += [embed(p) + "\n" for p in figures.get("methods", [])]
     lines += figure_section("energy", "## Energy against the swept parameters")
-    lines += figure_section("breakdown", "## Energy breakdown")
+    if figures.get("breakdown"):
+        lines += ["## Energy breakdown", "", *balance_lines(summary), "",
+                  *(embed(p) + "\n" for p in figures["breakdown"])]
     if storages is not None and not storages.empty:
         lines += ["## Wayside storages", "",
                   "Energy each storage took in from the line and gave out to it [MJ], and its state of charge:",

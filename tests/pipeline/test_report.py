@@ -1,7 +1,8 @@
-"""report.py on small synthetic study folders: figures, report.md, failed rows."""
+"""report.py on small synthetic study folders (figures, report.md, failed rows) and on real smoke runs."""
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -11,11 +12,12 @@ import pytest
 from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 
-from pipeline import report
+from pipeline import cli, report
 
 PARAMETER = "trains[1].departure_s"
 RUN_TIME_S = 100.0
 TRAINS = {"A": 0.0}  # train B departs at the swept time
+STUDIES = Path(__file__).resolve().parents[2] / "studies"
 
 
 def summary_row(scenario_id: str, departure_s: float, energy_MJ: float, status: str = "converged") -> dict:
@@ -237,15 +239,39 @@ def test_plot_energy_against_draws_a_line_per_other_swept_value():
     assert [len(line.get_xdata()) for line in hollow] == [1, 1]
 
 
-def test_plot_energy_breakdown_stacks_its_terms_per_scenario(tmp_path):
+def sides(ax) -> tuple[list, list]:
+    """The energy breakdown's bar containers: the sources' (left of each
+    scenario's tick) and the sinks' (right), less the squeezed hatch over the
+    mechanical brake, which is part of it."""
+    bars = [c for c in ax.containers if c.get_label() != report.SQUEEZED_LABEL]
+    left = [c for c in bars if c[0].get_x() + c[0].get_width() / 2 < 0.0]
+    return left, [c for c in bars if c not in left]
+
+
+def side_totals(containers) -> np.ndarray:
+    """Each scenario's stack height: the sum of its segments [MJ]."""
+    return np.sum([[bar.get_height() for bar in bars] for bars in containers], axis=0)
+
+
+def test_plot_energy_breakdown_pairs_sources_with_sinks_and_prints_a_mismatch(tmp_path):
     summary, _, _ = tables()
     figure = report.plot_energy_breakdown(summary, path=tmp_path / "breakdown.png")
 
     (ax,) = figure.axes
-    assert len(ax.containers) == len(report.BREAKDOWN_TERMS) == 9
+    left, right = sides(ax)
+    assert [c.get_label() for c in left] == ["regeneration delivered to the line"]  # no drawn_MJ column
+    assert {c.get_label() for c in right} <= set(report.SINK_COLORS)
     assert all(len(bars) == len(SCENARIOS) for bars in ax.containers)
     labels = [t.get_text() for t in ax.get_xticklabels()]
     assert labels == ["30", "60", "90 [stalled]", "120 [error]"]
+    # The synthetic terms do not balance: sources 0.1 s, sinks 0.55 s (s = energy_MJ).
+    energy = summary["energy_MJ"].to_numpy()
+    np.testing.assert_allclose(side_totals(left), np.nan_to_num(0.1 * energy))
+    np.testing.assert_allclose(side_totals(right), np.nan_to_num(0.55 * energy))
+    np.testing.assert_allclose(report.flow_mismatch_MJ(summary), np.nan_to_num(-0.45 * energy))
+    printed = [text.get_text() for text in ax.texts]
+    assert printed[0] == "28\nΔ = -22.5" and len(printed) == 3  # not on the failed row's empty bars
+    assert ax.get_ylim()[1] > max(side_totals(right))
     assert_png(tmp_path / "breakdown.png")
 
 
@@ -479,3 +505,106 @@ def test_storage_energy_table_sums_each_storage_in_and_out(tmp_path):
     assert len(ax.get_lines()) == 2
     np.testing.assert_allclose(ax.get_lines()[1].get_ydata(), [0.5, 0.5, 0.4, 0.45])
     assert_png(tmp_path / "soc.png")
+
+
+# Each a shipped study whose smoke run has a term the others lack: the paper's
+# two trains, inverters, storages, a journey downhill with auxiliary power.
+REAL_STUDIES = ("paper_cases", "reversible_substation", "storage_joint", "journey_stgallen_wil")
+
+
+@pytest.fixture(scope="module")
+def real_runs(tmp_path_factory) -> dict[str, Path]:
+    """The smoke run of each of REAL_STUDIES: name -> its result folder."""
+    out = tmp_path_factory.mktemp("real")
+    for name in REAL_STUDIES:
+        assert cli.main(["run", str(STUDIES / f"{name}.yaml"), "--smoke", "--executor", "serial",
+                         "--results-dir", str(out)]) == 0
+    return {name: out / f"{name}_smoke" for name in REAL_STUDIES}
+
+
+@pytest.mark.parametrize("name", REAL_STUDIES)
+def test_the_energy_flow_of_a_real_run_balances_as_plotted(real_runs, name, tmp_path):
+    summary = pd.read_parquet(real_runs[name] / "summary.parquet")
+    (ax,) = report.plot_energy_breakdown(summary, path=tmp_path / "breakdown.png").axes
+
+    left, right = sides(ax)
+    sources, sinks = side_totals(left), side_totals(right)
+    # What was plotted: both sides the same height, to the circuit solve's tolerance.
+    np.testing.assert_allclose(sources, sinks, rtol=1e-9, atol=1e-6)
+    assert sources.min() > summary["drawn_MJ"].min() > 0
+    assert not [text.get_text() for text in ax.texts if "Δ" in text.get_text()]
+    assert ax.get_ylim()[0] <= 0.0 and ax.get_ylim()[1] > max(sources.max(), sinks.max())
+    # Each term where its column puts it.
+    drawn = {c.get_label(): np.array([bar.get_height() for bar in c]) for c in left + right}
+    np.testing.assert_allclose(drawn["drawn from the substations"], summary["drawn_MJ"])
+    np.testing.assert_allclose(drawn["regeneration delivered to the line"],
+                               drawn["traction work → regenerated into the line"])
+    if name == "reversible_substation":
+        assert drawn["returned to the grid (inverters)"].max() > 1.0
+    if name == "storage_joint":
+        assert drawn["discharged by the storages"].max() > 1.0 and drawn["charged into the storages"].max() > 1.0
+    if name == "journey_stgallen_wil":
+        assert drawn["potential energy released (downhill)"].max() > 100.0
+        assert drawn["auxiliary"].max() > 100.0
+    assert_png(tmp_path / "breakdown.png")
+
+
+def test_the_report_says_how_well_a_real_run_balances(real_runs):
+    text = report.write_report(real_runs["paper_cases"], max_run_curve_figures=1).read_text(encoding="utf-8")
+    (caption,) = [line for line in section_lines(text, "## Energy breakdown") if line.startswith("Where")]
+    assert "The two sides balance in every scenario" in caption
+
+
+def voltage_line(ax, label: str):
+    (line,) = [line for line in ax.get_lines() if line.get_label() == label]
+    return np.asarray(line.get_xdata(), dtype=float), np.asarray(line.get_ydata(), dtype=float)
+
+
+def test_the_run_curves_draw_a_trains_voltage_only_while_it_runs():
+    """A's rows run 20 s past its arrival; the step starting at the arrival
+    is its first at a stand, so its voltage (and u and current) stop before."""
+    trains, _, _ = best_rows()
+    figure = report.plot_run_curves(trains)
+    speed_ax, control_ax, voltage_ax, current_ax = figure.axes
+    assert voltage_ax.get_ylabel().startswith("pantograph voltage [V]\n(running")
+    tau, voltage = voltage_line(voltage_ax, "A")
+    assert tau.max() == pytest.approx(1.0)  # the arrival is on the grid
+    assert np.isnan(voltage[tau >= 1.0]).all() and np.isfinite(voltage[tau < 1.0]).all()
+    for ax in (control_ax, current_ax):
+        assert np.isnan(voltage_line(ax, "A")[1][tau >= 1.0]).all()
+    assert np.isfinite(voltage_line(speed_ax, "A")[1]).all()  # at rest at the arrival: a state, drawn
+    # B's two sections are two lines in B's colour, named once.
+    lines = [line for line in voltage_ax.get_lines() if line.get_color() == voltage_ax.get_lines()[1].get_color()]
+    assert [line.get_label() for line in lines] == ["B", "_nolegend_"]
+
+
+def test_the_paper_figure_masks_each_trains_voltage_outside_its_run():
+    summary, trains = two_methods()
+    figure = report.plot_paper_figure(summary, trains, [PARAMETER, "method"])
+    voltage_ax = figure.axes[4]  # row 3, first case (t = 30 s): axes are row-major
+    assert voltage_ax.get_ylabel().startswith("pantograph voltage")
+    rows = trains[trains["scenario_id"] == "lbfgsb_30"]
+    horizon = rows["time_s"].max() + report.time_step_s(rows["time_s"])
+    for name, departs_s in (("A", 0.0), ("B", 30.0)):
+        tau, voltage = voltage_line(voltage_ax, f"{name}, lbfgsb")
+        time_s = tau * horizon
+        running = (time_s >= departs_s - 1e-9) & (time_s < departs_s + RUN_TIME_S - 1e-9)
+        assert running.sum() > 10 and (~running).sum() > 0
+        assert np.isfinite(voltage[running]).all() and np.isnan(voltage[~running]).all()
+    speed = voltage_line(figure.axes[0], "B, lbfgsb")[1]
+    assert np.isfinite(speed).all()  # speed and u over the whole horizon, as the paper draws them
+
+
+def test_a_train_coasting_on_an_idle_line_has_no_drawn_voltage():
+    """Step 0: B motors, so the line's voltage at A is set; step 1: no train
+    draws, A coasts (its voltage undetermined, here at the squeeze end);
+    step 2: A brakes, all squeezed, on the idle line: held at the squeeze end."""
+    rows = pd.DataFrame({"train": ["A", "B"] * 3, "time_s": np.repeat([0.0, 1.0, 2.0], 2),
+                         "departure_s": 0.0, "run_time_s": 10.0,
+                         "u": [1e-5, 1.0, -1e-5, 0.0, -1.0, 0.0],
+                         "power_W": [0.0, 2e6, -1e-9, 0.0, -1e-7, 0.0],
+                         "voltage_V": [1400.0, 1300.0, 1850.0, 1500.0, 1850.0, 1500.0]})
+    np.testing.assert_array_equal(report.idle_line(rows), [False, False, True, True, True, True])
+    drawn = report.drawn_voltage(rows)
+    np.testing.assert_array_equal(drawn.isna(), [False, False, True, True, False, True])
+    assert drawn.iloc[4] == 1850.0
