@@ -7,7 +7,7 @@ STAMP := $(VENV)/.installed-from-pyproject
 STUDIES := $(sort $(basename $(notdir $(wildcard studies/*.yaml))))
 
 .DEFAULT_GOAL := help
-.PHONY: help test lint fuzz regression study bench clean-cache regression-data
+.PHONY: help test lint fuzz regression study bench docs clean-cache regression-data
 
 help:  ## list the targets
 	@echo "runcurve targets:"
@@ -19,6 +19,12 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[dev]'
 	touch $(STAMP)
+
+# The docs extras in a stamp of their own, so that make test does not wait for them.
+DOCS_STAMP := $(VENV)/.installed-docs-from-pyproject
+$(DOCS_STAMP): $(STAMP) pyproject.toml
+	$(PY) -m pip install --quiet -e '.[docs]'
+	touch $(DOCS_STAMP)
 
 lint: $(STAMP)  ## ruff: pyflakes, pycodestyle, imports, bugbear, numpy docstrings, hints (pyproject.toml)
 	$(VENV)/bin/ruff check .
@@ -47,6 +53,11 @@ study: $(STAMP)  ## run a study, then its report: make study STUDY=paper_cases [
 
 bench: $(STAMP)  ## benchmarks -> results/bench/bench.json [BENCH_ARGS="--robustness --phase-sweep"]
 	$(PY) -m pipeline.bench $(BENCH_ARGS)
+
+# --strict: a broken link, a page missing from the nav, an unknown anchor or an
+# API reference that does not resolve fails the build (mkdocs.yml, validation).
+docs: $(DOCS_STAMP)  ## the docs site into site/ (mkdocs build --strict; reference pages generated from the code)
+	NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs build --strict
 
 clean-cache:  ## drop numba's compiled-kernel cache (it is keyed on the kernels' sources)
 	rm -rf .numba_cache
