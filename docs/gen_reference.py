@@ -199,7 +199,8 @@ def yaml_reference() -> str:
         section = keys.sections[title]
         node = section["node"]
         cls = config.Scenario if title == top else _schema_class(title)
-        heading = "Study file (top level)" if title == top else (f"`{title}`" if cls is None else title)
+        heading = ("Study file (top level)" if title == top else title if cls is not None or " " in title
+                   else f"`{title}`")
         lines += [f"## {heading} {{#{_anchor(title)}}}", ""]
         if title != top:
             lines += ["At " + ", ".join(f"`{w}`" if "`" not in w else f"`{w.split(' with ')[0]}` with "
