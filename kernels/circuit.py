@@ -401,40 +401,26 @@ def record_motion(work, node, r):
 
 
 @leaf_kernel
-def solve_circuit(train_x, train_traction, train_brake, train_v, train_state, traction_scale,
-                  trains, feeding, line, numerics, voltage, order, n_active, work,
-                  out_substation_current, out_train_current, storage_soc, storage_charge, storage_discharge,
-                  out_storage_current):
+def solve_circuit(trains, feeding, line, numerics, step, n_active, traction_scale):
     """Node voltages of the feeding circuit at one step.
 
     Parameters
     ----------
-    train_x, train_traction, train_brake, train_v : (N,) float arrays
-        Line position [m], traction and brake commands [-], speed [m/s].
-    train_state : (N,) int64 array
-        ABSENT, STANDING (drawing aux power where it stands) or RUNNING.
+    trains, feeding, line, numerics : kernels.layout named tuples
+    step : kernels.layout.CircuitStep
+        The step's inputs: each train's line position, commands, speed and
+        state (ABSENT, STANDING drawing aux power where it stands, or
+        RUNNING), each storage's state of charge and commands (read where
+        it is commanded); voltage_V, in: Newton's initial guess; order, in:
+        node ids sorted by position (kept between calls), the first
+        n_active the nodes in the circuit (kernels.circuit.gather_nodes).
+        Out: voltage_V the node voltages (substations, trains, storages),
+        order re-sorted, the currents of every substation, train and
+        storage, and work's MOTION_* rows each running train's step at the
+        final voltage, by node.
+    n_active : int
     traction_scale : float
         Share of traction demand kept. [-]
-    trains, feeding, line, numerics : kernels.layout named tuples
-    voltage : (M + N + S,) float array
-        In: initial guess; out: node voltages, substations, trains, storages. [V]
-    order : (M + N + S,) int64 array
-        In/out: node ids sorted by position (kept between calls); the first
-        n_active are the nodes in the circuit (kernels.circuit.gather_nodes).
-    n_active : int
-    work : (CIRCUIT_WORK_ROWS, M + N + S) float array
-        Work space; out: rows MOTION_* hold each running train's step at
-        the final voltage, by node.
-    out_substation_current : (M,) float array
-        Current delivered by each substation. [A]
-    out_train_current : (N,) float array
-        Current drawn by each train, < 0 when regenerating. [A]
-    storage_soc : (S,) float array
-        Each storage's state of charge at the start of the step. [-]
-    storage_charge, storage_discharge : (S,) float arrays
-        Each storage's commands at the step, read where it is commanded. [-]
-    out_storage_current : (S,) float array
-        Current drawn by each storage, > 0 charging. [A]
 
     Returns
     -------
@@ -445,6 +431,22 @@ def solve_circuit(train_x, train_traction, train_brake, train_v, train_state, tr
         Joule loss in the line [W], from the branch currents that KCL gives at
         the final voltages.
     """
+    # Read once into locals: a leaf kernel (no reference counting) pays
+    # nothing for them, and the solve below reads as before the bundle.
+    train_x = step.train_x_m
+    train_traction = step.train_traction
+    train_brake = step.train_brake
+    train_v = step.train_speed_mps
+    state = step.train_state
+    voltage = step.voltage_V
+    order = step.order
+    work = step.work
+    out_substation_current = step.substation_current_A
+    out_train_current = step.train_current_A
+    storage_soc = step.storage_soc
+    storage_charge = step.storage_charge_command
+    storage_discharge = step.storage_discharge_command
+    out_storage_current = step.storage_current_A
     n_sub = feeding.substation_emf_V.shape[0]
     n_fixed = n_sub + out_train_current.shape[0]  # storage nodes from here on
     n = n_active
@@ -502,14 +504,14 @@ def solve_circuit(train_x, train_traction, train_brake, train_v, train_state, tr
                     node_j[p] = ex.di_de * e - ex.current
                 else:
                     j = node - n_sub
-                    if train_state[j] == RUNNING:
+                    if state[j] == RUNNING:
                         r = step_train(train_traction[j], train_brake[j], train_v[j], e, train_x[j],
                                        traction_scale, j, trains, line, dt)
                         record_motion(work, node, r)
                         power = r.power
                         dpower_de = r.dp_de
                     else:
-                        power = standing_power(train_state[j], j, trains)
+                        power = standing_power(state[j], j, trains)
                         dpower_de = 0.0
                     # It injects -P/e into its node.
                     node_g[p] = (dpower_de * e - power) / (e * e)
@@ -584,14 +586,14 @@ def solve_circuit(train_x, train_traction, train_brake, train_v, train_state, tr
             branch -= drawn
         else:
             j = node - n_sub
-            if train_state[j] == RUNNING:
+            if state[j] == RUNNING:
                 if not motion_fresh:
                     r = step_train(train_traction[j], train_brake[j], train_v[j], e, train_x[j], traction_scale,
                                    j, trains, line, dt)
                     record_motion(work, node, r)
                 power = work[MOTION_POWER, node]
             else:
-                power = standing_power(train_state[j], j, trains)
+                power = standing_power(state[j], j, trains)
             out_train_current[j] = power / e
             branch -= power / e
         if p < n - 1:

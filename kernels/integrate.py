@@ -36,7 +36,7 @@ from kernels.circuit import (
     storage_exchange,
     train_state,
 )
-from kernels.layout import GRAVITY_MPS2
+from kernels.layout import GRAVITY_MPS2, CircuitStep
 from kernels.train import profile_index, running_resistance, tunnel_coefficient, voltage_scaled_force
 
 # Bits of Trajectory.step_flags.
@@ -222,6 +222,9 @@ def simulate_into(trains, feeding, line, numerics, driver, traj, voltage, last_v
     train_v = scratch[3]
     train_current = scratch[4]
     e_prev = scratch[5]
+    # The circuit's inputs and outputs, the arrays refilled and read back each step.
+    step = CircuitStep(train_x, train_a, train_b, train_v, state, voltage, order, work, sub_current,
+                       train_current, storage_soc, storage_charge, storage_discharge, storage_current)
     for j in range(n_trains):
         e_prev[j] = no_load_voltage
         train_a[j] = 0.0
@@ -277,10 +280,7 @@ def simulate_into(trains, feeding, line, numerics, driver, traj, voltage, last_v
             for node in range(voltage.shape[0]):
                 last_voltage[node] = voltage[node]
                 voltage[node] = no_load_voltage
-        status, iterations, line_loss = solve_circuit(
-            train_x, train_a, train_b, train_v, state, 1.0, trains, feeding, line, numerics,
-            voltage, order, n_active, work, sub_current, train_current, storage_soc, storage_charge,
-            storage_discharge, storage_current)
+        status, iterations, line_loss = solve_circuit(trains, feeding, line, numerics, step, n_active, 1.0)
         for start in range(2):
             if circuit_acceptable(status, voltage, n_sub, feeding.min_voltage_V):
                 break
@@ -295,10 +295,7 @@ def simulate_into(trains, feeding, line, numerics, driver, traj, voltage, last_v
                     voltage[node] = highest_squeeze_start
                 else:
                     voltage[node] = last_voltage[node] if cold_start else no_load_voltage
-            status, more, line_loss = solve_circuit(
-                train_x, train_a, train_b, train_v, state, 1.0, trains, feeding, line, numerics,
-                voltage, order, n_active, work, sub_current, train_current, storage_soc, storage_charge,
-                storage_discharge, storage_current)
+            status, more, line_loss = solve_circuit(trains, feeding, line, numerics, step, n_active, 1.0)
             iterations += more
         scale = 1.0
         flags = 0
@@ -317,10 +314,7 @@ def simulate_into(trains, feeding, line, numerics, driver, traj, voltage, last_v
             high = 1.0
             weight_high = solved_margin(status, voltage, n_sub, feeding.min_voltage_V)  # nan: no solution
             voltage[:] = no_load_voltage
-            status, iterations, line_loss = solve_circuit(
-                train_x, train_a, train_b, train_v, state, 0.0, trains, feeding, line,
-                numerics, voltage, order, n_active, work, sub_current, train_current,
-                storage_soc, storage_charge, storage_discharge, storage_current)
+            status, iterations, line_loss = solve_circuit(trains, feeding, line, numerics, step, n_active, 0.0)
             margin_low = solved_margin(status, voltage, n_sub, feeding.min_voltage_V)
             if margin_low >= 0.0:
                 weight_low = margin_low  # the secant's, halved when low sticks (Illinois)
@@ -335,10 +329,7 @@ def simulate_into(trains, feeding, line, numerics, driver, traj, voltage, last_v
                         if low < secant < high:
                             trial = secant
                     voltage[:] = no_load_voltage
-                    status, more, loss = solve_circuit(
-                        train_x, train_a, train_b, train_v, state, trial, trains, feeding, line,
-                        numerics, voltage, order, n_active, work, sub_current, train_current,
-                        storage_soc, storage_charge, storage_discharge, storage_current)
+                    status, more, loss = solve_circuit(trains, feeding, line, numerics, step, n_active, trial)
                     margin = solved_margin(status, voltage, n_sub, feeding.min_voltage_V)
                     if margin >= 0.0:
                         low, iterations, line_loss = trial, more, loss
@@ -355,10 +346,8 @@ def simulate_into(trains, feeding, line, numerics, driver, traj, voltage, last_v
                 scale = low
                 if moved_last == -1:  # the circuit holds a rejected trial: solve at the kept share
                     voltage[:] = no_load_voltage
-                    status, iterations, line_loss = solve_circuit(
-                        train_x, train_a, train_b, train_v, state, scale, trains, feeding, line,
-                        numerics, voltage, order, n_active, work, sub_current, train_current,
-                        storage_soc, storage_charge, storage_discharge, storage_current)
+                    status, iterations, line_loss = solve_circuit(trains, feeding, line, numerics, step, n_active,
+                                                                  scale)
             else:
                 flags |= STEP_NO_SOLUTION
                 scale = 0.0

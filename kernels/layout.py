@@ -176,6 +176,34 @@ Driver = namedtuple(
     ],
 )
 
+# One circuit solve's per-step inputs and outputs (kernels.circuit.solve_circuit):
+# the forward sweep (kernels.integrate.simulate_into) builds it once from its
+# work space, refills the inputs each step and reads the outputs back, so a
+# solve is called with this, the step's node count and its traction share,
+# and an input the circuit needs is one field here. Not built by the model
+# layer: kernel work space. Nodes are numbered as in the module docstring
+# (M + N + S of them), the storages' fields are (S,) each.
+CircuitStep = namedtuple(
+    "CircuitStep",
+    [
+        "train_x_m",               # (N,) line position [m]
+        "train_traction",          # (N,) traction command a in [0, 1] [-]
+        "train_brake",             # (N,) brake command b in [0, 1] [-]
+        "train_speed_mps",         # (N,) speed at the step's start [m/s]
+        "train_state",             # (N,) int64 kernels.circuit.ABSENT, STANDING or RUNNING (gather_nodes)
+        "voltage_V",               # (M + N + S,) in: Newton's start; out: node voltages [V]
+        "order",                   # (M + N + S,) int64 node ids by position, kept between steps
+                                   # (the first n_active in the circuit: kernels.circuit.gather_nodes)
+        "work",                    # (CIRCUIT_WORK_ROWS, M + N + S) work space; out: its MOTION_* rows
+        "substation_current_A",    # (M,) out: sent into the line [A]
+        "train_current_A",         # (N,) out: drawn from the line, < 0 regenerating [A]
+        "storage_soc",             # (S,) state of charge at the step's start [-]
+        "storage_charge_command",  # (S,) the step's commands, read where commanded [-]
+        "storage_discharge_command",
+        "storage_current_A",       # (S,) out: drawn from the line, > 0 charging [A]
+    ],
+)
+
 # What a forward simulation writes; every array is preallocated by the caller.
 Trajectory = namedtuple(
     "Trajectory",

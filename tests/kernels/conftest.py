@@ -94,11 +94,12 @@ def circuit_at(trains, feeding, x, u, v, active, numerics=NUMERICS, guess=None, 
     sub_current = np.empty(len(feeding.substation_emf_V))
     train_current = np.empty(n_trains)
     u = np.asarray(u, float)
-    status, iterations, line_loss = solve_circuit(
+    step = layout.CircuitStep(
         np.asarray(x, float), np.maximum(u, 0.0), np.maximum(-u, 0.0), np.asarray(v, float),
-        np.where(np.asarray(active, bool), RUNNING, STANDING), 1.0, trains, feeding,
-        level_line() if line is None else line, numerics, voltage, order, n, work, sub_current, train_current,
+        np.where(np.asarray(active, bool), RUNNING, STANDING), voltage, order, work, sub_current, train_current,
         soc, charge, discharge, storage_current)
+    status, iterations, line_loss = solve_circuit(trains, feeding, level_line() if line is None else line, numerics,
+                                                  step, n, 1.0)
     return status, voltage, sub_current, train_current, line_loss
 
 
