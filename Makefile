@@ -32,10 +32,10 @@ lint: $(STAMP)  ## ruff: pyflakes, pycodestyle, imports, bugbear, numpy docstrin
 # Two pytest workers, one per core; each test file stays on one worker, so a
 # module's fixture (the regression's paper_cases run) is computed once. The
 # slowest tests are listed, so a budget that creeps shows where. The kernels
-# are compiled first, in two processes at once (pipeline/precompile.py), not
+# are compiled first, in two processes at once (pipeline/tools/precompile.py), not
 # by each worker in full.
 test: lint  ## lint, then the tests (kernels also with NUMBA_DISABLE_JIT=1)
-	$(PY) -m pipeline.precompile
+	$(PY) -m pipeline.tools.precompile
 	$(PY) -m pytest -q -n 2 --dist loadfile --durations=15
 	NUMBA_DISABLE_JIT=1 $(PY) -m pytest -q -n 2 --dist loadfile tests/kernels
 
@@ -52,7 +52,7 @@ study: $(STAMP)  ## run a study, then its report: make study STUDY=paper_cases [
 	$(PY) -m pipeline report studies/$(STUDY).yaml $(filter --smoke,$(RUN_ARGS))
 
 bench: $(STAMP)  ## benchmarks -> results/bench/bench.json [BENCH_ARGS="--robustness --phase-sweep"]
-	$(PY) -m pipeline.bench $(BENCH_ARGS)
+	$(PY) -m pipeline.tools.bench $(BENCH_ARGS)
 
 # --strict: a broken link, a page missing from the nav, an unknown anchor or an
 # API reference that does not resolve fails the build (mkdocs.yml, validation).

@@ -73,11 +73,13 @@ nav:
       - API:
           - Code layout: reference/api/index.md
           - Kernels: reference/api/kernels.md
-          - Study and schema: reference/api/study.md
+          - Schema and study: reference/api/study.md
+          - Importers: reference/api/importers.md
           - Model: reference/api/model.md
           - Optimisation: reference/api/optimize.md
-          - Running and output: reference/api/run.md
-          - Importers: reference/api/importers.md
+          - Running: reference/api/run.md
+          - Output: reference/api/output.md
+          - Tools: reference/api/tools.md
   - Explanation:
       - The model: model.md
       - Validation: explanation/validation.md

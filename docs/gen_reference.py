@@ -9,7 +9,7 @@ made from the code itself, so they cannot drift from it:
 - ``reference/cli.md``: ``python -m pipeline --help`` and each command's,
   and the Makefile's targets (:func:`cli_reference`);
 - ``reference/tables.md``: every result table's columns, dtypes and units,
-  from ``pipeline/tables.py`` (:func:`tables_reference`);
+  from ``pipeline/output/tables.py`` (:func:`tables_reference`);
 
 and :func:`on_page_markdown` puts ``make bench``'s results into the
 performance page, where ``results/bench/bench.json`` exists.
@@ -274,9 +274,9 @@ def cli_reference() -> str:
 
 
 # ---------------------------------------------------------------------------
-# The result tables, from pipeline.tables
+# The result tables, from pipeline.output.tables
 
-# A column's unit is in its name (pipeline/tables.py): the longest suffix wins.
+# A column's unit is in its name (pipeline/output/tables.py): the longest suffix wins.
 _SUFFIX_UNITS = {"_MJ": "MJ", "_m": "m", "_s": "s", "_V": "V", "_A": "A", "_W": "W", "_N": "N",
                  "_mps": "m/s", "_kmh": "km/h", "_kg": "kg", "_ohm": "ohm"}
 _ROWS = {"summary": "one row per scenario; a sweep's swept values follow `scenario_id` as columns",
@@ -297,13 +297,13 @@ def column_unit(name: str, dtype: str) -> str:
 
 
 def _table_notes() -> dict[str, list[tuple[list[str], str]]]:
-    """The comments of each table's definition in pipeline/tables.py: by
+    """The comments of each table's definition in pipeline/output/tables.py: by
     table name, (the columns each comment is about, its text). A comment on a
     line is about that line's columns; one above a line, about the columns
     of that line it names, or all of them if it names none."""
     notes: dict[str, list[tuple[list[str], str]]] = {}
     table, pending = None, []
-    for line in (ROOT / "pipeline" / "tables.py").read_text().splitlines():
+    for line in (ROOT / "pipeline" / "output" / "tables.py").read_text().splitlines():
         start = re.match(r"^[A-Z_]+ = Table\(\"(\w+)\"", line)
         if start:
             table, pending = start.group(1), []
@@ -332,14 +332,14 @@ def _table_notes() -> dict[str, list[tuple[list[str], str]]]:
 
 def tables_reference() -> str:
     """The page of the result tables: per table its rows, and each column's dtype and unit."""
-    from pipeline import tables
+    from pipeline.output import tables
 
     notes = _table_notes()
     lines = ["# Result tables", "",
-             "Generated from `pipeline/tables.py` each time the site is built. `python -m pipeline run`",
+             "Generated from `pipeline/output/tables.py` each time the site is built. `python -m pipeline run`",
              "writes them as Parquet files to `results/<study>/`; each file carries, in its Parquet",
              "metadata, the resolved configs, the scenario ids, the git revision and the package",
-             "versions (`pipeline/io.py`). A column's unit is in its name; `-` marks a number without",
+             "versions (`pipeline/output/io.py`). A column's unit is in its name; `-` marks a number without",
              "one (a share, a command, a count). `string` columns are text; `Int64` columns are",
              "integers that are empty where a failed scenario has none.", ""]
     for table in (tables.SUMMARY, *tables.STEP_TABLES):

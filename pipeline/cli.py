@@ -19,9 +19,13 @@ from pathlib import Path
 import pandas as pd
 from tqdm import tqdm
 
-from pipeline import baseline, calibrate, config, energy, report, runner, study, tables
+from pipeline import config
 from pipeline.config import StudyError
-from pipeline.sweep import ScenarioSpec
+from pipeline.model import baseline, energy
+from pipeline.output import report, tables
+from pipeline.run import calibrate, runner
+from pipeline.study import loading
+from pipeline.study.sweep import ScenarioSpec
 
 log = logging.getLogger("runcurve")
 RESULTS = Path("results")
@@ -48,7 +52,7 @@ def _print(title: str, table: pd.DataFrame, columns: list[str]) -> None:
 
 
 def _simulate(args: argparse.Namespace) -> int:
-    loaded = study.load(args.study, smoke=args.smoke)
+    loaded = loading.load(args.study, smoke=args.smoke)
     rows = [simulate_scenario(spec) for spec in tqdm(loaded.scenarios, desc=loaded.name, unit="scenario")]
     table = pd.DataFrame(rows)
     _print(f"{loaded.name}: baseline driver (full traction, coast, brake), energies in MJ", table,
@@ -58,14 +62,14 @@ def _simulate(args: argparse.Namespace) -> int:
     return 0 if (table["status"] == "converged").all() else 1
 
 
-def study_dir(args: argparse.Namespace, loaded: study.Study) -> Path:
+def study_dir(args: argparse.Namespace, loaded: loading.Study) -> Path:
     return Path(args.results_dir) / loaded.name
 
 
 def _run(args: argparse.Namespace) -> int:
     if calibrate.is_calibration(args.study):
         return _calibrate(args)
-    loaded = study.load(args.study, smoke=args.smoke)
+    loaded = loading.load(args.study, smoke=args.smoke)
     started = time.perf_counter()
     with runner.make_executor(args.executor, args.workers, args.scheduler) as executor:
         summary = runner.run_study(loaded, study_dir(args, loaded), executor, force=args.force)
@@ -98,7 +102,7 @@ def _report(args: argparse.Namespace) -> int:
         path = calibrate.write_report(Path(args.results_dir) / name)
         print(f"report at {path}")
         return 0
-    loaded = study.load(args.study, smoke=args.smoke)
+    loaded = loading.load(args.study, smoke=args.smoke)
     path = report.write_report(study_dir(args, loaded))
     print(f"{loaded.name}: report at {path}")
     return 0
@@ -109,7 +113,7 @@ def _validate(args: argparse.Namespace) -> int:
         calibrate.read(args.study)
         print(f"{args.study}: calibration study, valid")
         return 0
-    loaded = study.load(args.study, smoke=args.smoke)
+    loaded = loading.load(args.study, smoke=args.smoke)
     for warning in loaded.warnings:
         print(f"warning: {warning}")
     print(f"{args.study}: {len(loaded.scenarios)} scenario(s), all valid")

@@ -1,7 +1,7 @@
 """The study schema: the single source of truth for keys, units and defaults.
 
 A study file holds one scenario's configuration plus an optional ``sweep``
-that varies any of its values (:mod:`pipeline.sweep`). Every scenario is
+that varies any of its values (:mod:`pipeline.study.sweep`). Every scenario is
 validated before any compute starts; all problems are collected and reported
 as ``file: dotted.path: message (got value)``.
 """
@@ -709,7 +709,7 @@ class CalibrationParameter(Strict):
 
 
 class Calibration(Strict):
-    """A calibration study's fit (pipeline.calibrate): bounded least squares of
+    """A calibration study's fit (pipeline.run.calibrate): bounded least squares of
     the ``fit`` cases' relative energy residuals over ``parameters``, each
     residual a full optimisation; then leave-one-out and ``predict``."""
     parameters: list[CalibrationParameter] = Field(min_length=1, description=(
@@ -863,9 +863,9 @@ def study_json_schema() -> dict:
             "journey": {"type": "string", "description": "A TTOBench journey JSON, relative to the study file: "
                         "one train (run first, or amended by the study's train of its name) whose stops and "
                         "timing points become stops and passing_points; its track too, unless track is given."}},
-            "description": "Open data read into the study (pipeline.ttobench); the study's own keys win."},
+            "description": "Open data read into the study (pipeline.importers.ttobench); the study's own keys win."},
     })
-    from pipeline import line_csv  # here, not at the top: line_csv imports this module
+    from pipeline.importers import line_csv  # here, not at the top: line_csv imports this module
     line_csv.add_to_json_schema(schema)
     schema["title"] = "runcurve study"
     return schema

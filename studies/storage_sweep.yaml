@@ -11,7 +11,7 @@ description: >
   scaled together: 10 MJ / 2 MW (a supercapacitor bank), 40 MJ / 4 MW and
   160 MJ / 8 MW (about one train's braking from 100 km/h). What the run
   leaves the storage holding less than at the start is priced into J at the
-  discharge efficiency (pipeline.energy.storage_end_price_MJ).
+  discharge efficiency (pipeline.model.energy.storage_end_price_MJ).
 base: base/ko_miyatake_2006.yaml
 
 trains:

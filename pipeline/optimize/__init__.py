@@ -56,8 +56,8 @@ import time
 import threadpoolctl
 
 from kernels import layout
-from pipeline import baseline
-from pipeline.model import CaseModel
+from pipeline.model import baseline
+from pipeline.model.case import CaseModel
 from pipeline.optimize.algorithm_iii import algorithm3, descent_gradient
 from pipeline.optimize.exact import _PAPER_SENSITIVITY as _PAPER_SENSITIVITY  # private: for tests
 from pipeline.optimize.exact import _exact as _exact  # private: for tests

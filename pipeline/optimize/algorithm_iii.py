@@ -14,8 +14,8 @@ import numpy as np
 
 from kernels import layout
 from kernels.costate import integrate_train_frozen, price_current, sweep_costate_frozen
-from pipeline import simulation
-from pipeline.model import CaseModel
+from pipeline.model import simulation
+from pipeline.model.case import CaseModel
 from pipeline.optimize.kinks import stationarity
 from pipeline.optimize.line_search import clipped_line_search, conjugate_direction, first_step
 from pipeline.optimize.problem import Problem, WarmStart

@@ -17,8 +17,9 @@ import numpy as np
 import scipy.optimize
 
 from kernels import layout
-from pipeline import config, passing
-from pipeline.model import CaseModel
+from pipeline import config
+from pipeline.model import passing
+from pipeline.model.case import CaseModel
 from pipeline.optimize.kinks import AT_A_KINK, STATIONARY, kink_descent, projected_gradient, stationarity
 from pipeline.optimize.line_search import clipped_line_search, conjugate_direction, first_step
 from pipeline.optimize.problem import Problem, WarmStart

@@ -15,8 +15,8 @@ import numpy as np
 from kernels import layout
 from kernels.costate import objective_value, sweep_adjoint
 from kernels.intervals import gather, spread
-from pipeline import energy, passing, simulation
-from pipeline.model import CaseModel
+from pipeline.model import energy, passing, simulation
+from pipeline.model.case import CaseModel
 
 MJ = 1e-6
 

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from kernels import layout
-from pipeline import energy, passing
+from pipeline.model import energy, passing
 from pipeline.optimize.problem import MJ, Problem, WarmStart
 
 

@@ -2,7 +2,7 @@
 # The feeding network assumed for TTOBench's mainline tracks, which give none
 # (studies/open_data_library.yaml): a 1500 V DC line, as the Dutch network
 # the VIRM runs on. Every value is an assumption, documented here; the
-# substations' positions are the generator's (pipeline/open_data_library.py).
+# substations' positions are the generator's (pipeline/tools/open_data_library.py).
 feeding:
   # Heavy catenary and the running rails of both tracks tied: 0.02 ohm/km loop.
   line_resistance_ohm_per_m: 2.0e-5

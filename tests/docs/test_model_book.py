@@ -11,7 +11,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 BOOK = (ROOT / "docs" / "model.md").read_text()
-# `kernels.train.advance_on_line`, `pipeline.optimize.Problem.net`, `pipeline.passing`
+# `kernels.train.advance_on_line`, `pipeline.optimize.Problem.net`, `pipeline.model.passing`
 NAMES = sorted(set(re.findall(r"`((?:kernels|pipeline)(?:\.[A-Za-z_][A-Za-z0-9_]*)+)`", BOOK)))
 
 

@@ -17,7 +17,9 @@ import numpy as np
 import pytest
 import yaml
 
-from pipeline import config, model, study
+from pipeline import config
+from pipeline.model import case as model
+from pipeline.study import loading as study
 
 ROOT = Path(__file__).resolve().parents[2]
 BASE = ROOT / "studies" / "base" / "ko_miyatake_2006.yaml"

@@ -13,7 +13,8 @@ from pathlib import Path
 
 import pytest
 
-from pipeline import cli, runner
+from pipeline import cli
+from pipeline.run import runner
 from tests.pipeline.test_config_errors import overridden
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -4,7 +4,8 @@ shipped study runs end to end in tests/pipeline/test_runner.py (smoke)."""
 import numpy as np
 import pytest
 
-from pipeline import calibrate, config
+from pipeline import config
+from pipeline.run import calibrate
 
 LOAD = config.CalibrationParameter(path="trains[*].passenger_load_kg_per_car", lower=0.0, upper=22000.0,
                                    step=2000.0)

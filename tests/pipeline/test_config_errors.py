@@ -12,8 +12,9 @@ from pathlib import Path
 import pytest
 import yaml
 
-from pipeline import cli, study
+from pipeline import cli
 from pipeline.config import StudyError
+from pipeline.study import loading as study
 
 ROOT = Path(__file__).resolve().parents[2]
 BASE = ROOT / "studies" / "base" / "ko_miyatake_2006.yaml"

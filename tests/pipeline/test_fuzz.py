@@ -16,7 +16,9 @@ from pathlib import Path
 import pytest
 import yaml
 
-from pipeline import calibrate, config, study
+from pipeline import config
+from pipeline.run import calibrate
+from pipeline.study import loading as study
 
 ROOT = Path(__file__).resolve().parents[2]
 STUDIES = sorted((ROOT / "studies").glob("*.yaml"))

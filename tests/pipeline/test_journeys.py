@@ -8,7 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline import baseline, config, optimize, passing, study, ttobench
+from pipeline import config, optimize
+from pipeline.importers import ttobench
+from pipeline.model import baseline, passing
+from pipeline.study import loading as study
 
 ROOT = Path(__file__).resolve().parents[2]
 JOURNEY = ROOT / "data" / "ttobench" / "journeys" / "CH_StGallen_Wil_Journey_01.json"

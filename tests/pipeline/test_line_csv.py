@@ -1,4 +1,4 @@
-"""A line from CSV tables (pipeline.line_csv): the same scenario as the YAML
+"""A line from CSV tables (pipeline.importers.line_csv): the same scenario as the YAML
 lists, and every bad table refused with its file, row, column and value."""
 from __future__ import annotations
 
@@ -8,7 +8,10 @@ from pathlib import Path
 
 import pytest
 
-from pipeline import cli, config, line_csv, runner, study
+from pipeline import cli, config
+from pipeline.importers import line_csv
+from pipeline.run import runner
+from pipeline.study import loading as study
 
 ROOT = Path(__file__).resolve().parents[2]
 BASE = ROOT / "studies" / "base" / "ko_miyatake_2006.yaml"

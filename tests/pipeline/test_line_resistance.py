@@ -7,7 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline import baseline, energy, optimize, study
+from pipeline import optimize
+from pipeline.model import baseline, energy
+from pipeline.study import loading as study
 
 BASE = Path(__file__).resolve().parents[2] / "studies" / "base" / "ko_miyatake_2006.yaml"
 HEAD = f"""base: {BASE}

@@ -13,7 +13,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline import baseline, energy, optimize, study
+from pipeline import optimize
+from pipeline.model import baseline, energy
+from pipeline.study import loading as study
 
 BASE = Path(__file__).resolve().parents[2] / "studies" / "base" / "ko_miyatake_2006.yaml"
 HEAD = f"base: {BASE}\nnumerics: {{time_step_s: 0.5}}\noptimizer: {{control_interval_s: 2.0}}\n"

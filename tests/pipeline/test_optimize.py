@@ -7,7 +7,10 @@ import numpy as np
 import pytest
 
 from kernels import layout
-from pipeline import baseline, config, energy, model, optimize, study
+from pipeline import config, optimize
+from pipeline.model import baseline, energy
+from pipeline.model import case as model
+from pipeline.study import loading as study
 
 HERE = Path(__file__).parent
 

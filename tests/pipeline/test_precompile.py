@@ -1,6 +1,9 @@
-"""pipeline.precompile compiles the adjoint for the types a real run passes."""
+"""pipeline.tools.precompile compiles the adjoint for the types a real run passes."""
 from kernels.costate import objective_value, sweep_adjoint
-from pipeline import baseline, optimize, precompile, study
+from pipeline import optimize
+from pipeline.model import baseline
+from pipeline.study import loading as study
+from pipeline.tools import precompile
 
 
 def test_the_precompiled_adjoint_and_objective_are_the_ones_a_run_calls():

@@ -12,7 +12,8 @@ import pytest
 from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 
-from pipeline import cli, report
+from pipeline import cli
+from pipeline.output import report
 
 PARAMETER = "trains[1].departure_s"
 RUN_TIME_S = 100.0

@@ -1,8 +1,9 @@
-"""pipeline.robustness: the generator of studies/robustness.yaml."""
+"""pipeline.tools.robustness: the generator of studies/robustness.yaml."""
 import pytest
 import yaml
 
-from pipeline import robustness, study
+from pipeline.study import loading as study
+from pipeline.tools import robustness
 
 
 def test_the_committed_study_is_what_its_generator_draws():

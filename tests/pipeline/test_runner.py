@@ -12,8 +12,11 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from pipeline import cli, io, retry, runner, study
-from pipeline.tables import STEP_TABLES, SUBSTATIONS, SUMMARY, TRAINS
+from pipeline import cli
+from pipeline.output import io
+from pipeline.output.tables import STEP_TABLES, SUBSTATIONS, SUMMARY, TRAINS
+from pipeline.run import retry, runner
+from pipeline.study import loading as study
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -386,7 +389,7 @@ def test_a_warm_chain_gives_the_same_tables_on_processes_and_after_a_resume(warm
 
 
 def test_a_scenario_whose_first_run_stalled_is_run_again_from_its_other_neighbour_and_cold(warm_run, tmp_path):
-    """pipeline.retry along a chain: a first run marked stalled (its stored
+    """pipeline.run.retry along a chain: a first run marked stalled (its stored
     summary edited, so that the chain's real optima are its neighbours') is
     run again from the converged neighbour it did not start from, and cold;
     the tables hold the lower of those runs, a rerun computes nothing, and

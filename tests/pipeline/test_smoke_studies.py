@@ -7,8 +7,10 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from pipeline import calibrate, cli, study
-from pipeline.tables import SUMMARY
+from pipeline import cli
+from pipeline.output.tables import SUMMARY
+from pipeline.run import calibrate
+from pipeline.study import loading as study
 
 ROOT = Path(__file__).resolve().parents[2]
 STUDIES = sorted((ROOT / "studies").glob("*.yaml"))

@@ -5,7 +5,7 @@ from pathlib import Path
 
 import pytest
 
-from pipeline import study
+from pipeline.study import loading as study
 
 ROOT = Path(__file__).resolve().parents[2]
 STUDIES = sorted((ROOT / "studies").glob("*.yaml"))

@@ -9,8 +9,11 @@ from types import SimpleNamespace
 import pytest
 import yaml
 
-from pipeline import config, retry, study, sweep
+from pipeline import config
 from pipeline.config import StudyError
+from pipeline.run import retry
+from pipeline.study import loading as study
+from pipeline.study import sweep
 
 SOURCE = "studies/test.yaml"
 BASE = Path(__file__).resolve().parents[2] / "studies" / "base" / "ko_miyatake_2006.yaml"

@@ -8,7 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline import config, model, study, ttobench
+from pipeline import config
+from pipeline.importers import ttobench
+from pipeline.model import case as model
+from pipeline.study import loading as study
 
 ROOT = Path(__file__).resolve().parents[2]
 DATA = ROOT / "data" / "ttobench"

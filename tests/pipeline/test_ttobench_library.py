@@ -7,7 +7,10 @@ from pathlib import Path
 
 import pytest
 
-from pipeline import config, open_data_library, study, ttobench
+from pipeline import config
+from pipeline.importers import ttobench
+from pipeline.study import loading as study
+from pipeline.tools import open_data_library
 
 ROOT = Path(__file__).resolve().parents[2]
 DATA = ROOT / "data" / "ttobench"

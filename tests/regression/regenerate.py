@@ -9,7 +9,9 @@ import json
 import tempfile
 from pathlib import Path
 
-from pipeline import io, runner, study
+from pipeline.output import io
+from pipeline.run import runner
+from pipeline.study import loading as study
 
 HERE = Path(__file__).parent
 ROOT = HERE.parents[1]

@@ -15,7 +15,12 @@ from pathlib import Path
 
 import pytest
 
-from pipeline import baseline, config, findings, model, optimize, runner, study, tables
+from pipeline import config, optimize
+from pipeline.model import baseline
+from pipeline.model import case as model
+from pipeline.output import findings, tables
+from pipeline.run import runner
+from pipeline.study import loading as study
 
 ROOT = Path(__file__).resolve().parents[2]
 PAPER_CASES = ROOT / "studies" / "paper_cases.yaml"

@@ -1,0 +1,100 @@
+"""Result files: Parquet tables carrying their provenance, written atomically.
+
+Every Parquet file holds, under the schema metadata key ``runcurve``, a JSON
+record with the study, the resolved config of each scenario in it, their ids,
+the git revision and the package versions, so a table found on its own still
+says exactly what made it.
+"""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import tempfile
+from collections.abc import Callable
+from functools import lru_cache
+from importlib import metadata
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+import yaml
+
+METADATA_KEY = b"runcurve"
+PACKAGES = ("runcurve", "numpy", "scipy", "numba", "pandas", "pyarrow", "pydantic", "matplotlib")
+REPO = Path(__file__).resolve().parents[2]
+
+
+@lru_cache(maxsize=1)
+def git_revision() -> str:
+    """HEAD of the checkout the code runs from, '+dirty' if it has changes."""
+    try:
+        head = subprocess.run(["git", "-C", str(REPO), "rev-parse", "HEAD"], capture_output=True,
+                              text=True, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "-C", str(REPO), "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+    return head + ("+dirty" if dirty else "")
+
+
+@lru_cache(maxsize=1)
+def package_versions() -> dict:
+    versions = {}
+    for name in PACKAGES:
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            versions[name] = "not installed"
+    return versions
+
+
+def provenance(study: str, scenarios: dict, **extra: object) -> dict:
+    """The metadata record: ``scenarios`` maps scenario id -> resolved config."""
+    return {"study": study, "scenario_ids": list(scenarios), "resolved": scenarios,
+            "git_revision": git_revision(), "package_versions": package_versions(), **extra}
+
+
+def _atomic(path: Path, write: Callable[[str], object]) -> None:
+    """Write through a temporary file in the same folder, then rename, so a
+    crash leaves either the old file or the new one, never half of one."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(handle)
+    try:
+        write(temporary)
+        os.replace(temporary, path)
+    except BaseException:
+        Path(temporary).unlink(missing_ok=True)
+        raise
+
+
+def write_table(frame: pd.DataFrame, path: Path, record: dict) -> None:
+    table = pa.Table.from_pandas(frame, preserve_index=False)
+    meta = dict(table.schema.metadata or {})
+    meta[METADATA_KEY] = json.dumps(record, sort_keys=True, default=str).encode()
+    _atomic(Path(path), lambda tmp: pq.write_table(table.replace_schema_metadata(meta), tmp))
+
+
+def read_record(path: Path) -> dict:
+    """The ``runcurve`` metadata record of a Parquet file."""
+    meta = pq.read_schema(path).metadata or {}
+    return json.loads(meta.get(METADATA_KEY, b"{}"))
+
+
+def write_arrays(path: Path, **arrays: np.ndarray) -> None:
+    """Named arrays as one .npz file, written whole or not at all."""
+    def write(temporary: str) -> None:
+        with open(temporary, "wb") as handle:  # a handle, so numpy does not add ".npz" to the name
+            np.savez(handle, **arrays)
+    _atomic(Path(path), write)
+
+
+def write_text(path: Path, text: str) -> None:
+    _atomic(Path(path), lambda tmp: Path(tmp).write_text(text))
+
+
+def write_yaml(path: Path, data: dict | list) -> None:
+    write_text(path, yaml.safe_dump(data, sort_keys=False))

@@ -1,0 +1,186 @@
+"""Benchmarks: ``make bench [BENCH_ARGS=...]``. Medians of repeated runs, measured in one go.
+
+Prints a table and writes ``results/bench/bench.json``: one record per case
+and method with wall_s (median, min, max over the repeats), iterations,
+evaluations, energy_MJ and converged. Timing lives here, never in test
+assertions: the machines are shared.
+
+Cases: one coupled simulation and one exact gradient (paper case t_s = 90 s,
+dt = 0.1 s); the cold start of a fresh process with the numba cache warm; the
+three paper cases with every method, each scenario whole (model, baseline
+driver, optimisation); the robustness study (``--robustness``, its full
+form) and phase_sweep at paper-grade settings (``--phase-sweep``), end to
+end on two worker processes; one iteration's cost and peak memory against
+n_trains x n_steps (``--scale``, see :mod:`pipeline.tools.scale`), which also
+draws ``results/bench/scale.png``. ``--only-scale`` runs the scale grid
+alone and replaces only the scale records of an existing bench.json.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from pipeline import optimize
+from pipeline.model import baseline, simulation
+from pipeline.run import runner
+from pipeline.run.retry import NEIGHBOUR_RTOL, above_neighbours
+from pipeline.study import loading
+from pipeline.tools import scale
+
+ROOT = Path(__file__).resolve().parents[2]
+PAPER_CASES = ROOT / "studies" / "paper_cases.yaml"
+OUT = ROOT / "results" / "bench" / "bench.json"
+
+
+def timed(function: Callable[[], object], repeats: int) -> tuple[dict, object]:
+    """wall_s median, min and max over ``repeats`` calls, and the last result."""
+    times, result = [], None
+    for _ in range(repeats):
+        started = time.perf_counter()
+        result = function()
+        times.append(time.perf_counter() - started)
+    return {"wall_s": statistics.median(times), "wall_min_s": min(times), "wall_max_s": max(times),
+            "repeats": repeats}, result
+
+
+def kernels(records: list) -> None:
+    spec = loading.load(PAPER_CASES).scenarios[0]
+    case = loading.case_of(spec)
+    tuned = baseline.tune(case)
+    a, b = tuned.trajectory.traction_command, tuned.trajectory.brake_command
+    problem = optimize.Problem(case)
+    traj = simulation.run(case, a, b)
+    problem.gradient(traj, problem.penalty)
+    train_steps = case.n_steps * len(case.trains)
+    stats, _ = timed(lambda: simulation.run(case, a, b), 21)
+    records.append({"case": "simulation, paper t_s = 90 s", "method": "forward", **stats,
+                    "ns_per_train_step": 1e9 * stats["wall_s"] / train_steps})
+    stats, _ = timed(lambda: problem.gradient(traj, problem.penalty), 21)
+    records.append({"case": "gradient, paper t_s = 90 s", "method": "adjoint", **stats,
+                    "ns_per_train_step": 1e9 * stats["wall_s"] / train_steps})
+
+
+def cold_start(records: list) -> None:
+    """A new process importing everything and running one simulation, the
+    numba cache warm (this process has filled it)."""
+    code = ("from pipeline.model import baseline; from pipeline.study import loading; "
+            f"case = loading.case_of(loading.load({str(PAPER_CASES)!r}).scenarios[0]); baseline.tune(case)")
+    stats, _ = timed(lambda: subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT), 3)
+    records.append({"case": "cold start: import, model, baseline driver", "method": "-", **stats})
+
+
+def paper_cases(records: list, repeats: int) -> None:
+    loaded = loading.load(PAPER_CASES)
+    for spec in loaded.scenarios:
+        stats, row = timed(lambda spec=spec: runner.run_scenario(spec)[0], repeats)
+        records.append({"case": f"paper t_s = {spec.parameters['trains[1].departure_s']:g} s",
+                        "method": spec.parameters["optimizer.method"], **stats,
+                        "scenario_wall_s": row["wall_s"], "iterations": row.get("iterations"),
+                        "evaluations": row.get("function_evaluations"), "energy_MJ": row["energy_MJ"],
+                        "baseline_energy_MJ": row["baseline_energy_MJ"],
+                        "converged": row["status"] == "converged", "status": row["status"]})
+
+
+def whole_study(records: list, path: Path, name: str, along: str | None = None) -> None:
+    """A whole study end to end on two workers; with ``along`` (a 1-D
+    sweep's axis) also the points above the line through their neighbours."""
+    loaded = loading.load(path)
+    with tempfile.TemporaryDirectory() as folder, runner.make_executor("processes", 2) as executor:
+        stats, summary = timed(lambda: runner.run_study(loaded, Path(folder), executor, progress=False), 1)
+    converged = summary["status"] == "converged"
+    below = summary["energy_MJ"] < summary["baseline_energy_MJ"]
+    records.append({"case": name, "method": str(summary["method"].iloc[0]), **stats,
+                    "scenarios": len(summary), "converged_count": int(converged.sum()),
+                    "below_baseline_count": int(below.sum()),
+                    "iterations": int(summary["iterations"].sum()),
+                    "evaluations": int(summary["function_evaluations"].sum()),
+                    "energy_MJ": float(summary["energy_MJ"].sum()), "converged": bool(converged.all())})
+    if along is not None:
+        ordered = summary.sort_values(along)
+        rising = above_neighbours(ordered["energy_MJ"].to_numpy())
+        records[-1]["above_neighbour_line_count"] = len(rising)
+        for i in rising:
+            print(f"  {name}: {along} = {ordered[along].iloc[i]:g}: {ordered['energy_MJ'].iloc[i]:.3f} MJ, more than "
+                  f"{100 * NEIGHBOUR_RTOL:g} % above its neighbours' mean")
+    failures = summary[~(converged & below)]
+    for _, row in failures.iterrows():
+        print(f"  {name}: {row['scenario_id']} {row['status']} ({row['message']}): "
+              f"{row['energy_MJ']:.3f} MJ against the baseline's {row['baseline_energy_MJ']:.3f}")
+
+
+def phase_sweep_paper_grade() -> Path:
+    """studies/phase_sweep.yaml at paper-grade settings: dt 0.1 s, 1 s
+    controls, the default optimiser budget and tolerances."""
+    raw = loading.read_study(ROOT / "studies" / "phase_sweep.yaml")
+    raw["numerics"] = {"time_step_s": 0.1}
+    raw["optimizer"] = {"method": raw["optimizer"]["method"]}
+    path = Path(tempfile.mkdtemp()) / "phase_sweep_paper_grade.yaml"
+    path.write_text(json.dumps(raw))
+    return path
+
+
+def print_table(records: list) -> None:
+    columns = ("case", "method", "wall_s", "wall_min_s", "wall_max_s", "iterations", "evaluations",
+               "energy_MJ", "converged")
+    print(" | ".join(columns))
+    for r in records:
+        cells = []
+        for c in columns:
+            value = r.get(c, "")
+            cells.append(f"{value:.4g}" if isinstance(value, float) and not np.isnan(value) else str(value))
+        print(" | ".join(cells))
+        if "ns_per_train_step" in r:
+            running = (f", {r['ns_per_running_train_step']:.0f} per train-step on the line"
+                       if "ns_per_running_train_step" in r else "")
+            print(f"    {r['ns_per_train_step']:.0f} ns per train-step{running}")
+        if "peak_MiB" in r:
+            print(f"    peak {r['peak_MiB']:.1f} MiB; forward {r['forward_s']:.4g} s, gradient {r['gradient_s']:.4g} s")
+        if "exponent_all" in r:
+            print(f"    p = {r['exponent_all']:.3f} (all {r['points']} points), {r['exponent_dt_0.1']:.3f} "
+                  f"(dt = 0.1 s); memory ~ size^{r['memory_exponent_all']:.3f}")
+            for reason in r["skipped"]:
+                print(f"    skipped {reason}")
+        if "forward_share" in r:
+            print(f"    forward {100 * r['forward_share']:.1f} %, gradient {100 * r['gradient_share']:.1f} %")
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(prog="python -m pipeline.tools.bench", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--repeats", type=int, default=1, help="repeats of each whole paper scenario")
+    parser.add_argument("--robustness", action="store_true", help="also the full robustness study")
+    parser.add_argument("--phase-sweep", action="store_true", help="also phase_sweep at paper grade")
+    parser.add_argument("--scale", action="store_true", help="also cost and memory against n_trains x n_steps")
+    parser.add_argument("--only-scale", action="store_true", help="the scale grid alone, no other case")
+    args = parser.parse_args(argv)
+    records: list = []
+    if not args.only_scale:
+        kernels(records)
+        cold_start(records)
+        paper_cases(records, args.repeats)
+    if args.robustness:
+        whole_study(records, ROOT / "studies" / "robustness.yaml", "robustness study")
+    if args.phase_sweep:
+        whole_study(records, phase_sweep_paper_grade(), "phase_sweep, paper grade", along="trains[1].departure_s")
+    if args.scale or args.only_scale:
+        scale.bench(records)
+    print_table(records)
+    if args.only_scale and OUT.exists():
+        kept = [r for r in json.loads(OUT.read_text())["records"] if not str(r["case"]).startswith("scale:")]
+        records = kept + records
+    OUT.parent.mkdir(parents=True, exist_ok=True)
+    OUT.write_text(json.dumps({"records": records}, indent=2, default=str))
+    print(f"wrote {OUT}")
+
+
+if __name__ == "__main__":
+    main()
