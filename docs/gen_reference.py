@@ -185,7 +185,7 @@ def yaml_reference() -> str:
     lines = [
         "# Study files: every key",
         "",
-        "Generated from the schema in `pipeline/config.py` (its `Field(description=...)`s) each time",
+        "Generated from the schema in `pipeline/config/` (its `Field(description=...)`s) each time",
         "the site is built; `python -m pipeline schema` prints the same schema as JSON (kept in",
         "`studies/schema.json` for editors). Unknown keys are refused with a did-you-mean, and every",
         "scenario is validated before anything runs ([how a study is read](../studies.md)).",
