@@ -178,8 +178,9 @@ def yaml_reference() -> str:
     import inspect
 
     from pipeline import config
+    from pipeline.study import json_schema
 
-    keys = _Keys(config.study_json_schema())
+    keys = _Keys(json_schema.study_json_schema())
     top = "study file"
     keys.visit(top, keys.schema, "")
     lines = [

@@ -19,12 +19,11 @@ from pathlib import Path
 import pandas as pd
 from tqdm import tqdm
 
-from pipeline import config
 from pipeline.config import StudyError
 from pipeline.model import baseline, energy
 from pipeline.output import report, tables
 from pipeline.run import calibrate, runner
-from pipeline.study import loading
+from pipeline.study import json_schema, loading
 from pipeline.study.sweep import ScenarioSpec
 
 log = logging.getLogger("runcurve")
@@ -138,7 +137,7 @@ def main(argv: list[str] | None = None) -> int:
             command.add_argument("--scheduler", help="address of a running Dask scheduler")
             command.add_argument("--force", action="store_true", help="recompute every scenario")
     schema = commands.add_parser("schema", help="print the study files' JSON Schema")
-    schema.set_defaults(handler=lambda args: print(json.dumps(config.study_json_schema(), indent=2,
+    schema.set_defaults(handler=lambda args: print(json.dumps(json_schema.study_json_schema(), indent=2,
                                                               sort_keys=True)) or 0)
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")

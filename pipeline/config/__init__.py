@@ -10,7 +10,7 @@ before it here: ``base`` (the strict base class, number types), ``trains``,
 ``feeding``, ``line``, ``numerics`` (time step, baseline driver, optimiser),
 ``scenario`` (one scenario and its cross-block checks), ``errors`` (problems
 as the user wrote them), ``study_blocks`` (calibration, services,
-references), ``json_schema`` (studies/schema.json), ``validation``
+references), ``validation``
 (scenarios validated, train defaults merged). Every name is importable from
 ``pipeline.config`` itself.
 """
@@ -31,9 +31,6 @@ from pipeline.config.feeding import (  # noqa: F401
     Inverter,
     Storage,
     Substation,
-)
-from pipeline.config.json_schema import (  # noqa: F401
-    study_json_schema,
 )
 from pipeline.config.line import (  # noqa: F401
     ROECKL_SMALLEST_RADIUS_M,

@@ -334,7 +334,7 @@ def _capped(path: Path, problems: list[str]) -> list[str]:
 
 
 def add_to_json_schema(schema: dict) -> None:
-    """Document the CSV keys in a study's JSON schema (config.study_json_schema).
+    """Document the CSV keys in a study's JSON schema (pipeline.study.json_schema).
 
     They never reach the pydantic classes, being resolved when the study is
     read, but editors check files against studies/schema.json, where

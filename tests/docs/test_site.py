@@ -15,6 +15,7 @@ from pydantic import BaseModel
 
 from pipeline import config
 from pipeline.output import tables
+from pipeline.study import json_schema
 
 ROOT = Path(__file__).resolve().parents[2]
 DOCS = ROOT / "docs"
@@ -165,7 +166,7 @@ def test_the_key_reference_lists_every_field_of_every_schema_class(study_keys, c
 def test_the_key_reference_lists_every_top_level_key(study_keys):
     top = keys_of(study_keys["study-file"])
     assert set(config.Scenario.model_fields) <= top
-    assert set(config.study_json_schema()["properties"]) == top
+    assert set(json_schema.study_json_schema()["properties"]) == top
 
 
 def test_the_key_reference_gives_units_defaults_and_requirement(study_keys):

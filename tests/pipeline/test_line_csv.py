@@ -11,6 +11,7 @@ import pytest
 from pipeline import cli, config
 from pipeline.importers import line_csv
 from pipeline.run import runner
+from pipeline.study import json_schema
 from pipeline.study import loading as study
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -293,7 +294,7 @@ def test_validate_and_run_refuse_a_bad_table_before_compute(folder, capsys, monk
 # --- the JSON schema editors check study files against ----------------------
 
 def test_the_csv_keys_are_in_the_json_schema():
-    generated = config.study_json_schema()["$defs"]
+    generated = json_schema.study_json_schema()["$defs"]
     stored = json.loads((ROOT / "studies" / "schema.json").read_text())["$defs"]
     for table in line_csv.TABLES:
         block = {"line": "Line", "feeding": "Feeding"}[table.block]

@@ -5,6 +5,7 @@ from pathlib import Path
 
 import pytest
 
+from pipeline.study import json_schema
 from pipeline.study import loading as study
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -67,8 +68,7 @@ def test_schema_json_is_in_sync_with_the_schema():
     """studies/schema.json is generated: `python -m pipeline schema > studies/schema.json`."""
     import json
 
-    from pipeline import config
-    generated = json.dumps(config.study_json_schema(), indent=2, sort_keys=True) + "\n"
+    generated = json.dumps(json_schema.study_json_schema(), indent=2, sort_keys=True) + "\n"
     assert (ROOT / "studies" / "schema.json").read_text() == generated
     schema = json.loads(generated)
     assert schema["$defs"]["Train"]["additionalProperties"] is False

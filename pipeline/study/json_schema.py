@@ -1,8 +1,11 @@
-"""A study file's JSON Schema for editors (studies/schema.json)."""
+"""A study file's JSON Schema for editors (studies/schema.json): the
+scenario's schema and the study-level blocks, with the keys the importers
+resolve when a study is read (open_data, the CSV tables).
+"""
 from __future__ import annotations
 
-from pipeline.config.scenario import Scenario
-from pipeline.config.study_blocks import Calibration, Reference, Service
+from pipeline.config import Calibration, Reference, Scenario, Service
+from pipeline.importers import line_csv
 
 
 def _without_required(node: object):
@@ -67,7 +70,6 @@ def study_json_schema() -> dict:
                         "timing points become stops and passing_points; its track too, unless track is given."}},
             "description": "Open data read into the study (pipeline.importers.ttobench); the study's own keys win."},
     })
-    from pipeline.importers import line_csv  # here, not at the top: line_csv imports this module
     line_csv.add_to_json_schema(schema)
     schema["title"] = "runcurve study"
     return schema
