@@ -32,14 +32,9 @@ CIRCUIT_SINGULAR = 2
 # Newton ran out of iterations circling a solution at a substation's diode
 # corner: one of its last _SETTLING_ITERATIONS full steps, taken on either
 # side of the corner, below _SETTLED_V, and its trust radius so small over
-# them that all of them together moved the voltages by less than that. On a
-# nearly floating line (the diodes blocked or at their corner, trains in
-# constant power drawing currents that hardly depend on the voltage) the
-# conducting side's step there was microvolts and the blocked side's 5 V,
-# for ever. Taken as unsolved, the step's retry from the squeezing band found
-# the branch 250 V higher, and commands 1e-8 apart ran on different branches
-# for 13 steps (robustness line 19: J' 9 kJ apart, where L-BFGS-B then
-# stuck). The KCL check below still applies.
+# them that all of them together moved the voltages by less than that. Taken
+# as settled, so that neighbouring commands stay on one branch
+# (docs/decisions.md, "A nearly floating line"). The KCL check below still applies.
 CIRCUIT_SETTLED = 3
 _SETTLED_V = 1e-3
 _SETTLING_ITERATIONS = 8

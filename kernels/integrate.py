@@ -265,17 +265,11 @@ def simulate_into(trains, feeding, line, numerics, driver, traj, voltage, last_v
             train_a[j] = traj.traction_command[j, k] if running else 0.0
             train_b[j] = traj.brake_command[j, k] if running else 0.0
 
-        # Each step's Newton starts from the last step's voltages, except
-        # after a step whose substations were blocked (or at their corner) or
-        # whose traction was cut: there the step can have two stable
-        # solutions, the substations feeding just below E or a regenerating
-        # train's surplus holding the line up in its squeezing band with the
-        # substations blocked (the line loss is lower up there). Started from
-        # the last step, Newton kept whichever branch that step was on, so
-        # commands 1e-9 apart ran 270 V apart for many steps (robustness line
-        # 2, then b1ea87dfda9d). From no load Newton found the feeding branch
-        # there, and the choice depends on the step's own inputs alone. Costs a
-        # forward run 13-25 % (paper case, 229 -> 260 ns per train-step).
+        # Each step's Newton starts from the last step's voltages, except after
+        # a step whose substations were blocked (or at their corner) or whose
+        # traction was cut: such a step can have two stable solutions, and from
+        # no load the branch depends on its own inputs alone, not on the step
+        # before (docs/decisions.md, "Newton starts from no load").
         if cold_start:
             for node in range(voltage.shape[0]):
                 last_voltage[node] = voltage[node]

@@ -167,12 +167,9 @@ def advance_on_line(v, x, force, j, trains, line, dt):
     constant, so the step is integrated exactly, segment by segment: to the
     next grade break in the time that takes, then on from there. Energy
     balances, M_eff (v_next^2 - v^2) / 2 = force ds - M g (h(x_end) - h(x)),
-    and the step is continuous in v, force and x where it crosses a break.
-    (The step's own energy root with ds = (v + v_next) dt / 2, taken before,
-    is the same within a segment, but at a crest it has two roots that meet
-    and vanish: a train cresting at 0.05 m/s ended its step at the crest or
-    0.0046 m past it for commands 1e-8 apart, and arrived 4.5 m apart; an
-    out-of-sample robustness line stalled there.) A train whose kinetic
+    and the step is continuous in v, force and x where it crosses a break,
+    a crest taken at walking pace included (docs/decisions.md, "Each step
+    integrated exactly over its grade segments"). A train whose kinetic
     energy runs out stops where it does; a train at rest that the force
     cannot move stays (brakes and static friction).
 

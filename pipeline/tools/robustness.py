@@ -33,12 +33,8 @@ ROOT = Path(__file__).resolve().parents[2]
 TARGET = ROOT / "studies" / "robustness.yaml"
 TIME_STEP_S = 0.2
 CONTROL_INTERVAL_S = 2.0
-# Enough for every line drawn to converge. At 3000, 12 of the 24 stopped on
-# target and still descending; at 10 000, three did. Those three converged
-# at 18 783, 30 656 and 38 090 iterations, 0.7-8 % lower than at 10 000.
-# In the whole suite at 40 000 the most any line took was 39 687; with the
-# augmented Lagrangian's first weights scaled to each train's arrival
-# (optimize.scaled_penalty), 37 207.
+# Enough for every line drawn to converge (the most any took is in
+# docs/decisions.md, "Iteration budgets").
 MAX_ITERATIONS = 40000
 
 
