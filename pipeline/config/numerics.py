@@ -59,6 +59,13 @@ class Optimizer(Strict):
         "Smallest relative change of J' that still counts: for L-BFGS-B restarts and Algorithm III's stop [-]."))
     voltage_tolerance_V: Positive = Field(0.1, description=(
         "Algorithm III stops only when no train's voltage changes more than this between iterations [V]."))
+    algorithm3_steps: Literal["plain", "diminishing"] = Field("plain", description=(
+        "Algorithm III's outer iteration: plain takes every train's line-search step in full (the paper's "
+        "scheme); diminishing takes the share min(1, algorithm3_step_scale / k) of it at iteration k, and "
+        "updates the terminal multipliers whenever the voltages and J' have settled off target (an augmented "
+        "Lagrangian around eqn 11's penalty) [-]."))
+    algorithm3_step_scale: Positive = Field(500.0, description=(
+        "The iteration from which diminishing steps shrink, as algorithm3_step_scale / k [-]."))
     # With no current anywhere the line's voltage is not determined.
     voltage_check_min_current_A: Positive = Field(1.0, description=(
         "The voltage test looks only where a train exchanges at least this much current [A]."))

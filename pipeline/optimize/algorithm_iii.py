@@ -59,7 +59,8 @@ def algorithm3(case: CaseModel, start: WarmStart) -> OptimizationResult:
         for j, part in enumerate(problem.train_slices):
             # Train j's own rows only: with all trains' per trial, an outer
             # iteration costs N^2 K (docs/optimiser_speed.md).
-            def train_cost(u_train: np.ndarray, j: int = j, traj: layout.Trajectory = traj) -> tuple[float, None]:
+            def train_cost(u_train: np.ndarray, j: int = j, traj: layout.Trajectory = traj,
+                           terminal: layout.Terminal = terminal) -> tuple[float, None]:
                 ta, tb = problem.train_steps(j, u_train)
                 return integrate_train_frozen(
                     j, ta, tb, traj.voltage_V[j], price[j], traj.traction_scale, problem.trains,
@@ -79,6 +80,9 @@ def algorithm3(case: CaseModel, start: WarmStart) -> OptimizationResult:
                 moved = True
             else:
                 g_previous[j], step_previous[j] = None, 0.0  # restart CG next time
+        if settings.algorithm3_steps == "diminishing":
+            # A fixed point at a fold of the circuit is cycled round by full steps.
+            u_next = u + min(1.0, settings.algorithm3_step_scale / iteration) * (u_next - u)
         # (f): the circuit for the new controls.
         traj_next = problem.run(_split(u_next))
         value_next = problem.objective(traj_next, terminal)
@@ -90,6 +94,17 @@ def algorithm3(case: CaseModel, start: WarmStart) -> OptimizationResult:
         if dv <= settings.voltage_tolerance_V and settled and problem.terminal_met(traj):
             status, reason = "converged", "voltages and J' settled"
             break
+        if settings.algorithm3_steps == "diminishing" and dv <= settings.voltage_tolerance_V and settled:
+            # Settled off target: the penalty's residual; move its multipliers.
+            gap, speed_end = problem.terminal_gaps(traj)
+            terminal = terminal._replace(
+                position_multiplier_J_per_m=terminal.position_multiplier_J_per_m
+                + terminal.position_weight_J_per_m2 * gap,
+                speed_multiplier_J_per_mps=terminal.speed_multiplier_J_per_mps
+                + terminal.speed_weight_J_per_mps2 * speed_end)
+            value_now = problem.objective(traj, terminal)
+            g_previous, step_previous = [None] * n, np.zeros(n)
+            continue
         if not moved:
             status, reason = "stalled", "no train's line search found a decrease"
             break

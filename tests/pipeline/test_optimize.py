@@ -397,3 +397,21 @@ def test_soft_weights_that_lead_onto_a_jump_start_again_then_give_way_to_the_pap
     assert not multipliers[4].any()
     for k in range(4, 8):  # then the paper's, raised tenfold from the second on when the error does not halve
         np.testing.assert_allclose(weights[k], paper.position_weight_J_per_m2 * 10.0 ** max(0, k - 5))
+
+
+def test_algorithm3_with_diminishing_steps_meets_step_g_where_the_plain_scheme_cycles():
+    """The paper case at t_s = 65 s, paper grade: the plain scheme cycles
+    round a fold of the circuit (voltages jumping by 250-350 V) to its
+    3000-iteration cap; diminishing steps with the terminal multipliers moved
+    meet step (g) and the terminal tolerances (measured: 800 iterations,
+    287.94 MJ)."""
+    (spec,) = [s for s in study.load(HERE.parents[1] / "studies" / "paper_cases.yaml").scenarios
+               if s.resolved["optimizer"]["method"] == "algorithm3"
+               and s.parameters["trains[1].departure_s"] == 65.0]
+    case = spec.case.with_optimizer(algorithm3_steps="diminishing", max_iterations=3000)
+    result = optimize.optimize(case)
+    assert result.status == "converged", result.stop_reason
+    assert result.max_voltage_change_V <= case.optimizer.voltage_tolerance_V
+    assert result.terminal_position_error_m <= case.optimizer.position_tolerance_m
+    assert result.terminal_speed_error_mps <= case.optimizer.speed_tolerance_mps
+    assert result.iterations < 3000
