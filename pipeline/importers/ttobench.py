@@ -318,17 +318,31 @@ def _radius(value: object, to_m: float, path: Path | str, where: str) -> float:
     return radius
 
 
+def _table_rows(data: dict, key: str, columns: tuple[tuple[str, dict[str, float]], ...], shape: str,
+                path: Path | str) -> tuple[list[float], list[tuple[str, list]]]:
+    """A TTOBench table ``{"units": {column: unit}, "values": [[...], ...]}``:
+    each column's factor to our unit (``columns``: its name and its unit
+    table), and each row with its dotted key; a row not a list of one value
+    per column is refused as not ``shape``."""
+    entry = _item(data, key, dict, path, key)
+    units = _item(entry, "units", dict, path, f"{key}.units")
+    factors = [_factor(_item(units, name, str, path, f"{key}.units.{name}"), table, path, f"{key}.units.{name}")
+               for name, table in columns]
+    rows = []
+    for k, row in enumerate(_item(entry, "values", list, path, f"{key}.values")):
+        where = f"{key}.values[{k}]"
+        if not isinstance(row, list) or len(row) != len(columns):
+            raise _error(path, where, f"must be {shape}", row)
+        rows.append((where, row))
+    return factors, rows
+
+
 def _curvature_profile(data: dict, path: Path | str) -> list[tuple[float, float, float]]:
     """``curvatures`` as (start [m], radius at start [m], radius at end [m]), positions increasing."""
-    entry = _item(data, "curvatures", dict, path, "curvatures")
-    units = _item(entry, "units", dict, path, "curvatures.units")
-    to_m = [_factor(_item(units, key, str, path, f"curvatures.units.{key}"), POSITION_TO_M, path,
-                    f"curvatures.units.{key}") for key in ("position", "radius at start", "radius at end")]
+    to_m, table = _table_rows(data, "curvatures", tuple((name, POSITION_TO_M) for name in (
+        "position", "radius at start", "radius at end")), "a [position, radius at start, radius at end] triple", path)
     rows = []
-    for k, triple in enumerate(_item(entry, "values", list, path, "curvatures.values")):
-        where = f"curvatures.values[{k}]"
-        if not isinstance(triple, list) or len(triple) != 3:
-            raise _error(path, where, "must be a [position, radius at start, radius at end] triple", triple)
+    for where, triple in table:
         rows.append((_clean(_number(triple[0], path, f"{where}[0]") * to_m[0]),
                      _radius(triple[1], to_m[1], path, f"{where}[1]"),
                      _radius(triple[2], to_m[2], path, f"{where}[2]")))
@@ -358,16 +372,11 @@ def curves(profile: list[tuple[float, float, float]], length_m: float) -> list[d
 
 def tunnels(data: dict, path: Path | str) -> list[dict[str, float]]:
     """``tunnels`` as our ``line.tunnels``: ``[{start_m, length_m, cross_section_m2}]``."""
-    entry = _item(data, "tunnels", dict, path, "tunnels")
-    units = _item(entry, "units", dict, path, "tunnels.units")
-    factors = [_factor(_item(units, key, str, path, f"tunnels.units.{key}"), table, path, f"tunnels.units.{key}")
-               for key, table in (("position", POSITION_TO_M), ("length", POSITION_TO_M),
-                                  ("cross section", AREA_TO_M2))]
+    factors, table = _table_rows(data, "tunnels", (("position", POSITION_TO_M), ("length", POSITION_TO_M),
+                                                  ("cross section", AREA_TO_M2)),
+                                 "a [position, length, cross section] triple", path)
     result = []
-    for k, triple in enumerate(_item(entry, "values", list, path, "tunnels.values")):
-        where = f"tunnels.values[{k}]"
-        if not isinstance(triple, list) or len(triple) != 3:
-            raise _error(path, where, "must be a [position, length, cross section] triple", triple)
+    for where, triple in table:
         values = [_clean(_number(v, path, f"{where}[{i}]") * f) for i, (v, f) in enumerate(zip(triple, factors))]
         if values[1] <= 0 or values[2] <= 0:
             raise _error(path, where, "length and cross section must be > 0", triple)
@@ -379,17 +388,11 @@ def tunnels(data: dict, path: Path | str) -> list[dict[str, float]]:
 def tunnel_resistance(data: dict, path: Path | str) -> list[dict[str, float]]:
     """A train's ``tunnel resistance`` (added C v^2 by tunnel cross section) as our
     ``tunnel_resistance``: ``[{cross_section_m2, c_N_per_mps2}]``, areas increasing."""
-    entry = _item(data, "tunnel resistance", dict, path, "tunnel resistance")
-    units = _item(entry, "units", dict, path, "tunnel resistance.units")
-    to_m2 = _factor(_item(units, "cross section", str, path, "tunnel resistance.units.cross section"),
-                    AREA_TO_M2, path, "tunnel resistance.units.cross section")
-    to_c = _factor(_item(units, "coefficient", str, path, "tunnel resistance.units.coefficient"),
-                   R2_TO_N_PER_MPS2, path, "tunnel resistance.units.coefficient")
+    (to_m2, to_c), table = _table_rows(data, "tunnel resistance", (("cross section", AREA_TO_M2),
+                                                                   ("coefficient", R2_TO_N_PER_MPS2)),
+                                       "a [cross section, coefficient] pair", path)
     result = []
-    for k, pair in enumerate(_item(entry, "values", list, path, "tunnel resistance.values")):
-        where = f"tunnel resistance.values[{k}]"
-        if not isinstance(pair, list) or len(pair) != 2:
-            raise _error(path, where, "must be a [cross section, coefficient] pair", pair)
+    for where, pair in table:
         area, c = (_number(v, path, f"{where}[{i}]") for i, v in enumerate(pair))
         if area <= 0 or c < 0:
             raise _error(path, where, "cross section must be > 0 and coefficient >= 0", pair)
@@ -612,16 +615,12 @@ class JourneyData:
 
 def _timing_points(data: dict, path: Path | str) -> list[tuple]:
     """``timing points`` as (position [m], t_lo, t_hi [s], v_lo, v_hi [km/h]), None where open."""
-    entry = _item(data, "timing points", dict, path, "timing points")
-    units = _item(entry, "units", dict, path, "timing points.units")
-    tables = (POSITION_TO_M, TIME_TO_S, TIME_TO_S, SPEED_TO_KMH, SPEED_TO_KMH)
-    factors = [_factor(_item(units, key, str, path, f"timing points.units.{key}"), table, path,
-                       f"timing points.units.{key}") for key, table in zip(_JOURNEY_COLUMNS, tables)]
+    factors, table = _table_rows(
+        data, "timing points", tuple(zip(_JOURNEY_COLUMNS, (POSITION_TO_M, TIME_TO_S, TIME_TO_S, SPEED_TO_KMH,
+                                                            SPEED_TO_KMH))),
+        "[position, lower time, upper time, lower speed, upper speed]", path)
     rows = []
-    for k, point in enumerate(_item(entry, "values", list, path, "timing points.values")):
-        where = f"timing points.values[{k}]"
-        if not isinstance(point, list) or len(point) != 5:
-            raise _error(path, where, "must be [position, lower time, upper time, lower speed, upper speed]", point)
+    for where, point in table:
         if point[0] is None:
             raise _error(path, f"{where}[0]", "a timing point needs a position", point)
         row = tuple(None if v is None else _clean(_number(v, path, f"{where}[{i}]") * f)
