@@ -24,6 +24,7 @@ from collections import namedtuple
 import numpy as np
 
 from kernels._jit import inline_kernel, leaf_kernel
+from kernels.branching import positive_part, zero_like
 from kernels.train import step_train
 
 CIRCUIT_OK = 0
@@ -54,7 +55,7 @@ def sort_nodes(position, order, n):
         node = order[a]
         x = position[node]
         b = a - 1
-        while b >= 0 and position[order[b]] > x:
+        while b >= 0 and position[order[b]].real > x.real:
             order[b + 1] = order[b]
             b -= 1
         order[b + 1] = node
@@ -87,15 +88,15 @@ def substation_current(e, m, feeding):
     inverter takes current (I < 0) by its droop line, (e - start) / R_droop,
     up to its current cap."""
     emf = feeding.substation_emf_V[m]
-    if e <= emf:
+    if e.real <= emf:
         resistance = feeding.substation_resistance_ohm[m]
         return (emf - e) / resistance, -1.0 / resistance
     start = feeding.inverter_start_V[m]
-    if e <= start:
+    if e.real <= start:
         return 0.0, 0.0
     droop = feeding.inverter_droop_ohm[m]
     taken = (e - start) / droop
-    if taken >= feeding.inverter_max_current_A[m]:
+    if taken.real >= feeding.inverter_max_current_A[m]:
         return -feeding.inverter_max_current_A[m], 0.0
     return -taken, -1.0 / droop
 
@@ -117,9 +118,9 @@ def first_order(order, n_sub, n_trains, n_store):
 @inline_kernel
 def unit_ramp(share, dshare):
     """clip(share, 0, 1) and its derivative, given share's (dshare)."""
-    if share >= 1.0:
+    if share.real >= 1.0:
         return 1.0, 0.0
-    if share <= 0.0:
+    if share.real <= 0.0:
         return 0.0, 0.0
     return share, dshare
 
@@ -151,13 +152,13 @@ def storage_current(e, soc, s, feeding):
     droop = feeding.storage_droop_ohm[s]
     cap = feeding.storage_max_power_W[s] / e
     above = e - feeding.storage_charge_above_V[s]
-    if above > 0.0:
-        if above / droop < cap:
+    if above.real > 0.0:
+        if (above / droop).real < cap.real:
             return charge * above / droop, charge / droop, dcharge * above / droop
         return charge * cap, -charge * cap / e, dcharge * cap
     below = feeding.storage_discharge_below_V[s] - e
-    if below > 0.0:
-        if below / droop < cap:
+    if below.real > 0.0:
+        if (below / droop).real < cap.real:
             return -discharge * below / droop, discharge / droop, -ddischarge * below / droop
         return -discharge * cap, discharge * cap / e, -ddischarge * cap
     return 0.0, 0.0, 0.0
@@ -169,7 +170,7 @@ def stored_power(power, e, s, feeding):
     from the line [W] at node voltage e, and its derivative by that power
     [-]: charge efficiency on the way in, 1 / discharge efficiency on the
     way out. At zero power the side is the one e is nearer to."""
-    charging = power > 0.0 or (power == 0.0 and e >= feeding.storage_charge_above_V[s])
+    charging = power.real > 0.0 or (power.real == 0.0 and e.real >= feeding.storage_charge_above_V[s])
     if charging:
         return feeding.storage_charge_efficiency[s] * power, feeding.storage_charge_efficiency[s]
     return power / feeding.storage_discharge_efficiency[s], 1.0 / feeding.storage_discharge_efficiency[s]
@@ -244,14 +245,15 @@ def storage_exchange(e, soc, charge_command, discharge_command, s, feeding):
     if feeding.storage_commanded[s] == 0.0:
         power = e * law
         rate, drate_dp = stored_power(power, e, s, feeding)
-        return StorageExchange(law, max(power, 0.0), max(-power, 0.0), rate,
-                               dlaw_de, dlaw_dsoc, 0.0, 0.0,
-                               drate_dp * (law + e * dlaw_de), drate_dp * e * dlaw_dsoc, 0.0, 0.0)
+        zero = zero_like(e + soc + charge_command + discharge_command)
+        return StorageExchange(law, positive_part(power), positive_part(-power), rate,
+                               dlaw_de, dlaw_dsoc, zero, zero,
+                               drate_dp * (law + e * dlaw_de), drate_dp * e * dlaw_dsoc, zero, zero)
     # What the law charges (L_c) or discharges (L_d) [W], and their partials.
     law_c = law_d = dlaw_c_de = dlaw_d_de = dlaw_c_dsoc = dlaw_d_dsoc = 0.0
-    if law > 0.0:
+    if law.real > 0.0:
         law_c, dlaw_c_de, dlaw_c_dsoc = e * law, law + e * dlaw_de, e * dlaw_dsoc
-    elif law < 0.0:
+    elif law.real < 0.0:
         law_d, dlaw_d_de, dlaw_d_dsoc = -e * law, -(law + e * dlaw_de), -e * dlaw_dsoc
     share_c, dshare_c, share_d, dshare_d = soc_taper(soc, s, feeding)
     window_c, dwindow_c, window_d, dwindow_d = command_window(e, s, feeding)
@@ -278,7 +280,7 @@ def substation_price(current, e, m, feeding):
     """dJ/dI of substation m's current at fixed node voltage e [V]: its EMF
     while it draws; while its inverter takes current, the credited share of
     the e I it returns to the grid."""
-    if current >= 0.0:
+    if current.real >= 0.0:
         return feeding.substation_emf_V[m]
     return feeding.inverter_credit[m] * feeding.inverter_efficiency[m] * e
 
@@ -288,7 +290,7 @@ def substation_cost(e, current, slope, m, feeding):
     """Substation m's term of J per second, price x I [W], and its
     derivative by the node voltage e along I(e) (slope = dI/de) [A]."""
     price = substation_price(current, e, m, feeding)
-    if current >= 0.0:
+    if current.real >= 0.0:
         return price * current, price * slope
     share = feeding.inverter_credit[m] * feeding.inverter_efficiency[m]
     return price * current, share * (current + e * slope)
@@ -316,13 +318,13 @@ def solve_path_network(node_g, node_j, seg_r, seg_g, seg_j, out_voltage, out_bra
     j_acc = node_j[0]
     for p in range(n - 1):
         den = 1.0 + g_acc * seg_r[p]
-        if den == 0.0 or (den < 0.0 and not indefinite):
+        if den.real == 0.0 or (den.real < 0.0 and not indefinite):
             return False
         seg_g[p] = g_acc / den
         seg_j[p] = j_acc / den
         g_acc = seg_g[p] + node_g[p + 1]
         j_acc = seg_j[p] + node_j[p + 1]
-    if abs(g_acc) <= _FLOATING_S or (g_acc < 0.0 and not indefinite):
+    if abs(g_acc.real) <= _FLOATING_S or (g_acc.real < 0.0 and not indefinite):
         return False
     out_voltage[n - 1] = j_acc / g_acc
     for p in range(n - 2, -1, -1):
@@ -523,7 +525,7 @@ def solve_circuit(trains, feeding, line, numerics, step, n_active, traction_scal
         total = 0.0
         for p in range(n):
             change = solved[p] - voltage[order[p]]
-            largest = max(largest, abs(change))
+            largest = max(largest, abs(change.real))
             turn += change * previous[p]
             total += change
         if not total - total == 0.0:
@@ -544,7 +546,7 @@ def solve_circuit(trains, feeding, line, numerics, step, n_active, traction_scal
             # iteration (the largest) bounds every step of the window.
             window_ceiling = max(window_ceiling, ceiling)
             recent_smallest = min(recent_smallest, largest)
-        if it > 0 and turn < 0.0:
+        if it > 0 and turn.real < 0.0:
             trust = 0.5 * previous_size
             ceiling *= 0.5
         else:
@@ -593,10 +595,10 @@ def solve_circuit(trains, feeding, line, numerics, step, n_active, traction_scal
             branch -= power / e
         if p < n - 1:
             line_loss += seg_r[p] * branch * branch
-        largest_current = max(largest_current, abs(branch))
+        largest_current = max(largest_current, abs(branch.real))
     # What is left over past the last node is a KCL error. An answer of the
     # forced-conducting network can have one: a substation "absorbing" what a
     # regenerating train sends while its diode blocks (e > E).
-    if status != CIRCUIT_SINGULAR and abs(branch) > _KCL_TOLERANCE * (1.0 + largest_current):
+    if status != CIRCUIT_SINGULAR and abs(branch.real) > _KCL_TOLERANCE * (1.0 + largest_current):
         status = CIRCUIT_NOT_CONVERGED
     return status, iterations, line_loss

@@ -29,6 +29,7 @@ min_voltage_V, the exact adjoint follows the share it kept as it moves
 import numpy as np
 
 from kernels._jit import inline_kernel, kernel
+from kernels.branching import lesser, positive_part
 from kernels.circuit import (
     ABSENT,
     CIRCUIT_WORK_ROWS,
@@ -87,7 +88,7 @@ def passing_pull(p, distance, passing):
     """max(0, mu + rho g) of passing bound p, g = sense (s_k - d): the
     term's slope in g, so its part of J' is (pull^2 - mu^2) / (2 rho). [J/m]"""
     g = passing.sense[p] * (distance[passing.train[p], passing.step[p]] - passing.distance_m[p])
-    return max(0.0, passing.multiplier_J_per_m[p] + passing.weight_J_per_m2[p] * g)
+    return positive_part(passing.multiplier_J_per_m[p] + passing.weight_J_per_m2[p] * g)
 
 
 @inline_kernel
@@ -112,8 +113,8 @@ def overspeed_mean(v, x, ds, direction, top_speed, line):
     breaks = line.speed_limit_breaks_m
     limit = line.speed_limit_mps
     i = profile_index(x, breaks, direction)
-    excess = max(0.0, v - min(limit[i], top_speed))
-    if ds <= 0.0:
+    excess = positive_part(v - min(limit[i], top_speed))
+    if ds.real <= 0.0:
         return excess * excess, 2.0 * excess, 0.0, 0.0
     first = excess
     walk = 1 if direction > 0.0 else -1
@@ -122,11 +123,11 @@ def overspeed_mean(v, x, ds, direction, top_speed, line):
     start = 0.0
     while True:
         end = segment_end(x, i, direction, breaks)
-        excess = max(0.0, v - min(limit[i], top_speed))
-        length = min(end, ds) - start
+        excess = positive_part(v - min(limit[i], top_speed))
+        length = lesser(end, ds) - start
         integral += length * excess * excess
         dintegral_dv += 2.0 * length * excess
-        if end >= ds:
+        if end.real >= ds.real:
             break
         start = end
         i += walk
@@ -164,8 +165,8 @@ def traction_cut_multipliers(k, scale, trains, feeding, traj, states, order, slo
         if node < n_sub:
             continue
         e = traj.voltage_V[node - n_sub, k] if node < n_fixed else traj.storage_voltage_V[node - n_fixed, k]
-        if e < lowest:
-            lowest = e
+        if e.real < lowest:
+            lowest = e.real
             bound = p
     if bound < 0 or lowest - feeding.min_voltage_V > _CUT_AT_LIMIT_V:
         return  # a cut held by the line's collapse, not by min_voltage_V: not differentiated
@@ -241,9 +242,10 @@ def sweep_adjoint(trains, feeding, line, numerics, traj, terminal, speed_penalty
     n_steps = traj.traction_command.shape[1]
     dt = numerics.dt_s
     r_line = feeding.line_resistance_ohm_per_m
-    lam_s = np.zeros(n_trains)
-    lam_v = np.zeros(n_trains)
-    lam_soc = np.empty(n_store)  # dJ'/dSOC at the end of the step being swept
+    real = traj.speed_mps.dtype  # complex in a tangent run (kernels.tangent)
+    lam_s = np.zeros(n_trains, real)
+    lam_v = np.zeros(n_trains, real)
+    lam_soc = np.empty(n_store, real)  # dJ'/dSOC at the end of the step being swept
     for s in range(n_store):
         lam_soc[s] = storage_end_price(s, feeding)
     order = np.empty(n, dtype=np.int64)
@@ -251,9 +253,9 @@ def sweep_adjoint(trains, feeding, line, numerics, traj, terminal, speed_penalty
     states = np.empty(n_trains, dtype=np.int64)
     present = np.zeros(n_trains, dtype=np.bool_)
     n_active = first_order(order, n_sub, n_trains, n_store)
-    train_x = np.empty(n_trains)
-    scratch = np.zeros((n_trains, _SCRATCH))
-    work = np.empty((CIRCUIT_WORK_ROWS + 6, n))
+    train_x = np.empty(n_trains, real)
+    scratch = np.zeros((n_trains, _SCRATCH), real)
+    work = np.empty((CIRCUIT_WORK_ROWS + 6, n), real)
     # Rows by index, not by unpacking: unpacked rows lose their contiguous layout.
     position, node_g, node_j, seg_r = work[0], work[1], work[2], work[3]
     seg_g, seg_j, pi, adjoint_branch, branch = work[4], work[5], work[6], work[7], work[8]
@@ -346,7 +348,7 @@ def sweep_adjoint(trains, feeding, line, numerics, traj, terminal, speed_penalty
             floating = True
 
         scale = traj.traction_scale[k]
-        if not floating and 0.0 < scale < 1.0:
+        if not floating and 0.0 < scale.real < 1.0:
             traction_cut_multipliers(k, scale, trains, feeding, traj, states, order, slot, n_active, n_sub,
                                      node_g, seg_r, seg_g, seg_j, scratch, pi, adjoint_branch,
                                      unit, binding_pi, binding_branch)
@@ -361,7 +363,7 @@ def sweep_adjoint(trains, feeding, line, numerics, traj, terminal, speed_penalty
         corner = False
         for m in range(n_sub):
             gap = feeding.substation_emf_V[m] - traj.substation_voltage_V[m, k]
-            if abs(gap) <= numerics.newton_tolerance_V:
+            if abs(gap.real) <= numerics.newton_tolerance_V:
                 corner = True
         # The line the regeneration meets: at E, or lifted to that inverter's start.
         rest_voltage = 0.0
@@ -369,7 +371,8 @@ def sweep_adjoint(trains, feeding, line, numerics, traj, terminal, speed_penalty
         if corner:
             first_inverter = min(feeding.inverter_start_V.min(), trains.squeeze_start_V.min())
             for st in range(n_store):
-                if feeding.storage_commanded[st] == 0.0 and soc_taper(traj.storage_soc[st, k], st, feeding)[0] > 0.0:
+                charge_share = soc_taper(traj.storage_soc[st, k], st, feeding)[0]
+                if feeding.storage_commanded[st] == 0.0 and charge_share.real > 0.0:
                     first_inverter = min(first_inverter, feeding.storage_charge_above_V[st])
             for p in range(n_active):
                 node = order[p]
@@ -383,8 +386,8 @@ def sweep_adjoint(trains, feeding, line, numerics, traj, terminal, speed_penalty
                         dsoc_dp = dt * feeding.storage_charge_efficiency[st] / feeding.storage_capacity_J[st]
                         node_j[p] = lam_soc[st] * dsoc_dp * first_inverter * node_g[p]
                         rest_voltage = first_inverter
-                elif node < n_sub and (feeding.substation_emf_V[node] - traj.substation_voltage_V[node, k]
-                                     <= numerics.newton_tolerance_V):
+                elif node < n_sub and ((feeding.substation_emf_V[node] - traj.substation_voltage_V[node, k]).real
+                                       <= numerics.newton_tolerance_V):
                     node_g[p] = 0.0
                     node_j[p] = 0.0
                     if feeding.inverter_start_V[node] == first_inverter:

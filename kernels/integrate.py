@@ -162,8 +162,8 @@ def solved_margin(status, voltage, n_sub, min_voltage):
         return np.nan
     lowest = np.inf
     for node in range(n_sub, voltage.shape[0]):
-        if voltage[node] < lowest:
-            lowest = voltage[node]
+        if voltage[node].real < lowest:
+            lowest = voltage[node].real
     return lowest - min_voltage
 
 
@@ -182,13 +182,18 @@ def simulate(trains, feeding, line, numerics, driver, traj):
     n_sub = feeding.substation_emf_V.shape[0]
     n_store = feeding.storage_position_m.shape[0]
     n = n_trains + n_sub + n_store
-    scratch = np.empty((SIMULATE_ROWS, n_trains))
+    # The work space takes the run's number type: complex commands carry a
+    # tangent through the run (kernels.tangent).
+    real = traj.speed_mps.dtype
+    scratch = np.empty((SIMULATE_ROWS, n_trains), real)
+    voltage = np.empty(n, real)
+    voltage[:] = feeding.substation_emf_V.max()
     return simulate_into(trains, feeding, line, numerics, driver, traj,
-                         np.full(n, feeding.substation_emf_V.max()), np.empty(n), np.arange(n),
-                         np.empty((CIRCUIT_WORK_ROWS, n)), scratch, np.empty(n_sub),
+                         voltage, np.empty(n, real), np.arange(n),
+                         np.empty((CIRCUIT_WORK_ROWS, n), real), scratch, np.empty(n_sub, real),
                          np.zeros(n_trains, dtype=np.int64), np.zeros(n_trains, dtype=np.bool_),
                          np.zeros(n_trains, dtype=np.int64), np.zeros(n_trains, dtype=np.bool_),
-                         np.empty((4, n_store)))
+                         np.empty((4, n_store), real))
 
 
 # Rows of simulate_into's per-train scratch.
@@ -258,7 +263,8 @@ def simulate_into(trains, feeding, line, numerics, driver, traj, voltage, last_v
             train_v[j] = traj.speed_mps[j, k]
             running = state[j] == RUNNING
             if running and driver.enabled[j]:
-                u = driver_control(j, phase, reached, distance, train_v[j], x, e_prev[j],
+                # The driver's rule is not differentiated: its commands are not the optimiser's.
+                u = driver_control(j, phase, reached, distance.real, train_v[j].real, x.real, e_prev[j].real,
                                    trains, line, driver, dt)
                 traj.traction_command[j, k] = max(u, 0.0)
                 traj.brake_command[j, k] = max(-u, 0.0)
@@ -352,7 +358,7 @@ def simulate_into(trains, feeding, line, numerics, driver, traj, voltage, last_v
         traj.step_flags[k] = flags
         cold_start = flags != 0  # see the start of the step
         for m in range(n_sub):
-            if voltage[m] >= feeding.substation_emf_V[m] - numerics.newton_tolerance_V:
+            if voltage[m].real >= feeding.substation_emf_V[m] - numerics.newton_tolerance_V:
                 cold_start = True
         traj.traction_scale[k] = scale
         traj.newton_iterations[k] = iterations

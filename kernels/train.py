@@ -12,10 +12,12 @@ The control is a traction command a and a brake command b, both in [0, 1]
 each: the kink of u = 0 becomes two bounds. A step takes both at once as
 given; the optimiser hands it only their net (pipeline.optimize.Problem.expand).
 """
-import math
 from collections import namedtuple
 
+import numpy as np
+
 from kernels._jit import inline_kernel, leaf_kernel
+from kernels.branching import magnitude, positive_part, zero_like
 from kernels.layout import GRAVITY_MPS2
 
 # What step_train returns: values, then partials of v_next, ds and P by the
@@ -36,6 +38,7 @@ Motion = namedtuple("Motion", ["v_next", "ds", "rise", "line_work",
 def bracket(sorted_x, lo, hi, w):
     """The index a in [lo, hi - 1) with sorted_x[a] <= w < sorted_x[a + 1],
     by bisection; lo or hi - 2 at the ends (sorted_x increasing)."""
+    w = w.real  # an index: the branch of a tangent run is its real run's (kernels.branching)
     a = lo
     b = hi - 1
     while b - a > 1:
@@ -54,9 +57,9 @@ def interpolate_table(w, knots_x, knots_y, lo, hi):
     Outside the knots the end value holds with zero slope; the model layer
     checks the knots cover every speed a run can reach.
     """
-    if w <= knots_x[lo]:
+    if w.real <= knots_x[lo]:
         return knots_y[lo], 0.0
-    if w >= knots_x[hi - 1]:
+    if w.real >= knots_x[hi - 1]:
         return knots_y[hi - 1], 0.0
     a = bracket(knots_x, lo, hi, w)
     b = a + 1
@@ -89,9 +92,9 @@ def squeeze_factor(e, start, end, smoothing):
     """
     width = end - start
     into = e - start + smoothing
-    if into <= 0.0:
+    if into.real <= 0.0:
         return 1.0, 0.0
-    if into < 2.0 * smoothing:
+    if into.real < 2.0 * smoothing:
         return 1.0 - into * into / (4.0 * smoothing * width), -into / (2.0 * smoothing * width)
     return (end - e) / width, -1.0 / width
 
@@ -101,9 +104,9 @@ def smooth_min(demand, cap, blend):
     """min(demand, cap) with its corner rounded over |demand - cap| < blend,
     and its partials by demand and by cap."""
     d = demand - cap
-    if d <= -blend:
+    if d.real <= -blend:
         return demand, 1.0, 0.0
-    if d >= blend:
+    if d.real >= blend:
         return cap, 0.0, 1.0
     share = (d + blend) / (2.0 * blend)
     return demand - (d + blend) * (d + blend) / (4.0 * blend), 1.0 - share, share
@@ -121,7 +124,7 @@ def profile_index(x, breaks, direction):
     that a train at x moving in ``direction`` runs on next: the value on
     [breaks[i], breaks[i + 1]) forwards, on (breaks[i], breaks[i + 1]] backwards."""
     a = bracket(breaks, 0, breaks.shape[0], x)
-    if direction < 0.0 and a > 0 and x == breaks[a]:
+    if direction < 0.0 and a > 0 and x.real == breaks[a]:
         a -= 1
     return a
 
@@ -184,8 +187,9 @@ def advance_on_line(v, x, force, j, trains, line, dt):
     walk = 1 if direction > 0.0 else -1
     i = profile_index(x, breaks, direction)
     h0 = elevation(x, i, line)
-    if v <= 0.0 and force - weight * (direction * line.grade_sin[i] + line.curve_resistance[i]) <= 0.0:
-        return Motion(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    if v.real <= 0.0 and (force - weight * (direction * line.grade_sin[i] + line.curve_resistance[i])).real <= 0.0:
+        zero = zero_like(v + force)
+        return Motion(zero, zero, zero, zero, zero, zero, zero, zero, zero, zero)
     # Forward-mode partials by (v, force, s) of the speed u and the time
     # left r at the current point, and of the distance covered before it.
     u, u_v, u_f, u_s = v, 1.0, 0.0, 0.0
@@ -203,9 +207,9 @@ def advance_on_line(v, x, force, j, trains, line, dt):
         a_v = -2.0 * tunnel_c * v * a_f
         length = segment_end(x, i, direction, breaks) - gone
         length_s = -1.0 - gone_s  # the first break comes nearer as s grows; later ones do not move
-        stops = a < 0.0 and u + a * r < 0.0
+        stops = a.real < 0.0 and (u + a * r).real < 0.0
         reach = u * u / (-2.0 * a) if stops else u * r + 0.5 * a * r * r
-        if reach <= length:
+        if reach.real <= length.real:
             if stops:
                 d_v = u * u_v / (-a) + u * u / (2.0 * a * a) * a_v
                 d_f = u * u_f / (-a) + u * u / (2.0 * a * a) * a_f
@@ -223,8 +227,8 @@ def advance_on_line(v, x, force, j, trains, line, dt):
             return Motion(vn, ds, elevation(x + direction * ds, i, line) - h0, work + drag * reach,
                           vn_v, vn_f, vn_s, d_v, d_f, gone_s + d_s)
         # To the break: u_next^2 = u^2 + 2 a length, in the time 2 length / (u + u_next).
-        u_next = math.sqrt(max(u * u + 2.0 * a * length, 0.0))
-        if u_next <= 0.0:
+        u_next = np.sqrt(positive_part(u * u + 2.0 * a * length))
+        if u_next.real <= 0.0:
             u_next = 1e-300  # a train that comes to rest just at the break (a knife edge)
         n_v = (u * u_v + length * a_v) / u_next
         n_f = (u * u_f + length * a_f) / u_next
@@ -294,26 +298,26 @@ def step_train(a, b, v, e, x, traction_scale, j, trains, line, dt):
     dt_db = 0.0
     dt_ds = 0.0
     m = advance_on_line(v, x, tractive - brake - resistance, j, trains, line, dt)
-    if tractive > 0.0 and tractive * m.ds / dt / eta_m + aux > max_current * e:
+    if tractive.real > 0.0 and (tractive * m.ds / dt / eta_m + aux).real > max_current * e.real:
         # Current limit: the force whose held power draws exactly max_current,
         # tractive * ds(tractive) = allowed work, by Newton from the level-line force.
         allowed = (max_current * e - aux) * eta_m * dt
-        if allowed <= 0.0:
+        if allowed.real <= 0.0:
             tractive = 0.0
         else:
             opposing = brake + resistance
             qa = 0.5 * dt * dt / mass_eff
             qb = v * dt - qa * opposing
-            tractive = 2.0 * allowed / (qb + math.sqrt(qb * qb + 4.0 * qa * allowed))
+            tractive = 2.0 * allowed / (qb + np.sqrt(qb * qb + 4.0 * qa * allowed))
             for _ in range(8):
                 m = advance_on_line(v, x, tractive - opposing, j, trains, line, dt)
                 slope = m.ds + tractive * m.dds_df
                 change = (tractive * m.ds - allowed) / slope
                 tractive -= change
-                if abs(change) <= 1e-12 * tractive:
+                if magnitude(change).real <= 1e-12 * tractive.real:
                     break
         m = advance_on_line(v, x, tractive - brake - resistance, j, trains, line, dt)
-        if allowed <= 0.0:
+        if allowed.real <= 0.0:
             dt_da = 0.0
             dt_dv = 0.0
             dt_de = 0.0
@@ -363,9 +367,9 @@ def step_train(a, b, v, e, x, traction_scale, j, trains, line, dt):
                                trains.squeeze_smoothing_V[j])
     electric = s * capacity
     regen = electric * ds * eta_b / dt
-    if ds <= 0.0:
+    if ds.real <= 0.0:
         electric = 0.0  # braking at standstill regenerates nothing
-    elif regen - aux > max_current * e:
+    elif (regen - aux).real > max_current * e.real:
         # Regenerated current at the limit: P = aux - (max_current e + aux).
         electric = (max_current * e + aux) * dt / (ds * eta_b)
         regen = max_current * e + aux
@@ -381,9 +385,9 @@ def step_train(a, b, v, e, x, traction_scale, j, trains, line, dt):
         dp_de -= k * (del_de * ds + electric * dds_de)
         dp_ds -= k * electric * dds_ds
     power = motoring - regen + aux
-    grade_force = trains.mass_kg[j] * GRAVITY_MPS2 * (m.rise / ds if ds > 0.0 else 0.0)
+    grade_force = trains.mass_kg[j] * GRAVITY_MPS2 * (m.rise / ds if ds.real > 0.0 else 0.0)
     # curves and tunnels as part of the running resistance, its mean over the step
-    resistance += m.line_work / ds if ds > 0.0 else 0.0
+    resistance += m.line_work / ds if ds.real > 0.0 else 0.0
     return StepResult(m.v_next, ds, tractive, brake, electric, capacity, resistance, grade_force, power,
                       dvn_da, dvn_db, dvn_dv, dvn_de, dvn_ds,
                       dds_da, dds_db, dds_dv, dds_de, dds_ds,

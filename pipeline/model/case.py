@@ -223,9 +223,10 @@ class CaseModel:
             line_loss_W=(k,), traction_scale=(k,), step_flags=(k,), newton_iterations=(k,))
         return shapes
 
-    def empty_trajectory(self) -> layout.Trajectory:
-        """Zeroed arrays for one run (traction_scale 1)."""
-        arrays = {name: np.zeros(shape, dtype=np.int64 if name in _COUNTED else np.float64)
+    def empty_trajectory(self, number: type = np.float64) -> layout.Trajectory:
+        """Zeroed arrays for one run (traction_scale 1), their values of type
+        ``number``: complex128 for a run that carries a tangent (kernels.branching)."""
+        arrays = {name: np.zeros(shape, dtype=np.int64 if name in _COUNTED else number)
                   for name, shape in self._trajectory_shapes.items()}
         arrays["traction_scale"][:] = 1.0
         return layout.Trajectory(**arrays)

@@ -42,9 +42,14 @@ def run(case: CaseModel, traction: np.ndarray | None = None, brake: np.ndarray |
 
 def replay(case: CaseModel, traj: layout.Trajectory, driver: layout.Driver | None = None) -> layout.Trajectory:
     """run() on ``traj`` (from case.empty_trajectory) with its commands already written."""
-    n = len(case.trains)
     if driver is None:
-        driver = layout.Driver(np.zeros(n, dtype=bool), np.zeros(n), np.zeros(n), np.ones(n))
+        driver = no_driver(case)
     k = case.kernels
     simulate(k.trains, k.feeding, k.line, k.numerics, driver, traj)
     return traj
+
+
+def no_driver(case: CaseModel) -> layout.Driver:
+    """Every train replays its commands: the driver's rule is off."""
+    n = len(case.trains)
+    return layout.Driver(np.zeros(n, dtype=bool), np.zeros(n), np.zeros(n), np.ones(n))

@@ -20,6 +20,11 @@ from pipeline.model.case import CaseModel
 
 MJ = 1e-6
 
+# The imaginary step of hessian_vector over the direction's largest entry:
+# small enough that its square is lost below round-off of any real part, large
+# enough that no tangent underflows.
+_TANGENT_STEP = 1e-20
+
 
 @dataclass(frozen=True)
 class WarmStart:
@@ -74,6 +79,7 @@ class Problem:
         self.passing = passing.kernel_passing(case, settings.passing_penalty_J_per_m2)
         self.function_evaluations = 0
         self.gradient_evaluations = 0
+        self.hessian_evaluations = 0
 
     def net(self, x: np.ndarray) -> np.ndarray:
         """Commands x with each interval's traction and brake netted into
@@ -174,8 +180,10 @@ class Problem:
                 self.settings.overspeed_penalty_J_per_mps2_s, self.passing)
 
     def adjoint_args(self, traj: layout.Trajectory, terminal: layout.Terminal) -> tuple:
-        """objective_args and zeroed dJ'/d(a, b) by step and dJ'/d(charge, discharge) by step."""
-        return (*self.objective_args(traj, terminal), np.zeros(self.shape), np.zeros(self.shape),
+        """objective_args and zeroed dJ'/d(a, b) by step and dJ'/d(charge, discharge) by step,
+        of the run's number type."""
+        number = traj.speed_mps.dtype
+        return (*self.objective_args(traj, terminal), np.zeros(self.shape, number), np.zeros(self.shape, number),
                 np.zeros_like(traj.storage_charge_command), np.zeros_like(traj.storage_charge_command))
 
     def objective(self, traj: layout.Trajectory, terminal: layout.Terminal) -> float:
@@ -189,6 +197,51 @@ class Problem:
         grad_a, grad_b, grad_charge, grad_discharge = args[-4:]
         return np.concatenate([self.through_net(traj, self.reduce(grad_a, grad_b)),
                                grad_charge[self.storage_rows].ravel(), grad_discharge[self.storage_rows].ravel()])
+
+    def hessian_vector(self, x: np.ndarray, direction: np.ndarray, terminal: layout.Terminal) -> np.ndarray:
+        """d(dJ'/dx)/dx times ``direction``, exact to round-off: the forward
+        run and the adjoint on complex commands x + i h direction, whose
+        gradient's imaginary part over h is the product (a tangent carried
+        through every step, the circuit's Newton solve included; no
+        difference is taken, so h can be tiny: docs/model.md, "Hessian-vector
+        products"). The netting's pattern at x is held, as the gradient holds
+        it (through_net). A step whose traction the simulator cut holds its
+        kept share in the tangent. [J]"""
+        self.hessian_evaluations += 1
+        size = float(np.max(np.abs(direction), initial=0.0))
+        if size == 0.0:
+            return np.zeros_like(x)
+        h = _TANGENT_STEP / size
+        traj = self.case.empty_trajectory(np.complex128)
+        applied_a, applied_b = self.expand(x)
+        tangent_a, tangent_b = self._net_tangent(x, direction)
+        traj.traction_command[:] = applied_a + 1j * h * tangent_a
+        traj.brake_command[:] = applied_b + 1j * h * tangent_b
+        self._storage_commands_into(x + 1j * h * direction, traj.storage_charge_command,
+                                    traj.storage_discharge_command)
+        simulation.replay(self.case, traj)
+        args = self.adjoint_args(traj, terminal)
+        sweep_adjoint(*args)
+        grad_a, grad_b, grad_charge, grad_discharge = (g.imag / h for g in args[-4:])
+        pattern = traj._replace(traction_command=applied_a, brake_command=applied_b)
+        return np.concatenate([self.through_net(pattern, self.reduce(grad_a, grad_b)),
+                               grad_charge[self.storage_rows].ravel(), grad_discharge[self.storage_rows].ravel()])
+
+    def _net_tangent(self, x: np.ndarray, direction: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """What ``direction`` in x moves the applied per-step (a, b) by, the
+        netting's pattern at x held: the transpose of through_net."""
+        n = self.size
+        u = x[:n] - x[n:2 * n]
+        da, db = direction[:n], direction[n:2 * n]
+        idle = u == 0.0
+        on_a = np.where(u > 0.0, da - db, np.where(idle, da, 0.0))
+        on_b = np.where(u < 0.0, db - da, np.where(idle, db, 0.0))
+        a = np.zeros(self.shape)
+        b = np.zeros(self.shape)
+        intervals = self.interval_train, self.interval_first, self.interval_length
+        spread(on_a, *intervals, a)
+        spread(on_b, *intervals, b)
+        return a, b
 
     def through_net(self, traj: layout.Trajectory, by_applied: np.ndarray) -> np.ndarray:
         """dJ'/d(applied a, b) -> dJ'/dx through the netting, u = a - b.

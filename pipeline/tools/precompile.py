@@ -2,10 +2,12 @@
 
 One process compiles every kernel in some 130-145 s on a 2-core machine,
 by numba's compile events: the forward sweep about 85 s, the adjoint sweep
-about 48 s, J' and the rest some 30 s (the events overlap a little). make test's two workers each compiled all of it,
-side by side. Here a second process compiles the adjoint sweep and J' from
-their signatures (they need no run), while this one runs the forward sweep
-and then every method once (runner.warm_up), finding those two in the cache.
+about 48 s, J' and the rest some 30 s (the events overlap a little), and
+both sweeps again on complex numbers (Problem.hessian_vector). make test's
+two workers each compiled all of it, side by side. Here a second process
+compiles the adjoint sweep, J' and the complex sweeps from their signatures
+(they need no run), while this one runs the forward sweep and then every
+method once (runner.warm_up), finding the adjoint and J' in the cache.
 Afterwards every process loads the kernels from the cache.
 """
 from __future__ import annotations
@@ -17,7 +19,9 @@ from pathlib import Path
 import numba
 
 from kernels.costate import objective_value, sweep_adjoint
+from kernels.integrate import simulate
 from pipeline import config, optimize
+from pipeline.model import simulation
 from pipeline.model.case import case_model
 from pipeline.run import runner
 from pipeline.study import loading, sweep
@@ -39,6 +43,11 @@ def compile_adjoint() -> None:
     traj = case.empty_trajectory()
     sweep_adjoint.compile(signature(problem.adjoint_args(traj, problem.penalty)))
     objective_value.compile(signature(problem.objective_args(traj, problem.penalty)))
+    # Both sweeps again on complex numbers, for Problem.hessian_vector.
+    tangent = case.empty_trajectory(complex)
+    k = case.kernels
+    simulate.compile(signature((k.trains, k.feeding, k.line, k.numerics, simulation.no_driver(case), tangent)))
+    sweep_adjoint.compile(signature(problem.adjoint_args(tangent, problem.penalty)))
 
 
 def main(argv: list[str] | None = None) -> int:

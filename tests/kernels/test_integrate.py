@@ -8,7 +8,7 @@ from kernels.integrate import STEP_NO_SOLUTION, STEP_TRACTION_LIMITED, simulate
 from .conftest import NUMERICS, compiled_only, level_line, make_feeding, make_trains, newton_floor_W
 
 
-def empty_trajectory(n_trains, n_sub, n_steps, n_store=0):
+def empty_trajectory(n_trains, n_sub, n_steps, n_store=0, number=float):
     shapes = {name: (n_trains, n_steps) for name in layout.Trajectory._fields}
     shapes.update(distance_m=(n_trains, n_steps + 1), speed_mps=(n_trains, n_steps + 1),
                   substation_voltage_V=(n_sub, n_steps), substation_current_A=(n_sub, n_steps),
@@ -17,7 +17,7 @@ def empty_trajectory(n_trains, n_sub, n_steps, n_store=0):
                   storage_discharge_command=(n_store, n_steps), storage_charging_W=(n_store, n_steps),
                   storage_discharging_W=(n_store, n_steps),
                   line_loss_W=(n_steps,), traction_scale=(n_steps,))
-    arrays = {k: np.zeros(s) for k, s in shapes.items()}
+    arrays = {k: np.zeros(s, number) for k, s in shapes.items()}
     arrays["step_flags"] = np.zeros(n_steps, dtype=np.int64)
     arrays["newton_iterations"] = np.zeros(n_steps, dtype=np.int64)
     return layout.Trajectory(**arrays)
