@@ -5,8 +5,8 @@ and method with wall_s (median, min, max over the repeats), iterations,
 evaluations, energy_MJ and converged. Timing lives here, never in test
 assertions: the machines are shared.
 
-Cases: one coupled simulation and one exact gradient (paper case t_s = 90 s,
-dt = 0.1 s); the cold start of a fresh process with the numba cache warm; the
+Cases: one coupled simulation, one exact gradient and one Hessian-vector
+product (paper case t_s = 90 s, dt = 0.1 s); the cold start of a fresh process with the numba cache warm; the
 three paper cases with every method, each scenario whole (model, baseline
 driver, optimisation); the robustness study (``--robustness``, its full
 form) and phase_sweep at paper-grade settings (``--phase-sweep``), end to
@@ -66,6 +66,13 @@ def kernels(records: list) -> None:
                     "ns_per_train_step": 1e9 * stats["wall_s"] / train_steps})
     stats, _ = timed(lambda: problem.gradient(traj, problem.penalty), 21)
     records.append({"case": "gradient, paper t_s = 90 s", "method": "adjoint", **stats,
+                    "ns_per_train_step": 1e9 * stats["wall_s"] / train_steps})
+    # Forward and adjoint on complex commands: against the two above, what a product costs.
+    x = problem.average(a, b)
+    direction = np.random.default_rng(0).standard_normal(x.size)
+    problem.hessian_vector(x, direction, problem.penalty)
+    stats, _ = timed(lambda: problem.hessian_vector(x, direction, problem.penalty), 21)
+    records.append({"case": "Hessian-vector product, paper t_s = 90 s", "method": "tangent over adjoint", **stats,
                     "ns_per_train_step": 1e9 * stats["wall_s"] / train_steps})
 
 

@@ -37,7 +37,7 @@ trains:
 
 
 def paper_case(tmp_path):
-    """The t_s = 65 s paper case at the paper's grade (dt 0.1 s, 1 s controls)."""
+    """The t_s = 90 s paper case at the paper's grade (dt 0.1 s, 1 s controls)."""
     return study.load(ROOT / "studies" / "paper_cases.yaml").scenarios[1].case
 
 
