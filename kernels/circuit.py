@@ -523,9 +523,11 @@ def solve_circuit(trains, feeding, line, numerics, step, n_active, traction_scal
         largest = 0.0
         turn = 0.0
         total = 0.0
+        tangent_moves = False  # a complex run's tangent still changing (never, for real numbers)
         for p in range(n):
             change = solved[p] - voltage[order[p]]
             largest = max(largest, abs(change.real))
+            tangent_moves |= change.imag != 0.0
             turn += change * previous[p]
             total += change
         if not total - total == 0.0:
@@ -540,6 +542,13 @@ def solve_circuit(trains, feeding, line, numerics, step, n_active, traction_scal
             # hold that step and the trains need not be stepped again.
             status = CIRCUIT_OK
             motion_fresh = True
+            if tangent_moves:
+                # The voltages' real part has converged, not their tangent,
+                # which a warm start leaves at the last step's: one more
+                # Newton step solves it at the converged point (kernels.branching).
+                for p in range(n):
+                    voltage[order[p]] = solved[p]
+                motion_fresh = False
             break
         if it >= numerics.newton_max_iterations - _SETTLING_ITERATIONS:
             # The ceiling only falls, so its value at the window's first

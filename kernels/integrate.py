@@ -155,6 +155,25 @@ def driver_control(j, phase, reached, distance, v, x, e_prev, trains, line, driv
 
 
 @leaf_kernel
+def takes_current(state, train_traction, trains, feeding):
+    """Whether anything in the circuit at a step can take current from the
+    line: a train's traction or auxiliary load, a storage, an inverter.
+    Where nothing can, no current flows at the solution (every braking
+    train's regeneration squeezed to nothing), which is then the step's only one."""
+    if feeding.storage_position_m.shape[0] > 0:
+        return True
+    for m in range(feeding.inverter_start_V.shape[0]):
+        if feeding.inverter_start_V[m] < np.inf:
+            return True
+    for j in range(state.shape[0]):
+        if state[j] == ABSENT:
+            continue
+        if trains.aux_power_W[j] > 0.0 or (state[j] == RUNNING and train_traction[j].real > 0.0):
+            return True
+    return False
+
+
+@leaf_kernel
 def solved_margin(status, voltage, n_sub, min_voltage):
     """The lowest train or storage voltage over min_voltage [V] of a
     converged (or settled) solve; nan if the solve did not converge."""
@@ -275,8 +294,10 @@ def simulate_into(trains, feeding, line, numerics, driver, traj, voltage, last_v
         # a step whose substations were blocked (or at their corner) or whose
         # traction was cut: such a step can have two stable solutions, and from
         # no load the branch depends on its own inputs alone, not on the step
-        # before (docs/decisions.md, "Newton starts from no load").
-        if cold_start:
+        # before (docs/decisions.md, "Newton starts from no load"). A step
+        # where nothing can take current has one solution, so it need not.
+        from_no_load = cold_start and takes_current(state, train_a, trains, feeding)
+        if from_no_load:
             for node in range(voltage.shape[0]):
                 last_voltage[node] = voltage[node]
                 voltage[node] = no_load_voltage
@@ -294,7 +315,7 @@ def simulate_into(trains, feeding, line, numerics, driver, traj, voltage, last_v
                 if start == 0:
                     voltage[node] = highest_squeeze_start
                 else:
-                    voltage[node] = last_voltage[node] if cold_start else no_load_voltage
+                    voltage[node] = last_voltage[node] if from_no_load else no_load_voltage
             status, more, line_loss = solve_circuit(trains, feeding, line, numerics, step, n_active, 1.0)
             iterations += more
         scale = 1.0

@@ -49,19 +49,21 @@ def gradient_and_tangent(trains, feeding, line, commands, direction=None):
 @pytest.mark.parametrize("name", PROBLEMS)
 def test_the_products_are_symmetric_and_the_real_part_is_the_run_itself(name):
     """w' H v = v' H w, each product from its own run. Measured: their
-    difference is 3e-13 to 4e-11 of |w| |H v| (Newton stops within 1e-9 V)."""
+    difference is 1e-17 to 4e-17 of |w| |H v|, round-off."""
     trains, feeding, line, commands, v = problem_on(name)
     w = np.random.default_rng(5).standard_normal(v.shape) * (v != 0.0)
     gradient, _, plain = gradient_and_tangent(trains, feeding, line, commands)
     same_gradient, hv, tangent_run = gradient_and_tangent(trains, feeding, line, commands, v)
     _, hw, _ = gradient_and_tangent(trains, feeding, line, commands, w)
-    # The complex run takes every branch the real one does, so its real part is that run.
-    np.testing.assert_allclose(tangent_run.distance_m.real, plain.distance_m, rtol=1e-14, atol=0.0)
-    np.testing.assert_allclose(tangent_run.voltage_V.real, plain.voltage_V, rtol=1e-14, atol=0.0)
-    np.testing.assert_allclose(same_gradient, gradient, rtol=1e-12, atol=1e-12 * np.abs(gradient).max())
+    # The complex run takes every branch the real one does, so its real part
+    # is that run, to Newton's tolerance (1e-9 V): it takes one more Newton
+    # step where the tangent has not converged with the voltages.
+    np.testing.assert_allclose(tangent_run.distance_m.real, plain.distance_m, rtol=0.0, atol=1e-9)
+    np.testing.assert_allclose(tangent_run.voltage_V.real, plain.voltage_V, rtol=0.0, atol=1e-8)
+    np.testing.assert_allclose(same_gradient, gradient, rtol=0.0, atol=1e-9 * np.abs(gradient).max())
     assert np.abs(tangent_run.voltage_V.imag).max() > 0.0  # the tangent does reach the circuit
     asymmetry = abs(np.sum(w * hv) - np.sum(v * hw)) / (np.linalg.norm(w) * np.linalg.norm(hv))
-    assert asymmetry < 1e-9
+    assert asymmetry < 1e-13
 
 
 @compiled_only

@@ -73,9 +73,9 @@ CASES = {"paper": (paper_case, np.array([1e-5, 1e-6, 1e-7])),
 
 @pytest.mark.parametrize("name", sorted(CASES))
 def test_the_hessian_vector_product_is_symmetric_and_the_gradients_derivative(name, tmp_path):
-    """Measured: w' H v - v' H w is 1.2e-9 (paper) and 7.7e-12 (graded) of
-    w' H v; the remainder |g(x + h v) - g(x) - h H v| falls from 4.8e4 to
-    4.7 (paper) and from 64 to 0.62 (graded), by h^2, while |g(x + h v) -
+    """Measured: w' H v - v' H w is 2.8e-14 (paper) and 8.6e-16 (graded) of
+    w' H v; the remainder |g(x + h v) - g(x) - h H v| falls from 763 to
+    0.075 (paper) and from 231 to 2.3 (graded), by h^2, while |g(x + h v) -
     g(x)| falls by h."""
     make, steps = CASES[name]
     problem = optimize.Problem(make(tmp_path))
@@ -86,7 +86,7 @@ def test_the_hessian_vector_product_is_symmetric_and_the_gradients_derivative(na
     hv = problem.hessian_vector(x, v, terminal)
     hw = problem.hessian_vector(x, w, terminal)
     assert problem.hessian_evaluations == 2
-    assert w @ hv == pytest.approx(v @ hw, rel=1e-8)
+    assert w @ hv == pytest.approx(v @ hw, rel=1e-12)
     gradient = problem.gradient(problem.run(x), terminal)
     first, second = [], []
     for h in steps:
