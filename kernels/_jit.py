@@ -47,3 +47,8 @@ inline_kernel = numba.njit(cache=True, nogil=True, error_model="numpy", inline="
 # every leaf.
 # Passing its ~30 arrays by value still costs ~50 ns a call.
 leaf_kernel = numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+
+# Kernels whose outer loop is numba.prange over independent trains
+# (kernels.best_response), run on numba's thread pool; as plain Python, or
+# with one thread, the loop is an ordinary one.
+parallel_kernel = numba.njit(cache=True, nogil=True, error_model="numpy", parallel=True)

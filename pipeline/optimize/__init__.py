@@ -39,7 +39,8 @@ The package's modules, one job each:
   and ``past_the_jumps``, which look for a decrease across J''s kinks and
   short of the circuit's jumps; ``STATIONARY`` and ``AT_A_KINK``;
 - ``line_search``: ``conjugate_direction``, ``clipped_line_search`` and
-  ``first_step``, shared by CG and Algorithm III;
+  ``first_step`` of the paper's CG (Algorithm III's, compiled, are
+  kernels.best_response's);
 - ``exact``: ``lbfgsb`` and ``exact_cg``, the augmented Lagrangian ``_exact``
   around their inner solvers, and its first weights (``scaled_penalty``,
   ``arrival_gradients``, ``running_together``);
@@ -58,7 +59,7 @@ import threadpoolctl
 from kernels import layout
 from pipeline.model import baseline
 from pipeline.model.case import CaseModel
-from pipeline.optimize.algorithm_iii import algorithm3, descent_gradient
+from pipeline.optimize.algorithm_iii import algorithm3
 from pipeline.optimize.exact import _PAPER_SENSITIVITY as _PAPER_SENSITIVITY  # private: for tests
 from pipeline.optimize.exact import _exact as _exact  # private: for tests
 from pipeline.optimize.exact import arrival_gradients, exact_cg, lbfgsb, running_together, scaled_penalty
@@ -77,7 +78,7 @@ from pipeline.optimize.results import OptimizationResult, above_the_start, energ
 
 __all__ = [
     "AT_A_KINK", "METHODS", "MJ", "STATIONARY", "OptimizationResult", "Problem", "WarmStart", "above_the_start",
-    "algorithm3", "arrival_gradients", "clipped_line_search", "conjugate_direction", "descent_gradient",
+    "algorithm3", "arrival_gradients", "clipped_line_search", "conjugate_direction",
     "energy_MJ", "exact_cg", "first_step", "joint", "kink_descent", "lbfgsb", "max_voltage_change", "optimize",
     "past_the_jumps", "projected_gradient", "projected_steps", "running_together", "scaled_penalty",
     "stationarity", "warm_start_fits",

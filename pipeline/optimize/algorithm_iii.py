@@ -1,7 +1,7 @@
 """The paper's Algorithm III: each train by CG with clipping-off on its own
-share of J' at the circuit's frozen voltages and prices, then the circuit,
-until the voltages settle (``algorithm3``); ``_split`` and
-``descent_gradient`` handle u in [-1, 1] and its kink at coasting.
+share of J' at the circuit's frozen voltages and prices, all trains in one
+compiled call (kernels.best_response), then the circuit, until the voltages
+settle (``algorithm3``); ``_split`` maps u in [-1, 1] to the commands.
 
 Named for the paper's algorithm, not ``algorithm3.py``: a submodule of that
 name would be shadowed by the function the package re-exports.
@@ -12,12 +12,11 @@ import time
 
 import numpy as np
 
-from kernels import layout
-from kernels.costate import integrate_train_frozen, price_current, sweep_costate_frozen
+from kernels.best_response import best_responses
+from kernels.costate import price_current
 from pipeline.model import simulation
 from pipeline.model.case import CaseModel
 from pipeline.optimize.kinks import stationarity
-from pipeline.optimize.line_search import clipped_line_search, conjugate_direction, first_step
 from pipeline.optimize.problem import Problem, WarmStart
 from pipeline.optimize.results import OptimizationResult, _result, energy_MJ, max_voltage_change
 
@@ -41,45 +40,24 @@ def algorithm3(case: CaseModel, start: WarmStart) -> OptimizationResult:
     start_traj = traj
     history = [start_energy]
     value_now = problem.objective(traj, terminal)
-    distance = np.zeros(steps + 1)
-    speed = np.zeros(steps + 1)
-    grad_a = np.zeros((n, steps))
-    grad_b = np.zeros((n, steps))
     price = np.zeros((n, steps))
-    g_previous, d_previous, step_previous = [None] * n, [None] * n, np.zeros(n)
+    train_begin = np.array([part.start for part in problem.train_slices] + [problem.size], dtype=np.int64)
+    g_previous, d_previous, step_previous = np.zeros(problem.size), np.zeros(problem.size), np.zeros(n)
+    moved_by_train = np.zeros(n, dtype=bool)
+    work = (np.zeros((n, steps)), np.zeros((n, steps)), np.zeros((n, steps)), np.zeros((n, steps)),
+            np.zeros((n, steps + 1)), np.zeros((n, steps + 1)),
+            *(np.zeros(problem.size) for _ in range(4)))
     dv = np.inf
     status, reason = "max_iterations", "max_iterations"
     iteration = 0
     for iteration in range(1, settings.max_iterations + 1):  # noqa: B007 (the count is reported)
-        # (b)-(e): every train alone at the frozen voltages and prices.
+        # (b)-(e): every train alone at the frozen voltages and prices, in parallel.
         price_current(problem.trains, problem.feeding, traj, price)
-        a, b = problem.expand(_split(u))
-        u_next = u.copy()
-        moved = False
-        for j, part in enumerate(problem.train_slices):
-            # Train j's own rows only: with all trains' per trial, an outer
-            # iteration costs N^2 K (docs/optimiser_speed.md).
-            def train_cost(u_train: np.ndarray, j: int = j, traj: layout.Trajectory = traj,
-                           terminal: layout.Terminal = terminal) -> tuple[float, None]:
-                ta, tb = problem.train_steps(j, u_train)
-                return integrate_train_frozen(
-                    j, ta, tb, traj.voltage_V[j], price[j], traj.traction_scale, problem.trains,
-                    problem.line, problem.numerics, terminal, penalty, distance, speed), None
-
-            value, _ = train_cost(u[part])
-            sweep_costate_frozen(j, a[j], b[j], traj.voltage_V[j], price[j], traj.traction_scale,
-                                 distance, speed, problem.trains, problem.line, problem.numerics,
-                                 terminal, penalty, grad_a[j], grad_b[j])
-            by_a, by_b = problem.reduce_train(j, grad_a[j], grad_b[j])
-            g = descent_gradient(by_a, -by_b, u[part])
-            d = conjugate_direction(g, g_previous[j], d_previous[j])
-            step, u_next[part], _, _ = clipped_line_search(
-                train_cost, u[part], d, g, value, first_step(d, step_previous[j]), -1.0, 1.0)
-            if step > 0.0:
-                g_previous[j], d_previous[j], step_previous[j] = g, d, step
-                moved = True
-            else:
-                g_previous[j], step_previous[j] = None, 0.0  # restart CG next time
+        u_next = np.empty_like(u)
+        best_responses(u, train_begin, problem.interval_first, problem.interval_length, traj.voltage_V, price,
+                       traj.traction_scale, problem.trains, problem.line, problem.numerics, terminal, penalty,
+                       g_previous, d_previous, step_previous, u_next, moved_by_train, *work)
+        moved = bool(moved_by_train.any())
         if settings.algorithm3_steps == "diminishing":
             # A fixed point at a fold of the circuit is cycled round by full steps.
             u_next = u + min(1.0, settings.algorithm3_step_scale / iteration) * (u_next - u)
@@ -103,7 +81,7 @@ def algorithm3(case: CaseModel, start: WarmStart) -> OptimizationResult:
                 speed_multiplier_J_per_mps=terminal.speed_multiplier_J_per_mps
                 + terminal.speed_weight_J_per_mps2 * speed_end)
             value_now = problem.objective(traj, terminal)
-            g_previous, step_previous = [None] * n, np.zeros(n)
+            step_previous[:] = 0.0  # every train's CG restarts
             continue
         if not moved:
             status, reason = "stalled", "no train's line search found a decrease"
@@ -119,18 +97,3 @@ def algorithm3(case: CaseModel, start: WarmStart) -> OptimizationResult:
 def _split(u: np.ndarray) -> np.ndarray:
     """Interval u in [-1, 1] -> interval commands x = (a, b)."""
     return np.concatenate(simulation.split_control(u))
-
-
-def descent_gradient(plus: np.ndarray, minus: np.ndarray, u: np.ndarray) -> np.ndarray:
-    """The gradient in u a projected descent method should follow.
-
-    At u = 0 the smaller one-sided slope in the direction of descent (the
-    minimum-norm subgradient), zero if both sides rise; at a bound, zero where
-    descent would leave [-1, 1] (clipping-off).
-    """
-    g = np.where(u == 0.0, np.where(plus < 0.0, plus, np.where(minus > 0.0, minus, 0.0)),
-                 np.where(u > 0.0, plus, minus))
-    both = (u == 0.0) & (plus < 0.0) & (minus > 0.0)
-    g = np.where(both & (-minus < plus), minus, g)
-    g = np.where((u >= 1.0) & (g < 0.0), 0.0, g)
-    return np.where((u <= -1.0) & (g > 0.0), 0.0, g)

@@ -1,4 +1,5 @@
-"""The conjugate-gradient pieces the paper's CG and Algorithm III share:
+"""The paper's conjugate-gradient method's pieces (exact_cg; Algorithm III's
+compiled ones are kernels.best_response's):
 ``conjugate_direction`` (Polak-Ribiere+), ``clipped_line_search`` (Armijo
 backtracking with clipping-off, then a parabola step) and ``first_step``.
 """

@@ -105,23 +105,6 @@ class Problem:
         spread(z[:self.size], *intervals, a)
         spread(z[self.size:2 * self.size], *intervals, b)
 
-    def train_steps(self, j: int, u_train: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Train j's interval u in [-1, 1] -> its per-step (a, b), (K,) each:
-        its rows of expand, without the other trains' work."""
-        part, first, last = self._train_span(j)
-        rows = np.zeros((2, self.shape[1]))
-        for row, command in zip(rows, simulation.split_control(u_train)):
-            row[first:last] = np.repeat(command, self.interval_length[part])
-        return rows[0], rows[1]
-
-    def _train_span(self, j: int) -> tuple[slice, int, int]:
-        """Train j's slice of the intervals, and the steps [first, last) they tile."""
-        part = self.train_slices[j]
-        if part.stop == part.start:
-            return part, 0, 0
-        first = int(self.interval_first[part.start])
-        return part, first, first + int(self.interval_length[part].sum())
-
     def command_steps(self) -> np.ndarray:
         """The first step each command of x acts on."""
         storage = np.tile(np.arange(self.shape[1]), 2 * len(self.storage_rows))
@@ -152,15 +135,6 @@ class Problem:
             gather(g, *intervals, self._gathered)
             sums.append(np.add.reduceat(self._gathered, self._offsets) if self.size else self._gathered[:0])
         return np.concatenate(sums)
-
-    def reduce_train(self, j: int, grad_a: np.ndarray, grad_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Train j's per-step gradients (K,) -> by its interval commands (a, b),
-        the same sums as its entries of reduce."""
-        part, first, last = self._train_span(j)
-        if part.stop == part.start:
-            return np.zeros(0), np.zeros(0)
-        offsets = self._offsets[part] - self._offsets[part.start]
-        return np.add.reduceat(grad_a[first:last], offsets), np.add.reduceat(grad_b[first:last], offsets)
 
     def average(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """Per-step commands -> interval commands, each interval's mean."""

@@ -27,6 +27,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import ParamSpec, TypeVar
 
+import numba
 import numpy as np
 import pandas as pd
 from tqdm import tqdm
@@ -146,6 +147,14 @@ def _end_with_parent(parent_pid: int) -> None:
     threading.Thread(target=watch, daemon=True).start()
 
 
+def _start_worker(parent_pid: int, threads: int) -> None:
+    """A worker's initializer: it ends with its parent (_end_with_parent),
+    and its kernels' parallel loops (kernels.best_response) take its share
+    of the cores, the scenarios being the parallel dimension already."""
+    _end_with_parent(parent_pid)
+    numba.set_num_threads(threads)
+
+
 @contextlib.contextmanager
 def make_executor(kind: str, workers: int, scheduler: str | None = None) -> Iterator[concurrent.futures.Executor]:
     """serial, processes (spawned, so numba and threads stay sane) or dask
@@ -153,9 +162,10 @@ def make_executor(kind: str, workers: int, scheduler: str | None = None) -> Iter
     if kind == "serial":
         yield SerialExecutor()
     elif kind == "processes":
+        threads = max(1, (os.cpu_count() or 1) // workers)
         with concurrent.futures.ProcessPoolExecutor(
                 workers, mp_context=multiprocessing.get_context("spawn"),
-                initializer=_end_with_parent, initargs=(os.getpid(),)) as executor:
+                initializer=_start_worker, initargs=(os.getpid(), threads)) as executor:
             yield executor
     elif kind == "dask":
         from distributed import Client, LocalCluster
