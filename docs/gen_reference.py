@@ -284,7 +284,9 @@ _ROWS = {"summary": "one row per scenario; a sweep's swept values follow `scenar
          "trains": "one row per scenario, train and time step (states at the step's start)",
          "substations": "one row per scenario, substation and time step",
          "storages": "one row per scenario, wayside storage and time step (empty without storages)",
-         "sections": "one row per scenario, train and section of its route (between two stops)"}
+         "sections": "one row per scenario, train and section of its route (between two stops)",
+         "iterations": "one row per Algorithm III scenario and outer iteration: its stopping rule (g) "
+                       "(no rows for the exact methods)"}
 
 
 def column_unit(name: str, dtype: str) -> str:

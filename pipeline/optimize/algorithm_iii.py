@@ -17,7 +17,7 @@ from kernels.costate import price_current
 from pipeline.model import simulation
 from pipeline.model.case import CaseModel
 from pipeline.optimize.kinks import stationarity
-from pipeline.optimize.problem import Problem, WarmStart
+from pipeline.optimize.problem import MJ, Problem, WarmStart
 from pipeline.optimize.results import OptimizationResult, _result, energy_MJ, max_voltage_change
 
 
@@ -39,6 +39,7 @@ def algorithm3(case: CaseModel, start: WarmStart) -> OptimizationResult:
     start_energy = energy_MJ(problem, traj)
     start_traj = traj
     history = [start_energy]
+    objective_history, voltage_history = [], []  # step (g), per outer iteration
     value_now = problem.objective(traj, terminal)
     price = np.zeros((n, steps))
     train_begin = np.array([part.start for part in problem.train_slices] + [problem.size], dtype=np.int64)
@@ -67,6 +68,8 @@ def algorithm3(case: CaseModel, start: WarmStart) -> OptimizationResult:
         dv = max_voltage_change(traj, traj_next, settings.voltage_check_min_current_A)
         settled = abs(value_now - value_next) <= settings.energy_rtol * abs(value_next)
         history.append(energy_MJ(problem, traj_next))
+        objective_history.append(MJ * value_next)
+        voltage_history.append(dv)
         u, traj, value_now = u_next, traj_next, value_next
         # (g): voltages settled, J' no longer moving, terminal conditions met.
         if dv <= settings.voltage_tolerance_V and settled and problem.terminal_met(traj):
@@ -91,7 +94,8 @@ def algorithm3(case: CaseModel, start: WarmStart) -> OptimizationResult:
     return _result(problem, "algorithm3", x, traj, terminal, status=status, reason=reason, iterations=iteration,
                    dv=dv, started=started, history=history,
                    start=start_traj,
-                   stationary=stationarity(x, grad, value_now))
+                   stationary=stationarity(x, grad, value_now), objective_history=tuple(objective_history),
+                   voltage_history=tuple(voltage_history))
 
 
 def _split(u: np.ndarray) -> np.ndarray:

@@ -40,6 +40,10 @@ class OptimizationResult:
     commands: np.ndarray              # the interval commands x = (a, b) the run ended at [-]
     intervals_per_train: tuple        # how many control intervals each train has
     history_MJ: tuple = field(default_factory=tuple)  # J per iteration
+    # Algorithm III's stopping rule (g) per outer iteration: J' [MJ] and the
+    # largest voltage change since the last [V]; empty for the exact methods.
+    objective_history_MJ: tuple = field(default_factory=tuple)
+    voltage_change_history_V: tuple = field(default_factory=tuple)
 
     rule_storage_energy_MJ: float = float("nan")  # J of the first stage with storages on their voltage law
 
@@ -98,7 +102,8 @@ def above_the_start(problem: Problem, start: layout.Trajectory, end: layout.Traj
 
 def _result(problem: Problem, method: str, x: np.ndarray, traj: layout.Trajectory, terminal: layout.Terminal, *,
             status: str, reason: str, iterations: int, dv: float, started: float, history: list[float],
-            start: layout.Trajectory, stationary: float) -> OptimizationResult:
+            start: layout.Trajectory, stationary: float, objective_history: tuple = (),
+            voltage_history: tuple = ()) -> OptimizationResult:
     gap, speed = problem.terminal_gaps(traj)
     x = problem.net(x)
     a, b = problem.expand(x)
@@ -119,4 +124,5 @@ def _result(problem: Problem, method: str, x: np.ndarray, traj: layout.Trajector
         terminal_position_error_m=float(np.max(np.abs(gap))),
         terminal_speed_error_mps=float(np.max(speed)), stationarity=stationary,
         max_voltage_change_V=dv, wall_s=time.perf_counter() - started, terminal=terminal,
-        commands=x.copy(), intervals_per_train=problem.intervals_per_train, history_MJ=tuple(history))
+        commands=x.copy(), intervals_per_train=problem.intervals_per_train, history_MJ=tuple(history),
+        objective_history_MJ=tuple(objective_history), voltage_change_history_V=tuple(voltage_history))

@@ -5,11 +5,13 @@ A study folder ``results/<study>/`` holds one Parquet file per table
 (``summary.parquet``: a row per scenario; ``trains.parquet``,
 ``substations.parquet`` and ``storages.parquet``: a row per scenario, train,
 substation or storage and time step; ``sections.parquet``: a row per scenario, train and section of its
-route, with its energy terms), each carrying its provenance record (:mod:`pipeline.output.io`). A column's
+route, with its energy terms; ``iterations.parquet``: a row per Algorithm III
+scenario and outer iteration), each carrying its provenance record (:mod:`pipeline.output.io`). A column's
 name is the upstream field's name, with its unit in it.
 
 Adding a per-step table is one edit: a :class:`Table` with its builder,
-listed in ``STEP_TABLES``.
+listed in ``STEP_TABLES`` (the iterations table has no builder: the runner
+fills it from the optimiser's result).
 """
 from __future__ import annotations
 
@@ -216,7 +218,12 @@ SECTIONS = Table("sections", {
     "traction_work_MJ": FLOAT, "brake_work_MJ": FLOAT, "resistance_work_MJ": FLOAT, "grade_work_MJ": FLOAT,
     "kinetic_energy_change_MJ": FLOAT,
 }, _section_rows)
-STEP_TABLES = (TRAINS, SUBSTATIONS, STORAGES, SECTIONS)  # every table a run writes besides the summary
+# Algorithm III's stopping rule (g) at each outer iteration: J' and the
+# largest voltage change since the iteration before (no rows for the exact methods).
+ITERATIONS = Table("iterations", {
+    "scenario_id": TEXT, "iteration": INT, "objective_MJ": FLOAT, "max_voltage_change_V": FLOAT,
+})
+STEP_TABLES = (TRAINS, SUBSTATIONS, STORAGES, SECTIONS, ITERATIONS)  # every table a run writes besides the summary
 
 def parameter_columns(spec: ScenarioSpec) -> dict:
     """The swept values as summary columns; a swept block (a whole line, a
@@ -242,5 +249,11 @@ def summary_frame(rows: list[dict], parameters: list[str]) -> pd.DataFrame:
 def step_frames(case: CaseModel, traj: layout.Trajectory, scenario_id: str) -> dict[str, pd.DataFrame]:
     """Every per-step table of one run, by table name."""
     return {table.name: table.build(case, traj).assign(scenario_id=scenario_id).astype({"scenario_id": TEXT})
-            for table in STEP_TABLES}
+            for table in STEP_TABLES if table.build is not None}
+
+
+def iteration_frame(objective_MJ: tuple, voltage_change_V: tuple, scenario_id: str) -> pd.DataFrame:
+    """The iterations table of one run (OptimizationResult's step-(g) histories)."""
+    return ITERATIONS.frame({"scenario_id": scenario_id, "iteration": range(1, len(objective_MJ) + 1),
+                             "objective_MJ": objective_MJ, "max_voltage_change_V": voltage_change_V})
 

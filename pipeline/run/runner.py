@@ -118,7 +118,11 @@ def run_warm(spec: ScenarioSpec, warm: _Warm) -> _Outcome:
         # multipliers can hold its neighbour far from feasible (paper t_s =
         # 40 s from a stalled coarse run: 354 MJ, against 318 MJ cold).
         optimum = result.warm_start() if result.converged else None
-        return row, tables.step_frames(case, traj, spec.scenario_id), optimum
+        frames = tables.step_frames(case, traj, spec.scenario_id)
+        if result.objective_history_MJ:
+            frames[tables.ITERATIONS.name] = tables.iteration_frame(
+                result.objective_history_MJ, result.voltage_change_history_V, spec.scenario_id)
+        return row, frames, optimum
     except Exception as error:  # a failed scenario is a row, not a crashed study
         return _failure(spec, "error", "".join(traceback.format_exception_only(error)).strip(), started), {}, None
 

@@ -609,3 +609,23 @@ def test_a_train_coasting_on_an_idle_line_has_no_drawn_voltage():
     drawn = report.drawn_voltage(rows)
     np.testing.assert_array_equal(drawn.isna(), [False, False, True, True, False, True])
     assert drawn.iloc[4] == 1850.0
+
+
+def test_algorithm_iii_stopping_rule_is_drawn_against_the_outer_iteration_per_scenario(tmp_path):
+    summary, _ = two_methods()
+    ran = summary.loc[summary["method"] == "algorithm3", "scenario_id"]
+    iterations = pd.concat([pd.DataFrame({"scenario_id": sid, "iteration": np.arange(1, 6),
+                                          "objective_MJ": 300.0 - np.arange(5.0) - n,
+                                          "max_voltage_change_V": 10.0 ** -np.arange(5.0)})
+                            for n, sid in enumerate(ran)], ignore_index=True)
+    figure = report.plot_stopping_rule(iterations, summary, [PARAMETER, "method"], path=tmp_path / "rule.png")
+    voltages, objective = figure.axes
+    assert voltages.get_yscale() == "log"
+    for ax, column in ((voltages, "max_voltage_change_V"), (objective, "objective_MJ")):
+        lines = ax.get_lines()
+        assert len(lines) == len(ran)
+        for line, sid in zip(lines, ran):
+            assert line.get_label().startswith(PARAMETER)
+            np.testing.assert_allclose(line.get_ydata(), iterations.loc[iterations["scenario_id"] == sid, column])
+    assert_png(tmp_path / "rule.png")
+    assert report.plot_stopping_rule(iterations.iloc[:0], summary, [PARAMETER, "method"]) is None

@@ -17,7 +17,8 @@ The package's modules, by what they hold:
 - ``run_curves``: ``plot_run_curves`` and which steps of a train's voltage
   the figures draw (``drawn_voltage``);
 - ``methods``: where the method is swept, ``method_gap_table``,
-  ``plot_control_difference`` and ``plot_paper_figure`` (Figure 3);
+  ``plot_control_difference``, ``plot_paper_figure`` (Figure 3) and
+  ``plot_stopping_rule`` (Algorithm III's step (g));
 - ``sweeps``: ``plot_energy_against`` a swept parameter;
 - ``breakdown``: ``energy_flows`` and ``plot_energy_breakdown`` (sources
   against sinks), ``plot_regeneration``;
@@ -55,6 +56,7 @@ from pipeline.output.report.methods import (  # noqa: E402
     method_groups,
     plot_control_difference,
     plot_paper_figure,
+    plot_stopping_rule,
     squeezing_band_V,
 )
 from pipeline.output.report.run_curves import (  # noqa: E402
@@ -168,6 +170,7 @@ __all__ = [
     "best_run",
     "method_gap_table",
     "plot_control_difference",
+    "plot_stopping_rule",
     "squeezing_band_V",
     "plot_paper_figure",
     "grouping_columns",

@@ -1,6 +1,7 @@
 """The methods set against each other where the method is swept: the gap
 to each case's best run, where their controls differ, and Ko & Miyatake
-(2006), Figure 3, as the paper draws it."""
+(2006), Figure 3, as the paper draws it; and Algorithm III's stopping rule
+(g) against its outer iterations, wherever it ran."""
 from __future__ import annotations
 
 from collections.abc import Sequence
@@ -177,3 +178,41 @@ def plot_paper_figure(summary: pd.DataFrame, trains: pd.DataFrame, parameters: S
     axes[2, -1].legend(fontsize="x-small", loc="best")
     save_figure(figure, path)
     return figure
+
+
+def plot_stopping_rule(iterations: pd.DataFrame, summary: pd.DataFrame, parameters: Sequence[str], *,
+                       path: str | Path | None = None) -> Figure | None:
+    """Algorithm III's step (g) made visible: the largest voltage change
+    between outer iterations [V] (log scale) and J' [MJ] against the outer
+    iteration, a line per scenario. None without Algorithm III rows.
+
+    Parameters
+    ----------
+    iterations, summary : DataFrame
+        The study's iterations and summary tables.
+    parameters : sequence of str
+        The swept columns, for the legend.
+    path : str or Path, optional
+        Where to save the figure.
+    """
+    if iterations.empty:
+        return None
+    others = [p for p in parameters if p != "method"]
+    described = summary.set_index("scenario_id")
+    fig = Figure(figsize=(10.0, 4.0), layout="constrained")
+    voltage_axis, objective_axis = fig.subplots(1, 2)
+    for scenario_id, rows in iterations.groupby("scenario_id", sort=False):
+        label = ", ".join(f"{p} = {format_value(described.loc[scenario_id, p])}" for p in others) or str(scenario_id)
+        voltage_axis.semilogy(rows["iteration"], rows["max_voltage_change_V"].clip(lower=1e-6), lw=0.8,
+                              label=label)
+        objective_axis.plot(rows["iteration"], rows["objective_MJ"], lw=0.8, label=label)
+    voltage_axis.set(xlabel="outer iteration", ylabel="largest voltage change [V]",
+                     title="Algorithm III, step (g): the voltages")
+    # The first iterations' J' can be many times the rest (the penalty far off target).
+    low, high = iterations["objective_MJ"].min(), iterations["objective_MJ"].quantile(0.98)
+    objective_axis.set(xlabel="outer iteration", ylabel="J' [MJ]", title="and J'",
+                       ylim=(low - 0.02 * (high - low), high + 0.02 * (high - low)))
+    voltage_axis.legend(fontsize="small")
+    if path is not None:
+        save_figure(fig, path)
+    return fig

@@ -9,7 +9,12 @@ import pandas as pd
 
 from pipeline.output import findings, io, tables
 from pipeline.output.report.breakdown import balance_lines, plot_energy_breakdown, plot_regeneration
-from pipeline.output.report.methods import method_gap_table, plot_control_difference, plot_paper_figure
+from pipeline.output.report.methods import (
+    method_gap_table,
+    plot_control_difference,
+    plot_paper_figure,
+    plot_stopping_rule,
+)
 from pipeline.output.report.run_curves import plot_run_curves
 from pipeline.output.report.shared import (
     best_scenario,
@@ -98,13 +103,19 @@ def failure_lines(summary: pd.DataFrame) -> list[str]:
 def write_figures(study_dir: Path, summary: pd.DataFrame, trains: pd.DataFrame,
                   parameters: Sequence[str], max_run_curve_figures: int | None,
                   line: WholeLine | None = None, resolved: dict | None = None,
-                  storages: pd.DataFrame | None = None) -> dict[str, list[Path]]:
+                  storages: pd.DataFrame | None = None,
+                  iterations: pd.DataFrame | None = None) -> dict[str, list[Path]]:
     """Every figure of a study under ``study_dir/figures``, grouped for the
     report; the whole-line ones where ``line`` is given, the storages' SOC
-    where ``storages`` has rows."""
+    where ``storages`` has rows, Algorithm III's stopping rule where
+    ``iterations`` has rows."""
     figures_dir = study_dir / "figures"
     written: dict[str, list[Path]] = {"energy": [], "breakdown": [], "methods": [], "whole_line": [],
-                                      "run_curves": [], "storage": []}
+                                      "run_curves": [], "storage": [], "algorithm3": []}
+    if iterations is not None and not iterations.empty:
+        path = figures_dir / "algorithm3_stopping_rule.png"
+        plot_stopping_rule(iterations, summary, parameters, path=path)
+        written["algorithm3"].append(path)
     if storages is not None and not storages.empty:
         path = figures_dir / "storage_soc.png"
         plot_storage_soc(storages, summary, parameters, path=path)
@@ -181,6 +192,7 @@ def report_text(study: str, summary: pd.DataFrame, parameters: Sequence[str],
     if len(gaps):
         lines += ["## Methods against the best converged run of each case", "", markdown_table(gaps), ""]
         lines += [embed(p) + "\n" for p in figures.get("methods", [])]
+    lines += figure_section("algorithm3", "## Algorithm III's stopping rule (g)")
     lines += figure_section("energy", "## Energy against the swept parameters")
     if figures.get("breakdown"):
         lines += ["## Energy breakdown", "", *balance_lines(summary), "",
@@ -226,7 +238,7 @@ def write_report(study_dir: str | Path, *, max_run_curve_figures: int | None = N
     parameters = parameter_columns(summary, metadata.get("parameters"))
     study = str(metadata.get("study") or study_dir.name)
     figures = write_figures(study_dir, summary, trains, parameters, max_run_curve_figures, line,
-                            metadata.get("resolved", {}), storages)
+                            metadata.get("resolved", {}), storages, tables.ITERATIONS.read(study_dir))
     report_path = study_dir / "report.md"
     io.write_text(report_path, report_text(study, summary, parameters, substations, figures,
                                                study_dir, reference_lines(metadata, summary, trains), line,
