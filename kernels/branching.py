@@ -5,7 +5,8 @@ real part of its operands. For real numbers that is the plain operation,
 bit for bit; on complex numbers x + i h dx the branch is the real run's and
 the imaginary part is carried through it as a tangent: the forward run and
 the adjoint compiled for complex arrays give the derivative of the gradient
-along dx (kernels.tangent, docs/model.md, "Hessian-vector products").
+along dx (pipeline.optimize.Problem.hessian_vector, docs/model.md,
+"Hessian-vector products").
 """
 from kernels._jit import inline_kernel
 
@@ -20,12 +21,6 @@ def positive_part(z):
 def lesser(a, b):
     """min(a, b) by the real part (a on a tie)."""
     return b if b.real < a.real else a
-
-
-@inline_kernel
-def greater(a, b):
-    """max(a, b) by the real part (a on a tie)."""
-    return b if b.real > a.real else a
 
 
 @inline_kernel

@@ -242,10 +242,10 @@ def sweep_adjoint(trains, feeding, line, numerics, traj, terminal, speed_penalty
     n_steps = traj.traction_command.shape[1]
     dt = numerics.dt_s
     r_line = feeding.line_resistance_ohm_per_m
-    real = traj.speed_mps.dtype  # complex in a tangent run (kernels.tangent)
-    lam_s = np.zeros(n_trains, real)
-    lam_v = np.zeros(n_trains, real)
-    lam_soc = np.empty(n_store, real)  # dJ'/dSOC at the end of the step being swept
+    number = traj.speed_mps.dtype  # complex in a tangent run (kernels.branching)
+    lam_s = np.zeros(n_trains, number)
+    lam_v = np.zeros(n_trains, number)
+    lam_soc = np.empty(n_store, number)  # dJ'/dSOC at the end of the step being swept
     for s in range(n_store):
         lam_soc[s] = storage_end_price(s, feeding)
     order = np.empty(n, dtype=np.int64)
@@ -253,9 +253,9 @@ def sweep_adjoint(trains, feeding, line, numerics, traj, terminal, speed_penalty
     states = np.empty(n_trains, dtype=np.int64)
     present = np.zeros(n_trains, dtype=np.bool_)
     n_active = first_order(order, n_sub, n_trains, n_store)
-    train_x = np.empty(n_trains, real)
-    scratch = np.zeros((n_trains, _SCRATCH), real)
-    work = np.empty((CIRCUIT_WORK_ROWS + 6, n), real)
+    train_x = np.empty(n_trains, number)
+    scratch = np.zeros((n_trains, _SCRATCH), number)
+    work = np.empty((CIRCUIT_WORK_ROWS + 6, n), number)
     # Rows by index, not by unpacking: unpacked rows lose their contiguous layout.
     position, node_g, node_j, seg_r = work[0], work[1], work[2], work[3]
     seg_g, seg_j, pi, adjoint_branch, branch = work[4], work[5], work[6], work[7], work[8]

@@ -202,17 +202,15 @@ def simulate(trains, feeding, line, numerics, driver, traj):
     n_store = feeding.storage_position_m.shape[0]
     n = n_trains + n_sub + n_store
     # The work space takes the run's number type: complex commands carry a
-    # tangent through the run (kernels.tangent).
-    real = traj.speed_mps.dtype
-    scratch = np.empty((SIMULATE_ROWS, n_trains), real)
-    voltage = np.empty(n, real)
-    voltage[:] = feeding.substation_emf_V.max()
+    # tangent through the run (kernels.branching).
+    number = traj.speed_mps.dtype
+    scratch = np.empty((SIMULATE_ROWS, n_trains), number)
     return simulate_into(trains, feeding, line, numerics, driver, traj,
-                         voltage, np.empty(n, real), np.arange(n),
-                         np.empty((CIRCUIT_WORK_ROWS, n), real), scratch, np.empty(n_sub, real),
+                         np.full(n, feeding.substation_emf_V.max(), number), np.empty(n, number), np.arange(n),
+                         np.empty((CIRCUIT_WORK_ROWS, n), number), scratch, np.empty(n_sub, number),
                          np.zeros(n_trains, dtype=np.int64), np.zeros(n_trains, dtype=np.bool_),
                          np.zeros(n_trains, dtype=np.int64), np.zeros(n_trains, dtype=np.bool_),
-                         np.empty((4, n_store), real))
+                         np.empty((4, n_store), number))
 
 
 # Rows of simulate_into's per-train scratch.

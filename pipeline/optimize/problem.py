@@ -101,9 +101,13 @@ class Problem:
     def _expand_into(self, x: np.ndarray, a: np.ndarray, b: np.ndarray) -> None:
         """expand, into per-step arrays of zeros."""
         z = self.net(x)
+        self._spread_into(z[:self.size], z[self.size:2 * self.size], a, b)
+
+    def _spread_into(self, by_a: np.ndarray, by_b: np.ndarray, a: np.ndarray, b: np.ndarray) -> None:
+        """Per-interval values of the traction and brake commands over their steps of a and b (N, K)."""
         intervals = self.interval_train, self.interval_first, self.interval_length
-        spread(z[:self.size], *intervals, a)
-        spread(z[self.size:2 * self.size], *intervals, b)
+        spread(by_a, *intervals, a)
+        spread(by_b, *intervals, b)
 
     def command_steps(self) -> np.ndarray:
         """The first step each command of x acts on."""
@@ -168,7 +172,12 @@ class Problem:
         self.gradient_evaluations += 1
         args = self.adjoint_args(traj, terminal)
         sweep_adjoint(*args)
-        grad_a, grad_b, grad_charge, grad_discharge = args[-4:]
+        return self._by_commands(traj, *args[-4:])
+
+    def _by_commands(self, traj: layout.Trajectory, grad_a: np.ndarray, grad_b: np.ndarray,
+                     grad_charge: np.ndarray, grad_discharge: np.ndarray) -> np.ndarray:
+        """Per-step derivatives by the applied commands -> by x, through the
+        netting at traj's applied commands."""
         return np.concatenate([self.through_net(traj, self.reduce(grad_a, grad_b)),
                                grad_charge[self.storage_rows].ravel(), grad_discharge[self.storage_rows].ravel()])
 
@@ -196,10 +205,8 @@ class Problem:
         simulation.replay(self.case, traj)
         args = self.adjoint_args(traj, terminal)
         sweep_adjoint(*args)
-        grad_a, grad_b, grad_charge, grad_discharge = (g.imag / h for g in args[-4:])
         pattern = traj._replace(traction_command=applied_a, brake_command=applied_b)
-        return np.concatenate([self.through_net(pattern, self.reduce(grad_a, grad_b)),
-                               grad_charge[self.storage_rows].ravel(), grad_discharge[self.storage_rows].ravel()])
+        return self._by_commands(pattern, *(g.imag / h for g in args[-4:]))
 
     def _net_tangent(self, x: np.ndarray, direction: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """What ``direction`` in x moves the applied per-step (a, b) by, the
@@ -212,9 +219,7 @@ class Problem:
         on_b = np.where(u < 0.0, db - da, np.where(idle, db, 0.0))
         a = np.zeros(self.shape)
         b = np.zeros(self.shape)
-        intervals = self.interval_train, self.interval_first, self.interval_length
-        spread(on_a, *intervals, a)
-        spread(on_b, *intervals, b)
+        self._spread_into(on_a, on_b, a, b)
         return a, b
 
     def through_net(self, traj: layout.Trajectory, by_applied: np.ndarray) -> np.ndarray:

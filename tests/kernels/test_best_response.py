@@ -7,6 +7,7 @@ import pytest
 
 from kernels.best_response import best_responses
 from kernels.costate import integrate_train_frozen, price_current
+from kernels.intervals import spread
 
 from .conftest import AS_PYTHON, NUMERICS
 from .test_costate import FEEDINGS, LINES, SPEED_PENALTY, TERMINAL, driven_run, run
@@ -64,9 +65,7 @@ def one_outer_step(threads):
 def expand(u, trains, begin, first, length, steps):
     """Interval u -> (N, K) per-step u."""
     out = np.zeros((trains.mass_kg.shape[0], steps))
-    for j in range(out.shape[0]):
-        for i in range(begin[j], begin[j + 1]):
-            out[j, first[i]:first[i] + length[i]] = u[i]
+    spread(u, np.repeat(np.arange(out.shape[0]), np.diff(begin)), first, length, out)
     return out
 
 
