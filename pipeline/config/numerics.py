@@ -57,6 +57,14 @@ class Optimizer(Strict):
     # pay; Algorithm III has settled when J' moves by less between iterations.
     energy_rtol: Positive = Field(1e-6, description=(
         "Smallest relative change of J' that still counts: for L-BFGS-B restarts and Algorithm III's stop [-]."))
+    # A stationary run of the exact methods is a local minimum only where J'
+    # rises both ways along each direction of negative curvature of the
+    # reduced Hessian that this many Lanczos steps find (optimize.curvature).
+    lanczos_steps: Annotated[int, Field(ge=1)] = Field(40, description=(
+        "Lanczos steps (Hessian-vector products) of the exact methods' check for a local minimum [-]."))
+    curvature_rtol: Positive = Field(1e-8, description=(
+        "Curvature of the reduced Hessian, as a share of J' per unit command squared, below whose negative the "
+        "exact methods probe for a saddle [-]."))
     voltage_tolerance_V: Positive = Field(0.1, description=(
         "Algorithm III stops only when no train's voltage changes more than this between iterations [V]."))
     algorithm3_steps: Literal["plain", "diminishing"] = Field("plain", description=(

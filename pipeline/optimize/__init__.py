@@ -25,7 +25,10 @@ below its start and stationary: its projected gradient below
 kink of J' (diodes, squeezing, the brake blend), no probe step of
 kink_descent lowering J' by that much ("stationary at a kink"; the summary's
 ``stationarity`` column then shows the one-sided gradient, which can be
-large there). A run that stops improving short of that is ``stalled``.
+large there). The exact methods' converged run is also a local minimum by
+its curvature (``curvature``): J' rises both ways along every direction of
+negative curvature of the reduced Hessian that Lanczos finds, where a saddle
+would let it fall. A run that stops improving short of that is ``stalled``.
 
 The package's modules, one job each:
 
@@ -38,6 +41,9 @@ The package's modules, one job each:
 - ``kinks``: the projected gradient and ``stationarity``; ``kink_descent``
   and ``past_the_jumps``, which look for a decrease across J''s kinks and
   short of the circuit's jumps; ``STATIONARY`` and ``AT_A_KINK``;
+- ``curvature``: ``curvature_check`` (Lanczos on the reduced Hessian,
+  ``least_curvatures``, and probes along its negative curvatures), which
+  tells a local minimum from a saddle;
 - ``line_search``: ``conjugate_direction``, ``clipped_line_search`` and
   ``first_step`` of the paper's CG (Algorithm III's, compiled, are
   kernels.best_response's);

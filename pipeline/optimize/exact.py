@@ -20,6 +20,7 @@ from kernels import layout
 from pipeline import config
 from pipeline.model import passing
 from pipeline.model.case import CaseModel
+from pipeline.optimize.curvature import PROBED_DIRECTIONS, Curvature, curvature_check
 from pipeline.optimize.kinks import AT_A_KINK, STATIONARY, kink_descent, projected_gradient, stationarity
 from pipeline.optimize.line_search import clipped_line_search, conjugate_direction, first_step
 from pipeline.optimize.problem import Problem, WarmStart
@@ -160,6 +161,8 @@ def _exact(case: CaseModel, start: WarmStart, method: str, inner: _InnerSolver) 
     previous_violation = np.inf
     ran_out = False
     status, reason = "max_iterations", "max_iterations"
+    least_curvature = float("nan")
+    saddles = 0
     previous = None
     terminal = problem.penalty
     first = x
@@ -185,10 +188,24 @@ def _exact(case: CaseModel, start: WarmStart, method: str, inner: _InnerSolver) 
                         np.max(speed) / settings.speed_tolerance_mps,
                         np.max(bound, initial=0.0) / settings.position_tolerance_m)
         if violation <= 1.0:
-            status = "converged" if reason in STATIONARY else "stalled"
-            if reason in STATIONARY:
+            if reason not in STATIONARY:
+                status = "stalled"
+                continue  # on target but not stationary: spend more iterations
+            x = problem.net(x)  # the same J'; the Hessian then has no null pairs a = b
+            curvature = curvature_check(problem, x, terminal, value, settings)
+            least_curvature = curvature.least_J
+            if curvature.better is None:
+                status = "converged"
+                reason = f"{reason}; a local minimum: {_minimum_kind(curvature, settings)}"
+                if saddles:
+                    reason += f", after leaving {saddles} saddle{'s' if saddles > 1 else ''}"
                 break
-            continue  # on target but not stationary: spend more iterations
+            # A saddle: descend again from the lower side.
+            saddles += 1
+            x, traj = curvature.better, problem.run(curvature.better)
+            value, grad = problem.objective(traj, terminal), problem.gradient(traj, terminal)
+            status, reason = "stalled", "a saddle (J' falls along negative curvature), outer iterations used up"
+            continue
         at_a_stop = reason in STATIONARY
         status, reason = "stalled", f"terminal conditions not met ({reason})"
         if softened and at_a_stop and violation > 0.9 * previous_violation:
@@ -231,8 +248,15 @@ def _exact(case: CaseModel, start: WarmStart, method: str, inner: _InnerSolver) 
     dv = max_voltage_change(previous, traj, settings.voltage_check_min_current_A)
     return _result(problem, method, x, traj, terminal, status=status, reason=reason, iterations=iterations,
                    dv=dv, started=started, history=history,
-                   start=start_traj,
-                   stationary=stationarity(x, grad, value))
+                   start=start_traj, stationary=stationarity(x, grad, value), least_curvature=least_curvature)
+
+
+def _minimum_kind(curvature: Curvature, settings: config.Optimizer) -> str:
+    """Why the curvature check found a local minimum, for the stop reason."""
+    if curvature.negative == 0:
+        return f"no negative curvature in {settings.lanczos_steps} Lanczos steps"
+    return (f"J' rises both ways along {curvature.kinks} of the {min(curvature.negative, PROBED_DIRECTIONS)} most "
+            f"negative of {curvature.negative} negative curvatures (kinks; least {curvature.least_J:.3g} J)")
 
 
 def exact_cg(case: CaseModel, start: WarmStart) -> OptimizationResult:

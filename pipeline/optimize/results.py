@@ -46,6 +46,9 @@ class OptimizationResult:
     voltage_change_history_V: tuple = field(default_factory=tuple)
 
     rule_storage_energy_MJ: float = float("nan")  # J of the first stage with storages on their voltage law
+    # The least Ritz value of the reduced Hessian where the exact methods
+    # checked for a local minimum (optimize.curvature) [J per unit command^2].
+    least_curvature_J: float = float("nan")
 
     def warm_start(self) -> WarmStart:
         """The optimum as the start of a neighbouring scenario's run: the
@@ -103,7 +106,7 @@ def above_the_start(problem: Problem, start: layout.Trajectory, end: layout.Traj
 def _result(problem: Problem, method: str, x: np.ndarray, traj: layout.Trajectory, terminal: layout.Terminal, *,
             status: str, reason: str, iterations: int, dv: float, started: float, history: list[float],
             start: layout.Trajectory, stationary: float, objective_history: tuple = (),
-            voltage_history: tuple = ()) -> OptimizationResult:
+            voltage_history: tuple = (), least_curvature: float = float("nan")) -> OptimizationResult:
     gap, speed = problem.terminal_gaps(traj)
     x = problem.net(x)
     a, b = problem.expand(x)
@@ -125,4 +128,5 @@ def _result(problem: Problem, method: str, x: np.ndarray, traj: layout.Trajector
         terminal_speed_error_mps=float(np.max(speed)), stationarity=stationary,
         max_voltage_change_V=dv, wall_s=time.perf_counter() - started, terminal=terminal,
         commands=x.copy(), intervals_per_train=problem.intervals_per_train, history_MJ=tuple(history),
-        objective_history_MJ=tuple(objective_history), voltage_change_history_V=tuple(voltage_history))
+        objective_history_MJ=tuple(objective_history), voltage_change_history_V=tuple(voltage_history),
+        least_curvature_J=least_curvature)

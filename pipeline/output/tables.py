@@ -185,6 +185,9 @@ SUMMARY = Table("summary", {
     "baseline_passing_time_error_s": FLOAT,
     "max_voltage_change_V": FLOAT,
     "stationarity": FLOAT,    # max projected |dJ'/dcommand| / J'; large at a kink, where the message says so
+    # The exact methods' check for a local minimum (pipeline.optimize.curvature):
+    # the least Ritz value of the reduced Hessian at the end [J]; empty where not checked.
+    "least_curvature_J": FLOAT,
     "warm_start_from": TEXT,  # the scenario whose optimum this run started from (sweep.warm_start), "" if cold
     # With a storage whose control is optimised: J of the optimiser's first
     # stage, every storage on its voltage law (pipeline.optimize.joint); empty otherwise.

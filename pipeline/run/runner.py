@@ -112,6 +112,7 @@ def run_warm(spec: ScenarioSpec, warm: _Warm) -> _Outcome:
             terminal_position_error_m=result.terminal_position_error_m,
             terminal_speed_error_mps=result.terminal_speed_error_mps,
             max_voltage_change_V=result.max_voltage_change_V, stationarity=result.stationarity,
+            least_curvature_J=result.least_curvature_J,
             rule_storage_energy_MJ=result.rule_storage_energy_MJ,
             warm_start_from=warm[0] if warm else "", wall_s=time.perf_counter() - started)
         # Only a converged optimum starts the next scenario: a stalled one's

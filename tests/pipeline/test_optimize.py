@@ -10,6 +10,7 @@ from kernels import layout
 from pipeline import config, optimize
 from pipeline.model import baseline, energy
 from pipeline.model import case as model
+from pipeline.optimize import curvature, exact
 from pipeline.study import loading as study
 
 HERE = Path(__file__).parent
@@ -35,10 +36,13 @@ def test_one_train_on_a_stiff_supply_has_the_classic_structure(stiff, method):
     # stall on the kink where braking alone lifts the line to squeeze_end_V
     # (no other train takes the regeneration), and is held to the rest.
     assert result.converged or (method == "exact_cg" and result.status == "stalled"), result.stop_reason
-    # Converged says how: a small projected gradient, or a kink no probe crosses downhill.
+    # Converged says how: a small projected gradient, or a kink no probe crosses
+    # downhill; and then that it is a local minimum by its curvature.
     if result.converged and method != "algorithm3":
-        assert result.stop_reason in optimize.STATIONARY
-        if result.stop_reason == "stationary":
+        first_order, _, second_order = result.stop_reason.partition("; ")
+        assert first_order in optimize.STATIONARY
+        assert second_order.startswith("a local minimum")
+        if first_order == "stationary":
             assert result.stationarity <= settings.stationarity_rtol
     assert result.terminal_position_error_m <= settings.position_tolerance_m
     assert result.terminal_speed_error_mps <= settings.speed_tolerance_mps
@@ -415,3 +419,40 @@ def test_algorithm3_with_diminishing_steps_meets_step_g_where_the_plain_scheme_c
     assert result.terminal_position_error_m <= case.optimizer.position_tolerance_m
     assert result.terminal_speed_error_mps <= case.optimizer.speed_tolerance_mps
     assert result.iterations < 3000
+
+
+
+def test_a_saddle_the_curvature_check_finds_is_left_downhill(stiff, monkeypatch):
+    """The augmented Lagrangian's plumbing round the check: an inner solver
+    that never moves and calls every point a kink, from the tuned driver's
+    commands (on target); the check (its own closed-form tests:
+    test_curvature.py) stands in here, calling the first two points saddles
+    with a "lower" point (a copy of the point: a real move would take the
+    train off target, into the multiplier updates), then a minimum. The
+    next subproblem starts at each such point, and the run converges there
+    saying it left two saddles."""
+    case, tuned = stiff
+    problem = optimize.Problem(case)
+    x = problem.average(tuned.trajectory.traction_command, tuned.trajectory.brake_command)
+    given, lower = [], []
+
+    def stuck(problem, z, terminal, settings, budget, past_folds):
+        given.append(z.copy())
+        traj = problem.run(z)
+        return z, traj, problem.objective(traj, terminal), problem.gradient(traj, terminal), 1, optimize.AT_A_KINK
+
+    def check(problem, z, terminal, value, settings):
+        if len(lower) == 2:
+            return curvature.Curvature(-1.0, 1, 1, None, 40)
+        lower.append(z.copy())
+        return curvature.Curvature(-1.0, 1, 0, lower[-1], 40)
+
+    monkeypatch.setattr(exact, "curvature_check", check)
+    start = optimize.WarmStart(x, problem.intervals_per_train, problem.penalty)
+    result = optimize._exact(case, start, "lbfgsb", stuck)
+    assert len(given) == 3
+    np.testing.assert_array_equal(given[1], lower[0])
+    np.testing.assert_array_equal(given[2], lower[1])
+    assert result.status == "converged", result.stop_reason
+    assert result.stop_reason.endswith("after leaving 2 saddles")
+    assert result.least_curvature_J == -1.0

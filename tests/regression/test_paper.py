@@ -118,6 +118,18 @@ def test_against_our_stored_results(paper):
         assert low * entry["iterations"] <= now["iterations"] <= high * entry["iterations"], entry
 
 
+def test_converged_exact_runs_were_checked_for_a_local_minimum(paper):
+    """An exact method's converged run has had the curvature check (its
+    least Ritz value stored): the paper cases' end points sit on kinks,
+    with negative curvature of the reduced Hessian along which J' rises
+    both ways (docs/optimiser_speed.md)."""
+    _, summary, _ = paper
+    exact = summary[summary[METHOD] != "algorithm3"]
+    assert (exact["status"] == "converged").all()
+    assert exact["least_curvature_J"].notna().all()
+    assert exact["message"].str.contains("a local minimum").all()
+
+
 def test_train_1_brakes_while_train_2_accelerates_at_90_s(paper):
     _, summary, trains = paper
     sid = row(summary, 90.0, "lbfgsb")["scenario_id"]
