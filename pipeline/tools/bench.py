@@ -12,8 +12,12 @@ driver, optimisation); the robustness study (``--robustness``, its full
 form) and phase_sweep at paper-grade settings (``--phase-sweep``), end to
 end on two worker processes; one iteration's cost and peak memory against
 n_trains x n_steps (``--scale``, see :mod:`pipeline.tools.scale`), which also
-draws ``results/bench/scale.png``. ``--only-scale`` runs the scale grid
-alone and replaces only the scale records of an existing bench.json.
+draws ``results/bench/scale.png``; whole L-BFGS-B optimisations against the
+same size, and the memory of 40 trains over 2 h (``--scale-optimisation``,
+see :mod:`pipeline.tools.scale_optimisation`, some 15 minutes).
+``--only-scale`` runs the scale grids alone (both with
+``--scale-optimisation``) and replaces only the scale records of an
+existing bench.json.
 """
 from __future__ import annotations
 
@@ -34,7 +38,7 @@ from pipeline.model import baseline, simulation
 from pipeline.run import runner
 from pipeline.run.retry import NEIGHBOUR_RTOL, above_neighbours
 from pipeline.study import loading
-from pipeline.tools import scale
+from pipeline.tools import scale, scale_optimisation
 
 ROOT = Path(__file__).resolve().parents[2]
 PAPER_CASES = ROOT / "studies" / "paper_cases.yaml"
@@ -156,6 +160,12 @@ def print_table(records: list) -> None:
                   f"(dt = 0.1 s); memory ~ size^{r['memory_exponent_all']:.3f}")
             for reason in r["skipped"]:
                 print(f"    skipped {reason}")
+        if "wall_exponent" in r:
+            print(f"    wall ~ size^{r['wall_exponent']:.3f}, forward runs ~ size^{r['evaluations_exponent']:.3f} "
+                  f"({r['points']} points)")
+        if "traced_GiB" in r:
+            print(f"    {r['n_trains']} trains, {r['horizon_s']:g} s, dt {r['dt_s']:g} s: traced "
+                  f"{r['traced_GiB']:.2f} GiB, resident high-water {r['resident_high_water_GiB']:.2f} GiB")
         if "forward_share" in r:
             print(f"    forward {100 * r['forward_share']:.1f} %, gradient {100 * r['gradient_share']:.1f} %")
 
@@ -167,7 +177,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--robustness", action="store_true", help="also the full robustness study")
     parser.add_argument("--phase-sweep", action="store_true", help="also phase_sweep at paper grade")
     parser.add_argument("--scale", action="store_true", help="also cost and memory against n_trains x n_steps")
-    parser.add_argument("--only-scale", action="store_true", help="the scale grid alone, no other case")
+    parser.add_argument("--scale-optimisation", action="store_true",
+                        help="also whole optimisations against n_trains x n_steps, and the largest case's memory")
+    parser.add_argument("--only-scale", action="store_true", help="the scale grid(s) alone, no other case")
     args = parser.parse_args(argv)
     records: list = []
     if not args.only_scale:
@@ -178,11 +190,13 @@ def main(argv: list[str] | None = None) -> None:
         whole_study(records, ROOT / "studies" / "robustness.yaml", "robustness study")
     if args.phase_sweep:
         whole_study(records, phase_sweep_paper_grade(), "phase_sweep, paper grade", along="trains[1].departure_s")
-    if args.scale or args.only_scale:
+    if args.scale or (args.only_scale and not args.scale_optimisation):
         scale.bench(records)
+    if args.scale_optimisation:
+        scale_optimisation.bench(records)
     print_table(records)
     if args.only_scale and OUT.exists():
-        kept = [r for r in json.loads(OUT.read_text())["records"] if not str(r["case"]).startswith("scale:")]
+        kept = [r for r in json.loads(OUT.read_text())["records"] if not str(r["case"]).startswith("scale")]
         records = kept + records
     OUT.parent.mkdir(parents=True, exist_ok=True)
     OUT.write_text(json.dumps({"records": records}, indent=2, default=str))
