@@ -10,7 +10,9 @@ product (paper case t_s = 90 s, dt = 0.1 s); the cold start of a fresh process w
 three paper cases with every method, each scenario whole (model, baseline
 driver, optimisation); the robustness study (``--robustness``, its full
 form) and phase_sweep at paper-grade settings (``--phase-sweep``), end to
-end on two worker processes; one iteration's cost and peak memory against
+end on two worker processes; the users' lines (``--lines``): the graded
+line of docs/graded_line.yaml, every TTOBench track (open_data_library)
+and the peak hour with no iteration cap; one iteration's cost and peak memory against
 n_trains x n_steps (``--scale``, see :mod:`pipeline.tools.scale`), which also
 draws ``results/bench/scale.png``; whole L-BFGS-B optimisations against the
 same size, and the memory of 40 trains over 2 h (``--scale-optimisation``,
@@ -139,6 +141,24 @@ def phase_sweep_paper_grade() -> Path:
     return path
 
 
+def uncapped(path: Path) -> Path:
+    """A study with its optimiser's iteration budget raised to 20 000, so that
+    what is timed is a run to its end, not to a cap (line_peak_hour ships
+    capped at 300)."""
+    raw = loading.read_study(path)
+    raw.setdefault("optimizer", {})["max_iterations"] = 20000
+    out = Path(tempfile.mkdtemp()) / f"{path.stem}_uncapped.yaml"
+    out.write_text(json.dumps(raw))
+    return out
+
+
+def users_lines(records: list) -> None:
+    """The lines issue 33's table names, each a whole study on two workers."""
+    whole_study(records, ROOT / "docs" / "graded_line.yaml", "graded_line (docs/)")
+    whole_study(records, ROOT / "studies" / "open_data_library.yaml", "open_data_library")
+    whole_study(records, uncapped(ROOT / "studies" / "line_peak_hour.yaml"), "line_peak_hour, no iteration cap")
+
+
 def print_table(records: list) -> None:
     columns = ("case", "method", "wall_s", "wall_min_s", "wall_max_s", "iterations", "evaluations",
                "energy_MJ", "converged")
@@ -176,6 +196,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--repeats", type=int, default=1, help="repeats of each whole paper scenario")
     parser.add_argument("--robustness", action="store_true", help="also the full robustness study")
     parser.add_argument("--phase-sweep", action="store_true", help="also phase_sweep at paper grade")
+    parser.add_argument("--lines", action="store_true",
+                        help="also the graded line, every TTOBench track and the peak hour uncapped")
     parser.add_argument("--scale", action="store_true", help="also cost and memory against n_trains x n_steps")
     parser.add_argument("--scale-optimisation", action="store_true",
                         help="also whole optimisations against n_trains x n_steps, and the largest case's memory")
@@ -190,6 +212,8 @@ def main(argv: list[str] | None = None) -> None:
         whole_study(records, ROOT / "studies" / "robustness.yaml", "robustness study")
     if args.phase_sweep:
         whole_study(records, phase_sweep_paper_grade(), "phase_sweep, paper grade", along="trains[1].departure_s")
+    if args.lines:
+        users_lines(records)
     if args.scale or (args.only_scale and not args.scale_optimisation):
         scale.bench(records)
     if args.scale_optimisation:
