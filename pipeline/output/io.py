@@ -57,17 +57,37 @@ def provenance(study: str, scenarios: dict, **extra: object) -> dict:
             "git_revision": git_revision(), "package_versions": package_versions(), **extra}
 
 
-def _atomic(path: Path, write: Callable[[str], object]) -> None:
-    """Write through a temporary file in the same folder, then rename, so a
-    crash leaves either the old file or the new one, never half of one."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(handle)
+class WriteError(OSError):
+    """A result file that could not be written (a full disk, a file-size
+    limit, no permission): ``filename`` is the file meant, not the temporary
+    one it was written through."""
+
+    def __str__(self) -> str:
+        return f"{self.filename}: cannot write ({self.strerror})"
+
+
+def _reason(error: OSError) -> str:
+    # pyarrow's message wraps the system's ("Error writing bytes to file. Detail: [errno 28] ...")
+    return os.strerror(error.errno) if error.errno else (error.strerror or str(error))
+
+
+def atomic_write(path: Path, write: Callable[[str], object]) -> None:
+    """Call ``write`` on a temporary file in the same folder, then rename it
+    to ``path``, so a crash or a full disk leaves either the old file or the
+    new one, never half of one. Raises WriteError naming ``path``."""
+    path = Path(path)
+    temporary = None
     try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+        os.close(handle)
         write(temporary)
         os.replace(temporary, path)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
+    except BaseException as error:
+        if temporary is not None:
+            Path(temporary).unlink(missing_ok=True)
+        if isinstance(error, OSError) and not isinstance(error, WriteError):
+            raise WriteError(error.errno, _reason(error), str(path)) from error
         raise
 
 
@@ -75,7 +95,7 @@ def write_table(frame: pd.DataFrame, path: Path, record: dict) -> None:
     table = pa.Table.from_pandas(frame, preserve_index=False)
     meta = dict(table.schema.metadata or {})
     meta[METADATA_KEY] = json.dumps(record, sort_keys=True, default=str).encode()
-    _atomic(Path(path), lambda tmp: pq.write_table(table.replace_schema_metadata(meta), tmp))
+    atomic_write(Path(path), lambda tmp: pq.write_table(table.replace_schema_metadata(meta), tmp))
 
 
 def read_record(path: Path) -> dict:
@@ -89,11 +109,11 @@ def write_arrays(path: Path, **arrays: np.ndarray) -> None:
     def write(temporary: str) -> None:
         with open(temporary, "wb") as handle:  # a handle, so numpy does not add ".npz" to the name
             np.savez(handle, **arrays)
-    _atomic(Path(path), write)
+    atomic_write(Path(path), write)
 
 
 def write_text(path: Path, text: str) -> None:
-    _atomic(Path(path), lambda tmp: Path(tmp).write_text(text))
+    atomic_write(Path(path), lambda tmp: Path(tmp).write_text(text))
 
 
 def write_yaml(path: Path, data: dict | list) -> None:

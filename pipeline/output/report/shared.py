@@ -132,12 +132,13 @@ def safe_name(text: str) -> str:
 
 
 def save_figure(figure: Figure, path: str | Path | None) -> None:
-    """Save ``figure`` as a PNG at ``path`` (parent folders created); no-op for None."""
+    """Save ``figure`` as a PNG at ``path`` (parent folders created), whole or
+    not at all (io.atomic_write); no-op for None."""
     if path is None:
         return
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    figure.savefig(path, dpi=DPI)
+    # through a temporary name, whose suffix is not the format's
+    io.atomic_write(path, lambda temporary: figure.savefig(temporary, dpi=DPI, format=path.suffix.lstrip(".")))
 
 
 def _column(summary: pd.DataFrame, column: str) -> np.ndarray:
