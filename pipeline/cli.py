@@ -6,6 +6,12 @@ run        run every scenario (baseline driver, then the optimiser) into
 report     figures and report.md from a study's tables
 simulate   the baseline driver only, energies printed
 schema     the JSON Schema of study files (kept in studies/schema.json)
+
+exit status: 0 done; 1 some scenario ended in error (its row says why);
+2 the study or a setting is refused, nothing run; 75 the run stopped (its
+Dask scheduler gone, a file that could not be written: a full disk) with
+every finished scenario stored, or the report could not be written: run
+the same command again once mended; 130 interrupted (Ctrl-C)
 """
 from __future__ import annotations
 
@@ -21,13 +27,14 @@ from tqdm import tqdm
 
 from pipeline.config import StudyError
 from pipeline.model import baseline, energy
-from pipeline.output import report, tables
+from pipeline.output import io, report, tables
 from pipeline.run import calibrate, runner
 from pipeline.study import json_schema, loading
 from pipeline.study.sweep import ScenarioSpec
 
 log = logging.getLogger("runcurve")
 RESULTS = Path("results")
+STOPPED = 75  # EX_TEMPFAIL: the run can go on, once its cause is mended
 
 
 def simulate_scenario(spec: ScenarioSpec) -> dict:
@@ -150,3 +157,10 @@ def main(argv: list[str] | None = None) -> int:
     except runner.Interrupted as interrupted:
         print(interrupted, file=sys.stderr)
         return 130
+    except runner.Stopped as stopped:
+        print(stopped, file=sys.stderr)
+        return STOPPED
+    except io.WriteError as error:  # the report's: the study's tables are whole, only it is to write again
+        print(f"{error}; nothing half-written is left: run the same command again once it can be written",
+              file=sys.stderr)
+        return STOPPED

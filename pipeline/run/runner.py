@@ -160,6 +160,41 @@ def _start_worker(parent_pid: int, threads: int) -> None:
     numba.set_num_threads(threads)
 
 
+CONNECT_TIMEOUT_S = 30  # for a scheduler to answer at start-up (Dask's own default)
+
+
+class ClusterExecutor(concurrent.futures.Executor):
+    """A Dask client's executor that says which scheduler it runs on, so
+    that a run whose scheduler went away can name it (Lost)."""
+
+    def __init__(self, client: object):
+        self._executor = client.get_executor()
+        self.where = f"the Dask scheduler at {client.scheduler.address}"
+        workers = len(client.scheduler_info().get("workers", {}))
+        if not workers:
+            log.warning("%s has no workers yet: the run waits for them", self.where)
+
+    def submit(self, fn: Callable[_P, _T], /, *args: _P.args, **kwargs: _P.kwargs) -> concurrent.futures.Future[_T]:
+        return self._executor.submit(fn, *args, **kwargs)
+
+    def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
+        self._executor.shutdown(wait=wait)
+
+
+def _close(client: object) -> None:
+    """Close a Dask client. One still trying to reach its lost scheduler
+    again logs the attempt that closing cancels as a traceback, above the
+    run's own message that says so (Stopped); that log is left out."""
+    logger = logging.getLogger("distributed.client")
+    level = logger.level
+    if client.status != "running":
+        logger.setLevel(logging.CRITICAL)
+    try:
+        client.close()
+    finally:
+        logger.setLevel(level)
+
+
 @contextlib.contextmanager
 def make_executor(kind: str, workers: int, scheduler: str | None = None) -> Iterator[concurrent.futures.Executor]:
     """serial, processes (spawned, so numba and threads stay sane) or dask
@@ -175,16 +210,20 @@ def make_executor(kind: str, workers: int, scheduler: str | None = None) -> Iter
     elif kind == "dask":
         from distributed import Client, LocalCluster
         if scheduler:
-            client = Client(scheduler)
+            try:
+                client = Client(scheduler, timeout=CONNECT_TIMEOUT_S)
+            except OSError as error:
+                raise config.StudyError([f"--scheduler {scheduler}: no Dask scheduler answers there ({error})"]) \
+                    from None
             cluster = None
         else:
             cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                    dashboard_address=None)
             client = Client(cluster)
         try:
-            yield client.get_executor()
+            yield ClusterExecutor(client)
         finally:
-            client.close()
+            _close(client)
             if cluster is not None:
                 cluster.close()
     else:
@@ -235,6 +274,9 @@ def run_key(study_dir: Path, folder: Path) -> str:
 
 def _write_parts(folder: Path, loaded: loading.Study, spec: ScenarioSpec, outcome: _Outcome) -> None:
     row, frames, optimum = outcome
+    # Its completion mark first: a part rewritten (--force, a run again) and
+    # stopped half-way must not pass as done with some of its old tables.
+    (folder / tables.SUMMARY.file).unlink(missing_ok=True)
     record = io.provenance(loaded.name, {spec.scenario_id: spec.resolved}, parameters=loaded.parameters)
     for table in tables.STEP_TABLES:
         if table.name in frames:
@@ -320,6 +362,25 @@ class Interrupted(KeyboardInterrupt):
                          f"run the same command again to go on")
 
 
+class Stopped(RuntimeError):
+    """A run that could not go on, every scenario that had finished stored:
+    the same command, run again once the cause is mended, goes on."""
+
+    def __init__(self, cause: str, stored: int, pending: int, study_dir: Path):
+        super().__init__(f"{cause}; {stored} of {pending} scenario(s) to run are stored under {study_dir}; "
+                         f"run the same command again to go on")
+
+
+class Lost(Exception):
+    """The executor dropped a scenario it had taken: a Dask cluster whose
+    scheduler went away cancels every task it held. Never a scenario's own
+    failure, so never stored as one."""
+
+    def __init__(self, executor: concurrent.futures.Executor):
+        where = getattr(executor, "where", "the executor")
+        super().__init__(f"{where} is gone (the run lost its connection to it)")
+
+
 LOCK = ".lock"  # held (flock) by the one run writing a results folder
 
 
@@ -345,12 +406,18 @@ def exclusive(study_dir: Path) -> Iterator[None]:
         handle.truncate()
         handle.write(f"{os.getpid()}\n")
         handle.flush()
-        for stale in study_dir.rglob(".*.tmp"):  # what a killed run was writing (io._atomic)
+        for stale in study_dir.rglob(".*.tmp"):  # what a killed run was writing (io.atomic_write)
             stale.unlink(missing_ok=True)
         yield
 
 
-def _outcome(future: concurrent.futures.Future, spec: ScenarioSpec) -> _Outcome:
+def _outcome(future: concurrent.futures.Future, spec: ScenarioSpec,
+             executor: concurrent.futures.Executor) -> _Outcome:
+    """A finished task's outcome; a task that raised is an error row (its
+    worker died under it). Raises Lost for a task the executor cancelled:
+    only the runner cancels on purpose, and never one it then reads."""
+    if future.cancelled():
+        raise Lost(executor)
     try:
         return future.result()
     except Exception as error:  # the worker itself died
@@ -399,7 +466,7 @@ def _finished(executor: concurrent.futures.Executor, loaded: loading.Study, pend
         done, waiting = concurrent.futures.wait(waiting, return_when=concurrent.futures.FIRST_COMPLETED)
         for future in done:
             spec = futures[future]
-            outcome = _outcome(future, spec)
+            outcome = _outcome(future, spec, executor)
             optima[spec.scenario_id] = outcome[2]
             yield spec, outcome
             if rest[future]:
@@ -424,7 +491,9 @@ def run_study(loaded: loading.Study, study_dir: Path, executor: concurrent.futur
               force: bool = False, progress: bool = True) -> pd.DataFrame:
     """Run every scenario without a stored result (all with ``force``), then
     assemble the study's tables. Returns the summary table. Raises
-    Interrupted on Ctrl-C, with every finished scenario stored."""
+    Interrupted on Ctrl-C, and Stopped where the executor was lost or a file
+    could not be written (a full disk), each with every finished scenario
+    stored and no file half-written."""
     study_dir = Path(study_dir)
     claim(study_dir, loaded)
     with exclusive(study_dir):
@@ -433,30 +502,47 @@ def run_study(loaded: loading.Study, study_dir: Path, executor: concurrent.futur
                 shutil.rmtree(stale)
         pending = [s for s in loaded.scenarios if force or not part_done(study_dir, s)]
         log.info("%s: %d scenario(s), %d to run", loaded.name, len(loaded.scenarios), len(pending))
-        if pending:
-            stored: set[str] = set()
+        stored: set[str] = set()
 
-            def store(spec: ScenarioSpec, outcome: _Outcome) -> None:
-                if spec.scenario_id not in stored:
-                    _write_parts(scenario_dir(study_dir, spec.scenario_id), loaded, spec, outcome)
-                    stored.add(spec.scenario_id)
+        def store(spec: ScenarioSpec, outcome: _Outcome) -> None:
+            if spec.scenario_id not in stored:
+                _write_parts(scenario_dir(study_dir, spec.scenario_id), loaded, spec, outcome)
+                stored.add(spec.scenario_id)
 
-            futures: dict = {}
+        futures: dict = {}
+        try:
+            if pending:
+                _run_pending(executor, loaded, pending, study_dir, futures, store, progress)
+            run_again(executor, loaded, study_dir, progress)
+            return assemble(loaded, study_dir)
+        except KeyboardInterrupt:
+            for spec, outcome in _drain(futures):
+                store(spec, outcome)
+            raise Interrupted(len(stored), len(pending), study_dir) from None
+        except Lost as lost:
             try:
-                warm_up(pending)
-                failed = 0
-                with tqdm(total=len(pending), desc=loaded.name, unit="scenario", disable=not progress) as bar:
-                    for spec, outcome in _finished(executor, loaded, pending, study_dir, futures):
-                        failed += outcome[0]["status"] == "error"
-                        store(spec, outcome)
-                        bar.set_postfix(failed=failed)
-                        bar.update()
-            except KeyboardInterrupt:
-                for spec, outcome in _drain(futures):
-                    store(spec, outcome)
-                raise Interrupted(len(stored), len(pending), study_dir) from None
-        run_again(executor, loaded, study_dir, progress)
-        return assemble(loaded, study_dir)
+                for future, spec in futures.items():  # what had reached this process before
+                    if future.done() and not future.cancelled():
+                        store(spec, _outcome(future, spec, executor))
+            except io.WriteError as error:
+                raise Stopped(f"{lost}; then {error}", len(stored), len(pending), study_dir) from None
+            raise Stopped(str(lost), len(stored), len(pending), study_dir) from None
+        except io.WriteError as error:
+            raise Stopped(str(error), len(stored), len(pending), study_dir) from None
+
+
+def _run_pending(executor: concurrent.futures.Executor, loaded: loading.Study, pending: list[ScenarioSpec],
+                 study_dir: Path, futures: dict, store: Callable[[ScenarioSpec, _Outcome], None],
+                 progress: bool) -> None:
+    """Run the ``pending`` scenarios (their tasks into ``futures``), storing each as it ends."""
+    warm_up(pending)
+    failed = 0
+    with tqdm(total=len(pending), desc=loaded.name, unit="scenario", disable=not progress) as bar:
+        for spec, outcome in _finished(executor, loaded, pending, study_dir, futures):
+            failed += outcome[0]["status"] == "error"
+            store(spec, outcome)
+            bar.set_postfix(failed=failed)
+            bar.update()
 
 
 # Of runs again: a run mended in one round can show its neighbour beatable in
@@ -517,7 +603,7 @@ def _run_all_again(executor: concurrent.futures.Executor, loaded: loading.Study,
 
     def store(future: concurrent.futures.Future) -> None:
         spec, warm, folder = futures[future]
-        row, frames, optimum = _outcome(future, spec)
+        row, frames, optimum = _outcome(future, spec, executor)
         was = first[spec.scenario_id]
         source = "cold" if warm is None else f"from neighbour {warm[0]}"
         row["message"] = (f"{row['message']} (run again {source}: the first run was "
@@ -534,7 +620,7 @@ def _run_all_again(executor: concurrent.futures.Executor, loaded: loading.Study,
             for future in concurrent.futures.as_completed(futures):
                 store(future)
                 bar.update()
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, Lost):
         for future in futures:
             if not future.cancel() and future.done() and future not in stored and future.exception() is None:
                 store(future)
