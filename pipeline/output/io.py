@@ -11,7 +11,7 @@ import json
 import os
 import subprocess
 import tempfile
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from functools import lru_cache
 from importlib import metadata
 from pathlib import Path
@@ -98,6 +98,47 @@ def write_table(frame: pd.DataFrame, path: Path, record: dict) -> None:
     atomic_write(Path(path), lambda tmp: pq.write_table(table.replace_schema_metadata(meta), tmp))
 
 
+ROWS_PER_GROUP = 1 << 18  # rows gathered before each write of concat_tables: some 40 MB of a trains table
+
+
+class _Unlike(Exception):
+    """Tables of one name whose columns' types differ (a swept value an int in one, a float in another)."""
+
+
+def concat_tables(sources: Sequence[Path], path: Path, record: dict) -> None:
+    """The Parquet tables at ``sources``, one after another, as one table at
+    ``path`` carrying ``record``: as pandas would concatenate them, but read
+    and written a few at a time without pandas, so memory does not grow with
+    their number (the trains table of 10 000 small scenarios is some 7
+    million rows). Sources whose columns' types differ are joined by pandas."""
+    schema = pq.read_schema(sources[0])
+    meta = dict(schema.metadata or {})
+    meta[METADATA_KEY] = json.dumps(record, sort_keys=True, default=str).encode()
+    schema = schema.with_metadata(meta)
+
+    def write(temporary: str) -> None:
+        with pq.ParquetWriter(temporary, schema) as writer:
+            gathered: list[pa.Table] = []
+            rows = 0
+            for source in sources:
+                with pq.ParquetFile(source) as part:
+                    table = part.read()
+                if not table.schema.equals(schema, check_metadata=False):
+                    raise _Unlike(source)
+                gathered.append(table)
+                rows += table.num_rows
+                if rows >= ROWS_PER_GROUP:
+                    writer.write_table(pa.concat_tables(gathered).replace_schema_metadata(meta))
+                    gathered, rows = [], 0
+            if gathered:
+                writer.write_table(pa.concat_tables(gathered).replace_schema_metadata(meta))
+
+    try:
+        atomic_write(Path(path), write)
+    except _Unlike:
+        write_table(pd.concat([pd.read_parquet(s) for s in sources], ignore_index=True), path, record)
+
+
 def read_record(path: Path) -> dict:
     """The ``runcurve`` metadata record of a Parquet file."""
     meta = pq.read_schema(path).metadata or {}
@@ -116,5 +157,10 @@ def write_text(path: Path, text: str) -> None:
     atomic_write(Path(path), lambda tmp: Path(tmp).write_text(text))
 
 
+# libyaml's emitter where PyYAML was built with it: the pure-Python one took
+# 7 of the 33 s that assembling a study of 1000 scenarios took (resolved.yaml).
+_SAFE_DUMPER = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
+
+
 def write_yaml(path: Path, data: dict | list) -> None:
-    write_text(path, yaml.safe_dump(data, sort_keys=False))
+    write_text(path, yaml.dump(data, Dumper=_SAFE_DUMPER, sort_keys=False))

@@ -56,7 +56,10 @@ class Table:
         first, *rest = self.columns
         order = [first, *leading, *rest]
         frame = frame.reindex(columns=order)
-        return frame.astype({c: self.columns[c] for c in self.columns})
+        # Only the columns not in their dtype yet: casting every column of
+        # every part was a third of what a small scenario's tables cost.
+        cast = {c: dtype for c, dtype in self.columns.items() if frame[c].dtype != dtype}
+        return frame.astype(cast) if cast else frame
 
     def write(self, frame: pd.DataFrame, folder: Path, record: dict) -> None:
         io.write_table(frame, Path(folder) / self.file, record)
@@ -251,8 +254,10 @@ def summary_frame(rows: list[dict], parameters: list[str]) -> pd.DataFrame:
 
 def step_frames(case: CaseModel, traj: layout.Trajectory, scenario_id: str) -> dict[str, pd.DataFrame]:
     """Every per-step table of one run, by table name."""
-    return {table.name: table.build(case, traj).assign(scenario_id=scenario_id).astype({"scenario_id": TEXT})
-            for table in STEP_TABLES if table.build is not None}
+    frames = {table.name: table.build(case, traj) for table in STEP_TABLES if table.build is not None}
+    for frame in frames.values():  # each built here, so set in place rather than copied whole
+        frame["scenario_id"] = pd.Series(scenario_id, index=frame.index, dtype=TEXT)
+    return frames
 
 
 def iteration_frame(objective_MJ: tuple, voltage_change_V: tuple, scenario_id: str) -> pd.DataFrame:

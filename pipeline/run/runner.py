@@ -646,18 +646,23 @@ def chosen_run(study_dir: Path, spec: ScenarioSpec, before_round: int | None = N
     return folder, best
 
 
+def chosen_folder(study_dir: Path, spec: ScenarioSpec) -> Path:
+    """chosen_run's folder alone, read only where there are runs again to choose from."""
+    part = scenario_dir(study_dir, spec.scenario_id)
+    return chosen_run(study_dir, spec)[0] if any(part.glob(RETRY)) else part
+
+
 def assemble(loaded: loading.Study, study_dir: Path) -> pd.DataFrame:
     """The study's tables from its scenarios' parts, in the study's order."""
-    parts = [chosen_run(study_dir, s)[0] for s in loaded.scenarios]
-    summary = pd.concat([tables.SUMMARY.read(p) for p in parts], ignore_index=True)
+    parts = [chosen_folder(study_dir, s) for s in loaded.scenarios]
     record = io.provenance(loaded.name, {s.scenario_id: s.resolved for s in loaded.scenarios},
                            source=loaded.source, parameters=loaded.parameters,
                            reference=loaded.reference.model_dump() if loaded.reference else None)
-    for table in tables.STEP_TABLES:
-        frames = [pd.read_parquet(p / table.file) for p in parts if table.exists(p)]
-        if frames:
-            table.write(pd.concat(frames, ignore_index=True), study_dir, record)
-    tables.SUMMARY.write(summary, study_dir, record)
+    for table in (*tables.STEP_TABLES, tables.SUMMARY):  # the summary last, as in a part
+        sources = [p / table.file for p in parts if table.exists(p)]
+        if sources:
+            io.concat_tables(sources, study_dir / table.file, record)
+    summary = tables.SUMMARY.read(study_dir)
     io.write_yaml(study_dir / "resolved.yaml", [
         {"scenario_id": s.scenario_id, "parameters": s.parameters, "config": s.resolved}
         for s in loaded.scenarios])
