@@ -17,6 +17,10 @@ n_trains x n_steps (``--scale``, see :mod:`pipeline.tools.scale`), which also
 draws ``results/bench/scale.png``; whole L-BFGS-B optimisations against the
 same size, and the memory of 40 trains over 2 h (``--scale-optimisation``,
 see :mod:`pipeline.tools.scale_optimisation`, some 15 minutes).
+``--runner-overhead [N ...]``: the runner's own cost per scenario, its
+memory, and the time to assemble the tables and write the report, on
+studies of 1000, 3000 and 10 000 small scenarios (or of each N given), each
+run serially (:mod:`pipeline.tools.runner_overhead`, some 40 minutes).
 ``--only-scale`` runs the scale grids alone (both with
 ``--scale-optimisation``) and replaces only the scale records of an
 existing bench.json.
@@ -40,7 +44,7 @@ from pipeline.model import baseline, simulation
 from pipeline.run import runner
 from pipeline.run.retry import NEIGHBOUR_RTOL, above_neighbours
 from pipeline.study import loading
-from pipeline.tools import scale, scale_optimisation
+from pipeline.tools import runner_overhead, scale, scale_optimisation
 
 ROOT = Path(__file__).resolve().parents[2]
 PAPER_CASES = ROOT / "studies" / "paper_cases.yaml"
@@ -202,6 +206,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--scale-optimisation", action="store_true",
                         help="also whole optimisations against n_trains x n_steps, and the largest case's memory")
     parser.add_argument("--only-scale", action="store_true", help="the scale grid(s) alone, no other case")
+    parser.add_argument("--runner-overhead", type=int, nargs="*", metavar="N",
+                        help="also the runner's cost on studies of N small scenarios (default 1000 3000 10000)")
     args = parser.parse_args(argv)
     records: list = []
     if not args.only_scale:
@@ -218,6 +224,8 @@ def main(argv: list[str] | None = None) -> None:
         scale.bench(records)
     if args.scale_optimisation:
         scale_optimisation.bench(records)
+    if args.runner_overhead is not None:
+        runner_overhead.bench(records, tuple(args.runner_overhead) or runner_overhead.SIZES)
     print_table(records)
     if args.only_scale and OUT.exists():
         kept = [r for r in json.loads(OUT.read_text())["records"] if not str(r["case"]).startswith("scale")]

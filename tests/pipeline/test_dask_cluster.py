@@ -17,14 +17,7 @@ import pytest
 
 from pipeline.run import runner
 from pipeline.study import loading as study
-from tests.pipeline.test_runner import (
-    ROOT,
-    _run_command,
-    _wait_for_parts,
-    assert_same_tables,
-    small_study,
-    tables,
-)
+from tests.pipeline.test_runner import ROOT, _run_command, _wait_for_parts, assert_same_tables, serial_24, tables
 
 pytestmark = pytest.mark.cluster
 
@@ -94,19 +87,24 @@ def _cluster_run(path: Path, results: Path, address: str) -> list[str]:
 @pytest.fixture(scope="module")
 def sweep(tmp_path_factory):
     """The 24-scenario study of the SIGKILL test, and its tables from a serial run."""
-    tmp = tmp_path_factory.mktemp("cluster")
-    path = small_study(tmp)
-    path.write_text(path.read_text().replace("[90.0, 80.0, 70.0, 60.0, 50.0, 40.0]",
-                                             "{start: 32.5, stop: 90.0, step: 2.5}"))
-    loaded = study.load(path)
-    assert len(loaded.scenarios) == 24
-    with runner.make_executor("serial", 1) as executor:
-        runner.run_study(loaded, tmp / "serial", executor, progress=False)
-    return path, loaded, tables(tmp / "serial")
+    return serial_24(tmp_path_factory.mktemp("cluster"))
 
 
-def _stored(folder: Path) -> int:
-    return len(list((folder / runner.PARTS).glob("*/summary.parquet")))
+def _run_and_kill(path: Path, results: Path, address: str, victim: subprocess.Popen) -> tuple[int, str, int]:
+    """The study run on the cluster at ``address``, ``victim`` killed once
+    six parts are stored: the run's exit code, its stderr, and the parts
+    stored at the kill."""
+    folder = results / study.load(path).name
+    run = subprocess.Popen(_cluster_run(path, results, address), cwd=ROOT,
+                           stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        _wait_for_parts(folder / runner.PARTS, 6, run)
+        _kill(victim)
+        at_kill = len(list((folder / runner.PARTS).glob("*/summary.parquet")))
+        _, err = run.communicate(timeout=300)
+    finally:
+        run.kill()
+    return run.returncode, err, at_kill
 
 
 def test_a_worker_killed_mid_study_loses_nothing(sweep, tmp_path):
@@ -116,18 +114,10 @@ def test_a_worker_killed_mid_study_loses_nothing(sweep, tmp_path):
     path, loaded, expected = sweep
     folder = tmp_path / "results" / loaded.name
     with dask_cluster(tmp_path / "cluster") as cluster:
-        run = subprocess.Popen(_cluster_run(path, tmp_path / "results", cluster.address), cwd=ROOT,
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        try:
-            _wait_for_parts(folder / runner.PARTS, 6, run)
-            _kill(cluster.workers[0])
-            at_kill = _stored(folder)
-            out, err = run.communicate(timeout=300)
-        finally:
-            run.kill()
+        code, err, at_kill = _run_and_kill(path, tmp_path / "results", cluster.address, cluster.workers[0])
         assert cluster.workers[1].poll() is None, "the other worker must have lived through the study"
     assert at_kill < len(loaded.scenarios), "the worker must be killed mid-study"
-    assert run.returncode == 0, err
+    assert code == 0, err
     assert_same_tables(expected, tables(folder))
 
 
@@ -140,15 +130,8 @@ def test_a_lost_scheduler_stops_the_run_clearly_and_a_new_cluster_finishes_it(sw
     path, loaded, expected = sweep
     folder = tmp_path / "results" / loaded.name
     with dask_cluster(tmp_path / "first") as cluster:
-        run = subprocess.Popen(_cluster_run(path, tmp_path / "results", cluster.address), cwd=ROOT,
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        try:
-            _wait_for_parts(folder / runner.PARTS, 6, run)
-            _kill(cluster.scheduler)
-            _, err = run.communicate(timeout=300)
-        finally:
-            run.kill()
-    assert run.returncode == 75, err
+        code, err, _ = _run_and_kill(path, tmp_path / "results", cluster.address, cluster.scheduler)
+    assert code == 75, err
     stored = [s for s in loaded.scenarios if runner.part_done(folder, s)]
     assert 6 <= len(stored) < len(loaded.scenarios)
     assert err.strip().splitlines()[-1] == (

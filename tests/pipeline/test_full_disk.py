@@ -51,6 +51,15 @@ def _no_temporaries(folder: Path) -> None:
     assert not list(folder.rglob("*.tmp")), "a half-written file is left"
 
 
+def _rerun_finishes(path: Path, results: Path, reference: Path, to_run: int) -> None:
+    """The same command with room: it computes ``to_run`` scenarios and ends with the serial run's tables."""
+    loaded = study.load(path)
+    rerun = _run(_run_command(path, results))
+    assert rerun.returncode == 0, rerun.stderr
+    assert f"{len(loaded.scenarios)} scenario(s), {to_run} to run" in rerun.stderr
+    assert_same_tables(tables(reference), tables(results / loaded.name))
+
+
 def _part_sizes(folder: Path, loaded: study.Study) -> tuple[list[int], int]:
     """The trains table's size in each part, in study order, and the largest of every other file of the parts."""
     parts = [runner.scenario_dir(folder, s.scenario_id) for s in loaded.scenarios]
@@ -80,10 +89,7 @@ def test_a_part_that_does_not_fit_stops_the_run_and_a_rerun_with_room_finishes(s
     assert [runner.part_done(folder, s) for s in loaded.scenarios] == [True] * first + [False] * (len(trains) - first)
     assert not (failed / TRAINS.file).exists() and not (failed / SUMMARY.file).exists()
     _no_temporaries(folder)
-    rerun = _run(_run_command(path, results))
-    assert rerun.returncode == 0, rerun.stderr
-    assert f"{len(trains)} scenario(s), {len(trains) - first} to run" in rerun.stderr
-    assert_same_tables(tables(reference), tables(folder))
+    _rerun_finishes(path, results, reference, len(trains) - first)
 
 
 def test_study_tables_that_do_not_fit_stop_the_run_with_every_part_stored(serial_run, tmp_path):
@@ -104,10 +110,7 @@ def test_study_tables_that_do_not_fit_stop_the_run_with_every_part_stored(serial
     assert all(runner.part_done(folder, s) for s in loaded.scenarios)
     assert not (folder / TRAINS.file).exists() and not (folder / SUMMARY.file).exists()
     _no_temporaries(folder)
-    rerun = _run(_run_command(path, results))
-    assert rerun.returncode == 0, rerun.stderr
-    assert f"{len(trains)} scenario(s), 0 to run" in rerun.stderr
-    assert_same_tables(tables(reference), tables(folder))
+    _rerun_finishes(path, results, reference, 0)
 
 
 def test_a_summary_the_disk_has_no_room_for_is_not_left_half_written(serial_run, tmp_path, monkeypatch):
@@ -115,16 +118,19 @@ def test_a_summary_the_disk_has_no_room_for_is_not_left_half_written(serial_run,
     it, no summary (whole or half) is left, and a rerun with room writes it."""
     path, loaded, reference = serial_run
     folder = tmp_path / "out"
-    write = io.pq.write_table
+    atomic_write = io.atomic_write
 
-    def full_disk(table, where, **options):
-        if Path(where).parent == folder and Path(where).name.startswith(f".{SUMMARY.file}."):
-            write(table, where, **options)
-            Path(where).write_bytes(Path(where).read_bytes()[:1000])
+    def full_disk(path, write):
+        if Path(path) != folder / SUMMARY.file:
+            return atomic_write(path, write)
+
+        def half(temporary):
+            write(temporary)
+            Path(temporary).write_bytes(Path(temporary).read_bytes()[:1000])
             raise OSError(errno.ENOSPC, "Error writing bytes to file. Detail: [errno 28] No space left on device")
-        return write(table, where, **options)
+        return atomic_write(path, half)
 
-    monkeypatch.setattr(io.pq, "write_table", full_disk)
+    monkeypatch.setattr(io, "atomic_write", full_disk)
     with runner.make_executor("serial", 1) as executor, pytest.raises(runner.Stopped) as stopped:
         runner.run_study(loaded, folder, executor, progress=False)
     assert str(stopped.value) == (
@@ -132,7 +138,7 @@ def test_a_summary_the_disk_has_no_room_for_is_not_left_half_written(serial_run,
         f"{len(loaded.scenarios)} scenario(s) to run are stored under {folder}; run the same command again to go on")
     assert not (folder / SUMMARY.file).exists()
     _no_temporaries(folder)
-    monkeypatch.setattr(io.pq, "write_table", write)
+    monkeypatch.setattr(io, "atomic_write", atomic_write)
     with runner.make_executor("serial", 1) as executor:
         runner.run_study(loaded, folder, executor, progress=False)
     assert_same_tables(tables(reference), tables(folder))

@@ -17,29 +17,18 @@ from pipeline.output import io
 from pipeline.output.tables import STEP_TABLES, SUBSTATIONS, SUMMARY, TRAINS
 from pipeline.run import retry, runner
 from pipeline.study import loading as study
+from pipeline.tools import runner_overhead
 
 ROOT = Path(__file__).resolve().parents[2]
 
 # A small real study: the paper's line on a coarse grid, six departures, a
 # short optimiser budget (each scenario well under a second).
-SMALL = """\
-name: small
-base: {base}
-trains:
-  - {{name: train_1, origin_m: 0.0, destination_m: 2180.0, departure_s: 0.0}}
-  - {{name: train_2, origin_m: 2180.0, destination_m: 0.0, departure_s: 90.0}}
-numerics: {{time_step_s: 0.5}}
-optimizer: {{method: lbfgsb, control_interval_s: 2.0, max_iterations: 40}}
-baseline_driver: {{speed_bisections: 14, tuning_passes: 1}}
-sweep:
-  grid:
-    trains[1].departure_s: [90.0, 80.0, 70.0, 60.0, 50.0, 40.0]
-"""
+DEPARTURES = {"trains[1].departure_s": "[90.0, 80.0, 70.0, 60.0, 50.0, 40.0]"}
 
 
 def small_study(tmp_path: Path) -> Path:
     path = tmp_path / "small.yaml"
-    path.write_text(SMALL.format(base=ROOT / "studies" / "base" / "ko_miyatake_2006.yaml"))
+    path.write_text(runner_overhead.small_study("small", DEPARTURES))
     return path
 
 
@@ -190,6 +179,18 @@ def _sleep_within_a_scenario(parts: Path, stored: int, seconds: float) -> None:
         time.sleep(0.005)
 
 
+def serial_24(tmp_path: Path) -> tuple[Path, study.Study, dict]:
+    """The small study over 24 departures, loaded, and its tables from a serial run."""
+    path = tmp_path / "small.yaml"
+    path.write_text(runner_overhead.small_study("small", {"trains[1].departure_s":
+                                                          "{start: 32.5, stop: 90.0, step: 2.5}"}))
+    loaded = study.load(path)
+    assert len(loaded.scenarios) == 24
+    with runner.make_executor("serial", 1) as executor:
+        runner.run_study(loaded, tmp_path / "uninterrupted", executor, progress=False)
+    return path, loaded, tables(tmp_path / "uninterrupted")
+
+
 def test_sigkill_at_ten_random_points_then_a_rerun_gives_the_same_tables(tmp_path):
     """Ten runs in a row of a 24-scenario study, each killed (SIGKILL) at a
     random moment: three in start-up (imports, claim, lock, compiling), the
@@ -197,14 +198,7 @@ def test_sigkill_at_ten_random_points_then_a_rerun_gives_the_same_tables(tmp_pat
     a scenario's compute or write. Each resumes what the last left; then a
     rerun. Its tables are those of a run never interrupted, and no
     half-written file is left."""
-    path = small_study(tmp_path)
-    path.write_text(path.read_text().replace("[90.0, 80.0, 70.0, 60.0, 50.0, 40.0]",
-                                             "{start: 32.5, stop: 90.0, step: 2.5}"))
-    loaded = study.load(path)
-    assert len(loaded.scenarios) == 24
-    with runner.make_executor("serial", 1) as executor:
-        runner.run_study(loaded, tmp_path / "uninterrupted", executor, progress=False)
-    expected = tables(tmp_path / "uninterrupted")
+    path, loaded, expected = serial_24(tmp_path)
     folder = tmp_path / "results" / "small"
     rng = random.Random(2026)
     landed = []
