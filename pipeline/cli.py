@@ -35,6 +35,9 @@ from pipeline.study.sweep import ScenarioSpec
 log = logging.getLogger("runcurve")
 RESULTS = Path("results")
 STOPPED = 75  # EX_TEMPFAIL: the run can go on, once its cause is mended
+# One run-curve figure a scenario: a report of 10 000 scenarios would draw
+# 10 000 of them (some 0.2 s each), more than any reader looks through.
+RUN_CURVES = 24
 
 
 def simulate_scenario(spec: ScenarioSpec) -> dict:
@@ -109,7 +112,7 @@ def _report(args: argparse.Namespace) -> int:
         print(f"report at {path}")
         return 0
     loaded = loading.load(args.study, smoke=args.smoke)
-    path = report.write_report(study_dir(args, loaded))
+    path = report.write_report(study_dir(args, loaded), max_run_curve_figures=args.run_curves)
     print(f"{loaded.name}: report at {path}")
     return 0
 
@@ -143,6 +146,10 @@ def main(argv: list[str] | None = None) -> int:
             command.add_argument("--workers", type=int, default=2)
             command.add_argument("--scheduler", help="address of a running Dask scheduler")
             command.add_argument("--force", action="store_true", help="recompute every scenario")
+        if name == "report":
+            command.add_argument("--run-curves", type=int, default=RUN_CURVES, metavar="N",
+                                 help=f"run-curve figures at most: the lowest- and highest-energy scenarios and "
+                                      f"evenly spaced ones between (default {RUN_CURVES}; 0: none)")
     schema = commands.add_parser("schema", help="print the study files' JSON Schema")
     schema.set_defaults(handler=lambda args: print(json.dumps(json_schema.study_json_schema(), indent=2,
                                                               sort_keys=True)) or 0)
