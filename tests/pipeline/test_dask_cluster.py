@@ -6,6 +6,7 @@ import contextlib
 import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -15,6 +16,7 @@ from pathlib import Path
 
 import pytest
 
+from pipeline import cli
 from pipeline.run import runner
 from pipeline.study import loading as study
 from tests.pipeline.test_runner import ROOT, _run_command, _wait_for_parts, assert_same_tables, serial_24, tables
@@ -147,3 +149,16 @@ def test_a_lost_scheduler_stops_the_run_clearly_and_a_new_cluster_finishes_it(sw
     assert rerun.returncode == 0, rerun.stderr
     assert f"{len(loaded.scenarios)} scenario(s), {len(loaded.scenarios) - len(stored)} to run" in rerun.stderr
     assert_same_tables(expected, tables(folder))
+
+
+def test_a_scheduler_that_does_not_answer_is_refused_before_compute(sweep, monkeypatch, capsys):
+    """No scheduler at the address: the run is refused in one line, exit 2,
+    before it claims a results folder or compiles a kernel."""
+    path, _, _ = sweep
+    with socket.socket() as probe:  # a port nothing listens on
+        probe.bind(("127.0.0.1", 0))
+        address = f"tcp://127.0.0.1:{probe.getsockname()[1]}"
+    monkeypatch.setattr(runner, "CONNECT_TIMEOUT_S", 1)
+    monkeypatch.setattr(runner, "run_study", lambda *args, **kwargs: pytest.fail("the run went on"))
+    assert cli.main(["run", str(path), "--executor", "dask", "--scheduler", address]) == 2
+    assert capsys.readouterr().err.startswith(f"--scheduler {address}: no Dask scheduler answers there (")
