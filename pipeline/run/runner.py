@@ -431,16 +431,24 @@ def _finished(executor: concurrent.futures.Executor, loaded: loading.Study, pend
     has ended (its optimum read back from its part if that ended in an
     earlier run); the chains run side by side. The serial executor runs them
     one at a time here, so each is stored before the next starts; the others
-    run what was submitted into ``futures`` (future -> spec)."""
+    run what was submitted into ``futures`` (future -> spec), each future
+    dropped from it once its scenario is stored."""
     by_id = {spec.scenario_id: spec for spec in pending}
     warm_from = loaded.warm_from()
-    optima: dict[str, optimize.WarmStart | None] = {}  # of the scenarios run here
+    starts = set(warm_from.values())  # the scenarios a later one starts from
+    # Of the scenarios run here that one starts from, until it does: memory
+    # stays flat in the number of scenarios, as it does for what is stored.
+    optima: dict[str, optimize.WarmStart | None] = {}
+
+    def keep(spec: ScenarioSpec, outcome: _Outcome) -> None:
+        if spec.scenario_id in starts:
+            optima[spec.scenario_id] = outcome[2]
 
     def start_of(spec: ScenarioSpec) -> _Warm:
         earlier = warm_from.get(spec.scenario_id)
         if earlier is None:
             return None
-        optimum = optima[earlier] if earlier in optima else stored_optimum(scenario_dir(study_dir, earlier))
+        optimum = optima.pop(earlier) if earlier in optima else stored_optimum(scenario_dir(study_dir, earlier))
         return (earlier, optimum) if optimum is not None else None
 
     queues = [[by_id[i] for i in chain if i in by_id] for chain in loaded.chains]
@@ -449,7 +457,7 @@ def _finished(executor: concurrent.futures.Executor, loaded: loading.Study, pend
         for queue in queues:
             for spec in queue:
                 outcome = run_warm(spec, start_of(spec))
-                optima[spec.scenario_id] = outcome[2]
+                keep(spec, outcome)
                 yield spec, outcome
         return
     rest: dict = {}  # future -> what is left of its chain
@@ -467,10 +475,14 @@ def _finished(executor: concurrent.futures.Executor, loaded: loading.Study, pend
         for future in done:
             spec = futures[future]
             outcome = _outcome(future, spec, executor)
-            optima[spec.scenario_id] = outcome[2]
+            keep(spec, outcome)
             yield spec, outcome
-            if rest[future]:
-                waiting.add(submit(rest[future]))
+            # Stored: its result need not be held here, nor (on a cluster)
+            # kept in its worker's memory, which a future held does.
+            del futures[future]
+            following = rest.pop(future)
+            if following:
+                waiting.add(submit(following))
 
 
 def _drain(futures: dict) -> Iterator[tuple[ScenarioSpec, _Outcome]]:
