@@ -8,6 +8,7 @@ as ``file: dotted.path: message (got value)``.
 The schema is split by what it holds, each module importing only those
 before it here: ``base`` (the strict base class, number types), ``trains``,
 ``feeding``, ``line``, ``numerics`` (time step, baseline driver, optimiser),
+``timetable`` (headway and latest arrival, the checks of free departures),
 ``scenario`` (one scenario and its cross-block checks), ``errors`` (problems
 as the user wrote them), ``study_blocks`` (calibration, services,
 references), ``validation``
@@ -64,9 +65,16 @@ from pipeline.config.study_blocks import (  # noqa: F401
     Service,
     expand_services,
 )
+from pipeline.config.timetable import (  # noqa: F401
+    Timetable,
+    departure_range_s,
+    following_pairs,
+    timetable_problems,
+)
 from pipeline.config.trains import (  # noqa: F401
     Car,
     DavisResistance,
+    DepartureWindow,
     ForceTable,
     JnrEmuResistance,
     ParametricBrake,

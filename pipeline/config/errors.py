@@ -6,7 +6,7 @@ import functools
 import typing
 from typing import Annotated, Any
 
-from pydantic import BaseModel, TypeAdapter, ValidationError
+from pydantic import BaseModel, Tag, TypeAdapter, ValidationError
 
 from pipeline.config.scenario import Scenario
 
@@ -24,28 +24,41 @@ def locate(loc: tuple, root: type[BaseModel] | None = None) -> tuple[str, type[B
     owning its last key: ('trains', 0, 'traction', 'table', 'forse_N') ->
     ('trains[0].traction.forse_N', ForceTable).
 
-    Pydantic puts a tagged union's ``model`` tag in the location: it selects
-    the union's class and is not a key of the file.
+    Pydantic puts a tagged union's ``model`` tag in the location, and a
+    union told apart by a function its member's Tag (a departure's ``time``
+    or ``window``): each selects the union's member and is not a key of the file.
     """
-    text, owner, classes = "", None, [root or Scenario]
+    text, owner, classes, members = "", None, [root or Scenario], {}
     for part in loc:
         if isinstance(part, int):
             text += f"[{part}]"
             continue
         tagged = [c for c in classes if _tag(c) == part]
-        if tagged:
-            classes = tagged
+        if tagged or part in members:
+            classes = tagged or members[part]
+            members = {}
             continue
         text += f".{part}" if text else str(part)
         owner = classes[0] if len(classes) == 1 else None
         field = owner.model_fields.get(part) if owner else None
         classes = _schema_classes(field.annotation) if field else []
+        members = _tagged_members(field.annotation) if field else {}
     return text, owner
 
 
 def _tag(model: type[BaseModel]) -> str | None:
     field = model.model_fields.get("model")
     return typing.get_args(field.annotation)[0] if field else None
+
+
+def _tagged_members(annotation: object) -> dict[str, list[type[BaseModel]]]:
+    """Tag -> the schema classes of that member, for a union whose members carry pydantic Tags."""
+    members = {}
+    for arg in typing.get_args(annotation):
+        tags = [m.tag for m in getattr(arg, "__metadata__", ()) if isinstance(m, Tag)]
+        if tags:
+            members[tags[0]] = _schema_classes(typing.get_args(arg)[0])
+    return members
 
 
 def _schema_classes(annotation: object) -> list[type[BaseModel]]:

@@ -79,6 +79,14 @@ class Optimizer(Strict):
         "The voltage test looks only where a train exchanges at least this much current [A]."))
     control_interval_s: Positive = Field(1.0, description=(
         "Controls are held over intervals of this length from each departure [s]."))
+    # A free departure's search (pipeline.optimize.timetable): a scan of its
+    # window, then a pattern search down to the resolution.
+    departure_scan_s: Positive = Field(10.0, description=(
+        "Spacing of the first scan of a free departure's window, rounded to a multiple of "
+        "departure_resolution_s [s]."))
+    departure_resolution_s: Positive = Field(1.0, description=(
+        "The finest spacing at which free departures are compared, rounded to a multiple of "
+        "numerics.time_step_s [s]."))
     position_tolerance_m: Positive = Field(0.5, description="Largest terminal position error of a converged run [m].")
     speed_tolerance_mps: Positive = Field(0.05, description="Largest terminal speed of a converged run [m/s].")
     # Eqn (11): p_j1 (s(t_f) - L)^2 + p_j2 v(t_f)^2, the same for every train

@@ -11,6 +11,7 @@ from pipeline.config.base import Strict
 from pipeline.config.feeding import Feeding
 from pipeline.config.line import Line, Station
 from pipeline.config.numerics import BaselineDriver, Numerics, Optimizer
+from pipeline.config.timetable import Timetable, timetable_problems
 from pipeline.config.trains import PassingPoint, Stop, Train
 
 
@@ -25,6 +26,8 @@ class Scenario(Strict):
     baseline_driver: BaselineDriver = Field(BaselineDriver(), description=(
         "The simple accelerate, coast, brake driver the optimum is compared with."))
     optimizer: Optimizer = Field(Optimizer(), description="How the optimal controls are found.")
+    timetable: Timetable = Field(Timetable(), description=(
+        "Bounds the timetable keeps (headway, latest arrival), wherever trains' departures are free."))
 
     @model_validator(mode="after")
     def _routes(self):
@@ -35,6 +38,7 @@ class Scenario(Strict):
                      for j, name in enumerate(names) if names.index(name) != j]
         problems += substation_problems(self)
         problems += passing_problems(self)
+        problems += timetable_problems(self.trains, self.timetable)
         if self.optimizer.method == "algorithm3":
             problems += [f"trains[{j}].passing_points: a time window needs an exact method (optimizer.method "
                          f"lbfgsb or exact_cg): algorithm3's per-train costates do not hold it"
@@ -61,15 +65,16 @@ def _stop_position(stop: Stop, stations: list[Station]) -> float | None:
 
 
 def sections(train: Train, stations: list[Station]) -> list[Section]:
-    """The train's route cut at its stops, in running order (one section without stops)."""
+    """The train's route cut at its stops, in running order (one section
+    without stops), from its initial departure (Train.initial_departure_s)."""
     result = []
-    origin, departure = train.origin_m, train.departure_s
+    origin, departure = train.origin_m, train.initial_departure_s
     for stop in train.stops:
         position = _stop_position(stop, stations)
         arrival = stop.arrival_s if stop.arrival_s is not None else departure + stop.run_time_s
         result.append(Section(origin, position, departure, arrival - departure, stop.dwell_s))
         origin, departure = position, arrival + stop.dwell_s
-    arrival = train.departure_s + train.run_time_s
+    arrival = train.initial_departure_s + train.run_time_s
     result.append(Section(origin, train.destination_m, departure, arrival - departure, 0.0))
     return result
 
@@ -177,28 +182,40 @@ def passing_problems(scenario: Scenario) -> list[str]:
     """Passing-point windows no train could keep: reaching the point by its
     latest time, or the section's end from it by the arrival, faster than
     the speed limits allow (a lower bound on the time: the limits, or the
-    train's top speed, all the way)."""
+    train's top speed, all the way). A free departure is checked where each
+    is hardest: the latest time at its latest departure, the earliest at
+    its earliest (the windows stay put while the train moves)."""
     problems = []
     for j, train in enumerate(scenario.trains):
-        parts = sections(train, scenario.line.stations)
+        latest_parts, earliest_parts = (sections(at, scenario.line.stations) for at in _departure_ends(train))
         for i, point in enumerate(train.passing_points):
-            k = passing_section(point, parts)
+            k = passing_section(point, latest_parts)
             if k is None:
                 continue  # route_problems says so
-            part, where = parts[k], f"trains[{j}].passing_points[{i}]"
-            before = least_time_s(scenario.line, train.max_speed_kmh, part.origin_m, point.position_m)
-            after = least_time_s(scenario.line, train.max_speed_kmh, point.position_m, part.destination_m)
-            arrival = part.departure_s + part.run_time_s
-            if point.latest_s is not None and part.departure_s + before > point.latest_s:
+            where = f"trains[{j}].passing_points[{i}]"
+            late, early = latest_parts[k], earliest_parts[k]
+            before = least_time_s(scenario.line, train.max_speed_kmh, late.origin_m, point.position_m)
+            after = least_time_s(scenario.line, train.max_speed_kmh, point.position_m, early.destination_m)
+            arrival = early.departure_s + early.run_time_s
+            if point.latest_s is not None and late.departure_s + before > point.latest_s:
                 problems.append(f"{where}.latest_s: {point.latest_s:g} s, but from its departure at "
-                                f"{part.departure_s:g} s the {abs(point.position_m - part.origin_m):g} m to "
+                                f"{late.departure_s:g} s the {abs(point.position_m - late.origin_m):g} m to "
                                 f"{point.position_m:g} m take at least {before:.1f} s at the speed limits")
             if point.earliest_s is not None and point.earliest_s + after > arrival:
                 problems.append(f"{where}.earliest_s: {point.earliest_s:g} s, but the "
-                                f"{abs(part.destination_m - point.position_m):g} m from {point.position_m:g} m to "
-                                f"the stop at {part.destination_m:g} m take at least {after:.1f} s at the speed "
+                                f"{abs(early.destination_m - point.position_m):g} m from {point.position_m:g} m to "
+                                f"the stop at {early.destination_m:g} m take at least {after:.1f} s at the speed "
                                 f"limits, past its arrival at {arrival:g} s")
     return problems
+
+
+def _departure_ends(train: Train) -> tuple[Train, Train]:
+    """The train at its latest and at its earliest departure (itself twice where it is fixed)."""
+    window = train.departure_window
+    if window is None:
+        return train, train
+    return (train.model_copy(update={"departure_s": window.latest_s}),
+            train.model_copy(update={"departure_s": window.earliest_s}))
 
 
 def passing_section(point: PassingPoint, parts: list[Section]) -> int | None:

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from pydantic import Field, model_validator
+from pydantic import Discriminator, Field, Tag, model_validator
 
 from pipeline.config.base import NonNegative, Positive, Share, Strict
 
@@ -143,14 +143,52 @@ class PassingPoint(Strict):
         return self
 
 
+class DepartureWindow(Strict):
+    """A departure left free: the optimiser chooses it on the time grid within
+    [earliest_s, latest_s], with the run curves (pipeline.optimize.timetable).
+    The whole train moves with it: its run time, its stops' run times and
+    dwells are kept; its passing points' windows stay where they are."""
+    earliest_s: NonNegative = Field(description="The earliest it may depart, a multiple of numerics.time_step_s [s].")
+    latest_s: NonNegative = Field(description="The latest it may depart, a multiple of numerics.time_step_s [s].")
+    start_s: NonNegative | None = Field(None, description=(
+        "Where the search starts: the run curves are first optimised at this departure; none for the "
+        "window's midpoint. A multiple of numerics.time_step_s [s]."))
+
+    @model_validator(mode="after")
+    def _ordered(self):
+        if self.latest_s < self.earliest_s:
+            raise ValueError(f"latest_s must be >= earliest_s (got {self.latest_s} < {self.earliest_s})")
+        if self.start_s is not None and not self.earliest_s <= self.start_s <= self.latest_s:
+            raise ValueError(f"start_s must lie in [earliest_s, latest_s] = [{self.earliest_s}, {self.latest_s}] "
+                             f"(got {self.start_s})")
+        return self
+
+    @property
+    def initial_s(self) -> float:
+        """The departure the search starts at: start_s, or the midpoint. [s]"""
+        return self.start_s if self.start_s is not None else 0.5 * (self.earliest_s + self.latest_s)
+
+
+def _departure_kind(value: object) -> str:
+    """A departure_s mapping is a window, anything else a time (and refused as one if not a number)."""
+    return "window" if isinstance(value, (dict, DepartureWindow)) else "time"
+
+
+# A time or a window, told apart by the value's shape, so that a bad number
+# is reported once, as a time, and not also as a window that it is not.
+Departure = Annotated[Annotated[NonNegative, Tag("time")] | Annotated[DepartureWindow, Tag("window")],
+                      Discriminator(_departure_kind)]
+
+
 class Train(Strict):
     """One train: route, timetable, formation and characteristics (docs/model.md sec. 1)."""
     name: str = Field(description="The train's name in results and reports.")
     origin_m: float = Field(description="Line position the train departs from [m].")
     destination_m: float = Field(description=(
         "Line position the train must stop at, on either side of origin_m [m]."))
-    departure_s: NonNegative = Field(description=(
-        "Departure time, a multiple of numerics.time_step_s [s]."))
+    departure_s: Departure = Field(description=(
+        "Departure time, a multiple of numerics.time_step_s; or a window {earliest_s, latest_s, start_s} "
+        "the optimiser chooses it in [s]."))
     run_time_s: Positive = Field(description=(
         "Scheduled time from departure at origin to arrival at destination, dwells included, "
         "a multiple of numerics.time_step_s [s]."))
@@ -190,6 +228,17 @@ class Train(Strict):
     max_current_A: Positive | None = Field(None, description="Line-current limit; none for no limit [A].")
     aux_power_W: NonNegative = Field(0.0, description=(
         "Auxiliary load, drawn from departure to final arrival, standing at stops too [W]."))
+
+    @property
+    def departure_window(self) -> DepartureWindow | None:
+        """The window of a free departure; None for a fixed one."""
+        return self.departure_s if isinstance(self.departure_s, DepartureWindow) else None
+
+    @property
+    def initial_departure_s(self) -> float:
+        """The departure as given, or where a free one's search starts (DepartureWindow.initial_s). [s]"""
+        window = self.departure_window
+        return window.initial_s if window is not None else self.departure_s
 
     @model_validator(mode="after")
     def _consistent(self):

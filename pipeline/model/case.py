@@ -96,6 +96,21 @@ class TrainModel:
 KernelInputs = namedtuple("KernelInputs", ["trains", "feeding", "line", "numerics"])
 
 
+class FreeDeparture(NamedTuple):
+    """A train whose departure the optimiser chooses (config.DepartureWindow), by the train's name. [s]"""
+    train: str
+    earliest_s: float
+    latest_s: float
+
+
+class Headway(NamedTuple):
+    """Two following trains on the same track (config.following_pairs), by
+    name: the follower departs at least min_headway_s after the leader. [s]"""
+    leader: str
+    follower: str
+    min_headway_s: float
+
+
 @dataclass(frozen=True)
 class CaseModel:
     """A whole scenario in SI: trains, feeding network, line profiles, grid."""
@@ -118,6 +133,12 @@ class CaseModel:
     # resistance per weight [N/N] and tunnel cross section (0: open air) [m^2].
     curve_resistance: np.ndarray | None = None
     tunnel_area_m2: np.ndarray | None = None
+    # The timetable's freedom (pipeline.optimize.timetable): free departures,
+    # the headways kept while they move, and the horizon that holds the
+    # latest arrival they allow, so every departure is run on one time axis.
+    free_departures: tuple[FreeDeparture, ...] = ()
+    headways: tuple[Headway, ...] = ()
+    horizon_s: float = 0.0
 
     @property
     def dt_s(self) -> float:
@@ -125,7 +146,27 @@ class CaseModel:
 
     @property
     def n_steps(self) -> int:
-        return int(round(max(t.arrival_s for t in self.trains) / self.dt_s))
+        return int(round(max(self.horizon_s, *(t.arrival_s for t in self.trains)) / self.dt_s))
+
+    @property
+    def departures_s(self) -> dict[str, float]:
+        """Each train's departure from its origin (its first section's), by name. [s]"""
+        return {name: next(t.departure_s for t in self.trains if t.name == name)
+                for name in dict.fromkeys(t.name for t in self.trains)}
+
+    def with_departures(self, departures_s: dict[str, float]) -> CaseModel:
+        """A copy of the case with the named trains departing at these times,
+        each moved whole (its sections' departures, dwells and presence, by
+        the same shift; its passing windows stay put), and every departure
+        fixed: the case one evaluation of the timetable's search optimises."""
+        shift = {name: departures_s[name] - old for name, old in self.departures_s.items() if name in departures_s}
+        unknown = set(departures_s) - set(shift)
+        if unknown:
+            raise KeyError(f"no such train: {sorted(unknown)}")
+        trains = tuple(t if not shift.get(t.name) else dataclasses.replace(
+            t, departure_s=t.departure_s + shift[t.name], present_from_s=t.present_from_s + shift[t.name],
+            present_until_s=t.present_until_s + shift[t.name]) for t in self.trains)
+        return dataclasses.replace(self, trains=trains, free_departures=())
 
     @property
     def time_s(self) -> np.ndarray:
@@ -419,7 +460,7 @@ def train_model(spec: config.Train, top_speed_mps: float, where: str) -> TrainMo
         max_current_A=np.inf if spec.max_current_A is None else spec.max_current_A,
         aux_power_W=spec.aux_power_W, davis_a_N=davis.a_N, davis_b_N_per_mps=davis.b_N_per_mps,
         davis_c_N_per_mps2=davis.c_N_per_mps2, origin_m=spec.origin_m, destination_m=spec.destination_m,
-        departure_s=spec.departure_s, run_time_s=spec.run_time_s,
+        departure_s=spec.initial_departure_s, run_time_s=spec.run_time_s,
         traction_speed_mps=traction[0], traction_force_N=traction[1],
         brake_speed_mps=brake[0], brake_force_N=brake[1],
         max_speed_mps=np.inf if spec.max_speed_kmh is None else spec.max_speed_kmh * KMH,
@@ -522,6 +563,7 @@ def case_model(scenario: config.Scenario) -> CaseModel:
 
     trains = tuple(section for j, t in enumerate(scenario.trains)
                    for section in train_sections(t, scenario.line.stations, table_reach_mps(t), f"trains[{j}]"))
+    free, headways, horizon = timetable_freedom(scenario)
     return CaseModel(
         trains=trains,
         substation_position_m=np.array([s.position_m for s in feeding.substations]),
@@ -535,4 +577,18 @@ def case_model(scenario: config.Scenario) -> CaseModel:
         speed_limit_breaks_m=limit_breaks, speed_limit_mps=limit_mps,
         numerics=scenario.numerics, driver=scenario.baseline_driver, optimizer=scenario.optimizer,
         curve_resistance=curve_resistance, tunnel_area_m2=tunnel_area_m2,
+        free_departures=free, headways=headways, horizon_s=horizon,
     )
+
+
+def timetable_freedom(scenario: config.Scenario) -> tuple[tuple[FreeDeparture, ...], tuple[Headway, ...], float]:
+    """The scenario's free departures, its headways between following
+    trains (where timetable.min_headway_s is set) and the latest arrival
+    its windows allow (0 where no departure is free). [s]"""
+    trains = scenario.trains
+    free = tuple(FreeDeparture(t.name, *config.departure_range_s(t)) for t in trains if t.departure_window)
+    gap = scenario.timetable.min_headway_s
+    headways = () if gap is None else tuple(Headway(trains[a].name, trains[b].name, gap)
+                                            for a, b in config.following_pairs(trains))
+    horizon = max((config.departure_range_s(t)[1] + t.run_time_s for t in trains), default=0.0) if free else 0.0
+    return free, headways, horizon

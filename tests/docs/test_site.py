@@ -147,7 +147,8 @@ def test_the_scenarios_nested_classes_are_found():
     names = {cls.__name__ for cls in nested_classes(config.Scenario)}
     assert {"Feeding", "Substation", "Inverter", "Storage", "Line", "Train", "Stop", "PassingPoint", "Car",
             "ParametricTraction", "ForceTable", "PowerLimited", "ParametricBrake", "JnrEmuResistance",
-            "DavisResistance", "TunnelResistance", "Numerics", "BaselineDriver", "Optimizer"} <= names
+            "DavisResistance", "TunnelResistance", "Numerics", "BaselineDriver", "Optimizer", "DepartureWindow",
+            "Timetable"} <= names
 
 
 @pytest.mark.parametrize("cls", [*nested_classes(config.Scenario), config.Calibration, config.CalibrationCase,
@@ -172,7 +173,8 @@ def test_the_key_reference_lists_every_top_level_key(study_keys):
 def test_the_key_reference_gives_units_defaults_and_requirement(study_keys):
     rows = study_keys["numerics"]
     assert re.search(r"^\| `time_step_s` \| number > 0 \| s \| `0\.1` \|", rows, flags=re.MULTILINE)
-    assert re.search(r"^\| `departure_s` \| number >= 0 \| s \| required \|", study_keys["train"], flags=re.MULTILINE)
+    assert re.search(r"^\| `departure_s` \| number >= 0 or \[DepartureWindow\]\(#departurewindow\) \| s \| required \|",
+                     study_keys["train"], flags=re.MULTILINE)
     assert re.search(r"^\| `max_speed_kmh` \| number > 0 or none \| km/h \| none \| .*; none for the line's",
                      study_keys["train"], flags=re.MULTILINE)
 

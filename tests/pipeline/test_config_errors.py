@@ -89,7 +89,7 @@ def test_unknown_train_key_is_named_with_a_hint(write, key, hint):
 
 @pytest.mark.parametrize(("key", "hint"), [
     ("numerix", "did you mean 'numerics'?"),
-    ("plots", "allowed: feeding, line, trains, numerics, baseline_driver, optimizer"),
+    ("plots", "allowed: feeding, line, trains, numerics, baseline_driver, optimizer, timetable"),
 ])
 def test_unknown_top_level_key(write, key, hint):
     path = write(two_trains() + f"{key}: {{time_step_s: 0.1}}\n")

@@ -1,0 +1,97 @@
+"""What a timetable must keep where its departures are free: the block, and the checks of its bounds."""
+from __future__ import annotations
+
+from pydantic import Field
+
+from pipeline.config.base import NonNegative, Strict
+from pipeline.config.trains import Train
+
+
+class Timetable(Strict):
+    """Bounds a timetable keeps, fixed or free (pipeline.optimize.timetable
+    holds them while it moves free departures)."""
+    min_headway_s: NonNegative | None = Field(None, description=(
+        "Least time between the departures of two following trains on the same track: the same direction "
+        "from the same origin_m, in the order of their given (or initial) departures; none for no bound [s]."))
+    latest_arrival_s: NonNegative | None = Field(None, description=(
+        "No train arrives at its destination later than this, at any departure its window allows; none "
+        "for no bound [s]."))
+
+
+def departure_range_s(train: Train) -> tuple[float, float]:
+    """The earliest and latest departure of a train: its window's, or its fixed departure twice. [s]"""
+    window = train.departure_window
+    return (window.earliest_s, window.latest_s) if window is not None else (train.departure_s,) * 2
+
+
+def following_pairs(trains: list[Train]) -> list[tuple[int, int]]:
+    """(leader, follower) indices of consecutive trains on the same track:
+    grouped by direction and origin, each group in the order of its initial
+    departures (ties by their order in the list)."""
+    tracks: dict[tuple[bool, float], list[int]] = {}
+    for j, train in enumerate(trains):
+        tracks.setdefault((train.destination_m > train.origin_m, train.origin_m), []).append(j)
+    pairs = []
+    for members in tracks.values():
+        members.sort(key=lambda j: (trains[j].initial_departure_s, j))
+        pairs += list(zip(members, members[1:]))
+    return pairs
+
+
+def headway_problems(trains: list[Train], min_headway_s: float) -> list[str]:
+    """Following trains whose windows cannot keep ``min_headway_s`` apart.
+
+    Along each track the earliest departure a train can take is its
+    window's start or its leader's earliest plus the headway, whichever is
+    later; the chain cannot hold where that passes the window's end.
+    """
+    earliest = {j: departure_range_s(t)[0] for j, t in enumerate(trains)}
+    problems = []
+    for leader, follower in following_pairs(trains):
+        low, high = departure_range_s(trains[follower])
+        needed = earliest[leader] + min_headway_s
+        if needed > high + 1e-9:
+            problems.append(
+                f"trains[{follower}].departure_s: timetable.min_headway_s {min_headway_s:g} s after "
+                f"trains[{leader}] (on the same track, departing at {earliest[leader]:g} s at the earliest) needs "
+                f"a departure at {needed:g} s or later, but it departs by {high:g} s at the latest")
+        earliest[follower] = max(low, needed)
+    return problems
+
+
+def arrival_problems(trains: list[Train], latest_arrival_s: float) -> list[str]:
+    """Trains that would arrive after ``latest_arrival_s`` at the latest departure their window allows."""
+    problems = []
+    for j, train in enumerate(trains):
+        latest = departure_range_s(train)[1]
+        if latest + train.run_time_s > latest_arrival_s + 1e-9:
+            what = "departure_s.latest_s" if train.departure_window is not None else "departure_s"
+            problems.append(f"trains[{j}].{what}: departing at {latest:g} s, with run_time_s {train.run_time_s:g} s "
+                            f"it arrives at {latest + train.run_time_s:g} s, after timetable.latest_arrival_s "
+                            f"({latest_arrival_s:g} s)")
+    return problems
+
+
+def fixed_arrival_problems(trains: list[Train]) -> list[str]:
+    """Stops with a fixed arrival time on a train whose departure is free:
+    the free departure moves the whole train, which a fixed time cannot."""
+    problems = []
+    for j, train in enumerate(trains):
+        window = train.departure_window
+        if window is None:
+            continue
+        problems += [f"trains[{j}].stops[{i}].arrival_s: {stop.arrival_s:g} s is fixed, but trains[{j}].departure_s "
+                     f"is free from {window.earliest_s:g} to {window.latest_s:g} s and moves the whole train with "
+                     f"it: give this stop's run_time_s instead"
+                     for i, stop in enumerate(train.stops) if stop.arrival_s is not None]
+    return problems
+
+
+def timetable_problems(trains: list[Train], timetable: Timetable) -> list[str]:
+    """Every bound of ``timetable`` and every free departure that cannot hold, one line each."""
+    problems = fixed_arrival_problems(trains)
+    if timetable.min_headway_s is not None:
+        problems += headway_problems(trains, timetable.min_headway_s)
+    if timetable.latest_arrival_s is not None:
+        problems += arrival_problems(trains, timetable.latest_arrival_s)
+    return problems

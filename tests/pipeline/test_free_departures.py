@@ -1,0 +1,159 @@
+"""Free departures in a study file: the window, its checks, and the case it builds.
+
+Every refusal names the conflicting keys and the numbers, as the other
+problems of a study do (test_config_errors.py).
+"""
+from __future__ import annotations
+
+import re
+
+import pytest
+
+from pipeline.model.case import FreeDeparture, Headway
+from pipeline.study import loading as study
+from tests.pipeline import test_config_errors
+from tests.pipeline.test_config_errors import problems_of, two_trains
+
+write = test_config_errors.write  # the fixture: a study that takes the rest from the paper's base file
+
+WINDOW = ", departure_s: {earliest_s: 0.0, latest_s: 130.0, start_s: 40.0}"
+STATIONS = "line:\n  stations: [{name: A, position_m: 0.0}, {name: M, position_m: 1000.0}, " \
+           "{name: B, position_m: 2180.0}]\n"
+
+
+def case_of(path):
+    return study.case_of(study.load(path).scenarios[0])
+
+
+def test_a_window_builds_a_case_whose_departure_is_free(write):
+    case = case_of(write(two_trains(extra_2=WINDOW)))
+    assert case.free_departures == (FreeDeparture("train_2", 0.0, 130.0),)
+    assert case.departures_s == {"train_1": 0.0, "train_2": 40.0}
+    # One time axis for every departure the window allows: to its latest arrival.
+    assert case.n_steps == case.step_of(130.0 + 130.0)
+
+
+def test_a_window_without_a_start_starts_at_its_midpoint(write):
+    case = case_of(write(two_trains(extra_2=", departure_s: {earliest_s: 20.0, latest_s: 100.0}")))
+    assert case.departures_s["train_2"] == 60.0
+
+
+def test_a_fixed_departure_leaves_the_case_as_it_was(write):
+    case = case_of(write(two_trains(extra_2=", departure_s: 90.0")))
+    assert case.free_departures == () and case.headways == ()
+    assert case.n_steps == case.step_of(90.0 + 130.0)
+
+
+def test_with_departures_moves_the_whole_train_and_fixes_it(write):
+    body = two_trains(extra_2=WINDOW + ", stops: [{station: M, run_time_s: 90.0, dwell_s: 20.0}]")
+    case = case_of(write(body + STATIONS + "train_defaults: {run_time_s: 200.0}\n"))
+    moved = case.with_departures({"train_2": 55.0})
+    assert moved.free_departures == ()
+    before = [t for t in case.trains if t.name == "train_2"]
+    after = [t for t in moved.trains if t.name == "train_2"]
+    assert [t.departure_s - b.departure_s for t, b in zip(after, before)] == [15.0, 15.0]
+    assert [t.present_until_s - b.present_until_s for t, b in zip(after, before)] == [15.0, 15.0]
+    assert [t.run_time_s for t in after] == [b.run_time_s for b in before]
+    assert moved.n_steps == case.n_steps
+    assert [t.departure_s for t in moved.trains if t.name == "train_1"] == [0.0]
+    with pytest.raises(KeyError, match="train_9"):
+        case.with_departures({"train_9": 1.0})
+
+
+def test_a_window_that_ends_before_it_starts_is_refused_with_both_ends(write):
+    path = write(two_trains(extra_2=", departure_s: {earliest_s: 30.0, latest_s: 10.0}"))
+    assert problems_of(path, "latest_s must be") == [
+        f"{path}: trains[1].departure_s: latest_s must be >= earliest_s (got 10.0 < 30.0)"]
+
+
+def test_a_start_outside_its_window_is_refused(write):
+    path = write(two_trains(extra_2=", departure_s: {earliest_s: 30.0, latest_s: 60.0, start_s: 70.0}"))
+    assert problems_of(path, "start_s must") == [
+        f"{path}: trains[1].departure_s: start_s must lie in [earliest_s, latest_s] = [30.0, 60.0] (got 70.0)"]
+
+
+def test_a_window_off_the_time_grid_is_refused_by_its_key(write):
+    path = write(two_trains(extra_2=", departure_s: {earliest_s: 0.0, latest_s: 130.05, start_s: 40.0}"))
+    assert problems_of(path, "multiple of") == [
+        f"{path}: trains[1].departure_s.latest_s: must be a multiple of numerics.time_step_s=0.1 (got 130.05)"]
+
+
+def test_a_midpoint_off_the_time_grid_asks_for_a_start(write):
+    path = write(two_trains(extra_2=", departure_s: {earliest_s: 0.0, latest_s: 0.1}"))
+    assert problems_of(path, "give start_s") == [
+        f"{path}: trains[1].departure_s.start_s: none starts the search at the window's midpoint 0.05 s, "
+        f"not a multiple of numerics.time_step_s=0.1: give start_s"]
+
+
+def test_a_typo_in_a_window_is_named_inside_it(write):
+    path = write(two_trains(extra_2=", departure_s: {earliest_s: 0.0, latest_s: 130.0, strat_s: 4.0}"))
+    assert problems_of(path, "unknown key") == [
+        f"{path}: trains[1].departure_s.strat_s: unknown key; did you mean 'start_s'?"]
+
+
+def test_a_bad_number_in_a_window_is_reported_once_with_its_key(write):
+    path = write(two_trains(extra_2=", departure_s: {earliest_s: -1.0, latest_s: 130.0}"))
+    problems = problems_of(path, "greater than or equal to 0")
+    assert len(problems) == 1
+    assert problems[0].startswith(f"{path}: trains[1].departure_s.earliest_s: ")
+
+
+def test_a_fixed_arrival_on_a_train_whose_departure_is_free_is_refused(write):
+    body = two_trains(extra_2=WINDOW + ", stops: [{station: M, arrival_s: 100.0}]")
+    path = write(body + STATIONS)
+    assert problems_of(path, "is fixed") == [
+        f"{path}: trains[1].stops[0].arrival_s: 100 s is fixed, but trains[1].departure_s is free from 0 to 130 s "
+        f"and moves the whole train with it: give this stop's run_time_s instead"]
+
+
+def three_westbound(first: str, second: str, third: str) -> str:
+    """Three trains from 0 m eastward (the same track), with these departures."""
+    trains = [f"  - {{name: t{k}, origin_m: 0.0, destination_m: 2180.0, departure_s: {d}}}\n"
+              for k, d in enumerate((first, second, third), start=1)]
+    return "trains:\n" + "".join(trains)
+
+
+def test_a_headway_the_windows_cannot_allow_is_refused_with_the_numbers(write):
+    body = three_westbound("{earliest_s: 0.0, latest_s: 60.0}", "{earliest_s: 30.0, latest_s: 130.0}", "140.0")
+    path = write(body + "timetable: {min_headway_s: 90.0}\n")
+    assert problems_of(path, "min_headway_s") == [
+        f"{path}: trains[2].departure_s: timetable.min_headway_s 90 s after trains[1] (on the same track, departing "
+        f"at 90 s at the earliest) needs a departure at 180 s or later, but it departs by 140 s at the latest"]
+
+
+def test_a_headway_the_windows_allow_builds_the_pairs_in_order(write):
+    # t3 is given first in time, so it leads: the order is the departures', not the list's.
+    body = three_westbound("{earliest_s: 100.0, latest_s: 200.0}", "300.0", "0.0")
+    case = case_of(write(body + "timetable: {min_headway_s: 90.0}\n"))
+    assert case.headways == (Headway("t3", "t1", 90.0), Headway("t1", "t2", 90.0))
+
+
+def test_trains_the_other_way_are_on_another_track(write):
+    path = write(two_trains(extra_2=", departure_s: 10.0") + "timetable: {min_headway_s: 90.0}\n")
+    assert case_of(path).headways == ()
+
+
+def test_a_fixed_timetable_that_breaks_the_headway_is_refused(write):
+    path = write(three_westbound("0.0", "60.0", "200.0") + "timetable: {min_headway_s: 90.0}\n")
+    assert problems_of(path, "min_headway_s") == [
+        f"{path}: trains[1].departure_s: timetable.min_headway_s 90 s after trains[0] (on the same track, departing "
+        f"at 0 s at the earliest) needs a departure at 90 s or later, but it departs by 60 s at the latest"]
+
+
+def test_a_window_that_arrives_after_the_latest_arrival_is_refused(write):
+    path = write(two_trains(extra_2=WINDOW) + "timetable: {latest_arrival_s: 240.0}\n")
+    assert problems_of(path, "latest_arrival_s") == [
+        f"{path}: trains[1].departure_s.latest_s: departing at 130 s, with run_time_s 130 s it arrives at 260 s, "
+        f"after timetable.latest_arrival_s (240 s)"]
+
+
+def test_a_passing_window_is_checked_at_the_latest_departure(write):
+    # From 2180 m westward, 1000 m take at least 36 s at 100 km/h: a departure
+    # at 130 s cannot pass 1180 m by 150 s, one at 40 s could.
+    point = ", passing_points: [{position_m: 1180.0, latest_s: 150.0}]"
+    path = write(two_trains(extra_2=WINDOW + point))
+    problems = problems_of(path, re.escape("passing_points[0].latest_s"))
+    assert problems == [f"{path}: trains[1].passing_points[0].latest_s: 150 s, but from its departure at 130 s "
+                        f"the 1000 m to 1180 m take at least 36.0 s at the speed limits"]
+    fixed = write(two_trains(extra_2=", departure_s: 40.0" + point), name="fixed.yaml")
+    assert study.load(fixed).scenarios
