@@ -51,6 +51,8 @@ The package's modules, one job each:
   around their inner solvers, and its first weights (``scaled_penalty``,
   ``arrival_gradients``, ``running_together``);
 - ``algorithm_iii``: ``algorithm3`` and its helpers;
+- ``timetable``: ``optimize_departures``, the outer search over free
+  departures around this module's ``optimize``;
 - this module: ``optimize``, ``METHODS``, ``joint`` (the storages' schedules
   with the trains', by the case's method) and ``warm_start_fits``, and the
   names above that callers and tests reach as ``optimize.<name>``.
@@ -65,6 +67,7 @@ import threadpoolctl
 from kernels import layout
 from pipeline.model import baseline
 from pipeline.model.case import CaseModel
+from pipeline.optimize import timetable
 from pipeline.optimize.algorithm_iii import algorithm3
 from pipeline.optimize.exact import _PAPER_SENSITIVITY as _PAPER_SENSITIVITY  # private: for tests
 from pipeline.optimize.exact import _exact as _exact  # private: for tests
@@ -98,7 +101,10 @@ def optimize(case: CaseModel, start: layout.Trajectory | None = None,
     """Optimise by ``case.optimizer`` from ``warm`` (a neighbour's optimum,
     which must fit: warm_start_fits), else from the commands of ``start`` (by
     default the tuned baseline driver's) with the paper's penalty and no
-    multipliers."""
+    multipliers. A case with free departures is searched over them, each
+    departure's run curves optimised here (timetable.optimize_departures)."""
+    if case.free_departures:
+        return timetable.optimize_departures(case, optimize, start, warm)
     problem = Problem(case)
     if warm is not None and warm.intervals_per_train != problem.intervals_per_train:
         raise ValueError(f"the warm start does not fit: its trains have {warm.intervals_per_train} control "

@@ -14,6 +14,7 @@ import numpy as np
 
 from kernels import layout
 from pipeline.model import energy, passing
+from pipeline.model.case import CaseModel
 from pipeline.optimize.problem import MJ, Problem, WarmStart
 
 
@@ -49,6 +50,11 @@ class OptimizationResult:
     # The least Ritz value of the reduced Hessian where the exact methods
     # checked for a local minimum (optimize.curvature) [J per unit command^2].
     least_curvature_J: float = float("nan")
+    # Where the optimiser chose the departures (pipeline.optimize.timetable):
+    # the case the run is of, at the chosen departures, and how many inner
+    # optimisations its search ran; None and 0 for a case run as given.
+    case: CaseModel | None = None
+    timetable_evaluations: int = 0
 
     def warm_start(self) -> WarmStart:
         """The optimum as the start of a neighbouring scenario's run: the

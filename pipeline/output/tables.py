@@ -195,6 +195,11 @@ SUMMARY = Table("summary", {
     # With a storage whose control is optimised: J of the optimiser's first
     # stage, every storage on its voltage law (pipeline.optimize.joint); empty otherwise.
     "rule_storage_energy_MJ": FLOAT,
+    # With free departures (pipeline.optimize.timetable): the departures chosen,
+    # as JSON {train: departure [s]}, and how many inner optimisations the
+    # search ran; empty otherwise.
+    "departures_s": TEXT,
+    "timetable_evaluations": INT,
     "wall_s": FLOAT,
 })
 TRAINS = Table("trains", {
@@ -244,6 +249,17 @@ def summary_row(spec: ScenarioSpec, status: str, message: str, **fields: object)
            "method": spec.resolved.get("optimizer", {}).get("method")}
     row.update(fields)
     return row
+
+
+def timetable_columns(given: CaseModel, chosen: CaseModel | None, evaluations: int) -> dict:
+    """The summary's departures_s and timetable_evaluations: the departures
+    the optimiser chose for ``given``'s free trains (in ``chosen``, the case
+    its run is of), or none where no departure is free."""
+    if not given.free_departures or chosen is None:
+        return {}
+    at = chosen.departures_s
+    return {"departures_s": json.dumps({f.train: at[f.train] for f in given.free_departures}),
+            "timetable_evaluations": evaluations}
 
 
 def summary_frame(rows: list[dict], parameters: list[str]) -> pd.DataFrame:

@@ -1,0 +1,275 @@
+"""Free departures optimised with the run curves (docs/model.md sec. 7).
+
+An outer search over the free departures of a case (``case.free_departures``);
+each evaluation is an inner optimisation of every train's run curve at fixed
+departures, by the case's method, warm-started from the optimum of the
+nearest departure evaluated so far (a train's commands are counted from its
+own departure, so a shifted departure keeps them). J as a function of a
+departure is not convex: its optima sit on kinks of the circuit, and
+neighbouring departures' optima scatter by some 0.2 %. So, for each free
+departure in turn (coordinate-wise, the others held, until a cycle moves
+none):
+
+1. ``scan``: its window at ``optimizer.departure_scan_s``, outward from
+   where it stands, each point from its neighbour's optimum;
+2. ``refine``: a pattern search from the best point, its step halved down
+   to ``optimizer.departure_resolution_s`` whenever neither side is lower;
+3. ``polish``: the best departure and its neighbours at the resolution run
+   again from each other's optima, as a sweep's runs again do, until the
+   best stays put.
+
+Headways (``case.headways``) bound each departure by its leader's and its
+follower's. The best usable evaluation is the result; its
+``case`` is the case at its departures. Why a search and not the adjoint's
+sensitivity dJ'/d(departure): its sign was wrong at a quarter of the paper
+line's departures, near the optimum most of all (docs/model.md sec. 7).
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Callable
+
+from kernels import layout
+from pipeline.model.case import CaseModel
+from pipeline.optimize.problem import WarmStart
+from pipeline.optimize.results import OptimizationResult
+
+# An inner optimisation: optimize(case, start, warm) on a case whose departures are fixed.
+Inner = Callable[..., OptimizationResult]
+Departures = tuple[tuple[str, int], ...]  # (train, departure in time steps), in the case's order of free trains
+
+MAX_CYCLES = 4      # coordinate-wise cycles over several free departures
+MAX_POLISH = 4      # rounds of polish while the best improves
+POLISH_RTOL = 1e-4  # a round of polish that lowers the best J by less is the last
+POLISH_WIDTH = 2    # the polish's neighbourhood of the best, in resolutions each way
+COLD = "cold"       # a start from the baseline driver, not from a neighbour's optimum
+COUNTS = ("iterations", "function_evaluations", "gradient_evaluations")  # an inner run's, summed over the search
+
+
+@dataclasses.dataclass
+class Search:
+    """The evaluations of one outer search: the best run of each departure
+    tried, and which optima each was started from."""
+    case: CaseModel
+    inner: Inner
+    start: layout.Trajectory | None
+    warm: WarmStart | None
+    runs: dict[Departures, OptimizationResult] = dataclasses.field(default_factory=dict)
+    # (departures, the departures started from, that start's J): a start whose
+    # run has since improved is a new start.
+    tried: set[tuple[Departures, Departures | str, float]] = dataclasses.field(default_factory=set)
+    log: list[tuple[str, Departures, float, str]] = dataclasses.field(default_factory=list)  # stage, at, J, status
+    spent: dict[str, int] = dataclasses.field(default_factory=lambda: dict.fromkeys(COUNTS, 0))  # over every run
+    started: float = dataclasses.field(default_factory=time.perf_counter)
+
+    @property
+    def initial(self) -> Departures:
+        """The departures the search starts at: the case's own (the windows' starts)."""
+        at = self.case.departures_s
+        return tuple((f.train, self.case.step_of(at[f.train])) for f in self.case.free_departures)
+
+    def seconds(self, at: Departures) -> dict[str, float]:
+        return {name: step * self.case.dt_s for name, step in at}
+
+    def evaluate(self, at: Departures, stage: str, source: Departures | str | None = None
+                 ) -> OptimizationResult | None:
+        """The run curves optimised at departures ``at``: from the optimum of
+        the run at ``source``, or from the baseline driver where it is COLD;
+        where it is None, once, from the nearest usable run (cold if there is
+        none). None where that start was tried already. Keeps the better run
+        of each departure."""
+        if source is None and at in self.runs:
+            return None
+        source = source if source is not None else (self.nearest(at) or COLD)
+        key = (at, source, self.value(source) if source != COLD else 0.0)
+        if key in self.tried:
+            return None
+        self.tried.add(key)
+        case = self.case.with_departures(self.seconds(at))
+        if source != COLD:
+            result = self.inner(case, warm=self.runs[source].warm_start())
+        elif at == self.initial:  # the caller's start is of these departures
+            result = self.inner(case, start=self.start, warm=self.warm)
+        else:
+            result = self.inner(case)
+        result = dataclasses.replace(result, case=case)
+        for count in COUNTS:
+            self.spent[count] += getattr(result, count)
+        self.log.append((stage, at, result.energy_MJ, result.status))
+        if score(result) < score(self.runs.get(at)):
+            self.runs[at] = result
+        return result
+
+    def nearest(self, at: Departures) -> Departures | None:
+        """The usable run nearest ``at`` in departure (the first of equals), or None."""
+        done = [other for other, run in self.runs.items() if usable(run)]
+        if not done:
+            return None
+        return min(done, key=lambda other: sum(abs(a - b) for (_, a), (_, b) in zip(at, other)))
+
+    def best(self) -> Departures:
+        return min(self.runs, key=lambda at: score(self.runs[at]))
+
+    def value(self, at: Departures) -> float:
+        return score(self.runs.get(at))
+
+
+def usable(result: OptimizationResult | None) -> bool:
+    """Whether a run can be ranked and started from: converged, or stopped
+    by its budget while still descending, on target: a scan's point far
+    from its neighbour can spend the budget a sweep's neighbour 1 s away
+    does not, and be no worse a run curve for it."""
+    if result is None:
+        return False
+    settings = result.case.optimizer
+    on_target = (result.terminal_position_error_m <= settings.position_tolerance_m
+                 and result.terminal_speed_error_mps <= settings.speed_tolerance_mps)
+    return result.converged or (result.status == "max_iterations" and on_target)
+
+
+def score(result: OptimizationResult | None) -> float:
+    """What a run is ranked by: J where it is usable, else above every
+    usable run (and among themselves by J). [MJ]"""
+    if result is None:
+        return math.inf
+    return result.energy_MJ if usable(result) else 1e12 + result.energy_MJ
+
+
+def moved(at: Departures, name: str, step: int) -> Departures:
+    """``at`` with train ``name``'s departure at ``step``."""
+    return tuple((n, step if n == name else s) for n, s in at)
+
+
+def step_of(at: Departures, name: str) -> int:
+    return dict(at)[name]
+
+
+def feasible_steps(case: CaseModel, at: Departures, name: str) -> tuple[int, int]:
+    """The first and last time step train ``name`` may depart at, the other
+    departures held at ``at``: its window, narrowed by each headway to its
+    leader and its follower (fixed trains at the case's departures)."""
+    window = next(f for f in case.free_departures if f.train == name)
+    steps = {n: case.step_of(s) for n, s in case.departures_s.items()} | dict(at)
+    low, high = case.step_of(window.earliest_s), case.step_of(window.latest_s)
+    for headway in case.headways:
+        gap = int(math.ceil(headway.min_headway_s / case.dt_s - 1e-9))
+        if headway.follower == name:
+            low = max(low, steps[headway.leader] + gap)
+        if headway.leader == name:
+            high = min(high, steps[headway.follower] - gap)
+    return low, high
+
+
+def spacing_steps(case: CaseModel) -> tuple[int, int]:
+    """The scan's spacing and the resolution, in time steps: the
+    resolution a whole number of steps (at least one), the scan a whole
+    number of resolutions."""
+    settings = case.optimizer
+    resolution = max(1, round(settings.departure_resolution_s / case.dt_s))
+    scan = resolution * max(1, round(settings.departure_scan_s / (resolution * case.dt_s)))
+    return scan, resolution
+
+
+def scan(search: Search, name: str, low: int, high: int, spacing: int) -> None:
+    """Train ``name``'s departure at every ``spacing`` steps of [low, high]
+    through where it stands, and at both ends: upward from there, then
+    downward, so that each point starts from its neighbour's optimum."""
+    here = step_of(search.best(), name)
+    up = list(range(here, high + 1, spacing)) + ([high] if (high - here) % spacing else [])
+    down = list(range(here - spacing, low - 1, -spacing)) + ([low] if (here - low) % spacing else [])
+    base = search.best()
+    for step in up + down:
+        search.evaluate(moved(base, name, step), "scan")
+
+
+def refine(search: Search, name: str, low: int, high: int, spacing: int, resolution: int) -> None:
+    """A pattern search on train ``name``'s departure from the best run:
+    both sides at the step tried, a move to the lower, the step halved (on
+    the resolution's grid) when neither is lower, until it is below the resolution."""
+    step = spacing // 2 // resolution * resolution
+    while step >= resolution:
+        best = search.best()
+        here = step_of(best, name)
+        for there in (here - step, here + step):
+            if low <= there <= high:
+                search.evaluate(moved(best, name, there), "refine")
+        if search.best() == best:
+            step = step // 2 // resolution * resolution
+
+
+def polish(search: Search, name: str, low: int, high: int, resolution: int) -> None:
+    """The best departure of train ``name`` and its neighbours within
+    POLISH_WIDTH resolutions, each run once from the baseline driver and
+    then again from its neighbours' best runs, in rounds while the best
+    gains more than POLISH_RTOL: warm starts carried along a scan keep to
+    one family of local optima, which near the best can lie 0.5 % above
+    another's (the paper line scanned down from 120 s); a cold start
+    samples another, and the runs again carry the better along."""
+    for _ in range(MAX_POLISH):
+        base = search.best()
+        here, least = step_of(base, name), search.value(base)
+        near = [s for s in range(here - POLISH_WIDTH * resolution, here + POLISH_WIDTH * resolution + 1, resolution)
+                if low <= s <= high]
+        for step in sorted(near, key=lambda s: abs(s - here)):
+            search.evaluate(moved(base, name, step), "polish")
+            search.evaluate(moved(base, name, step), "polish", COLD)
+        for step in sorted(near, key=lambda s: abs(s - here)):
+            for source in (step - resolution, step + resolution):
+                if source in near and usable(search.runs.get(moved(base, name, source))):
+                    search.evaluate(moved(base, name, step), "polish", moved(base, name, source))
+        if search.value(search.best()) >= least * (1.0 - POLISH_RTOL):
+            return
+
+
+def search_departures(case: CaseModel, inner: Inner, start: layout.Trajectory | None = None,
+                      warm: WarmStart | None = None) -> Search:
+    """The outer search over ``case``'s free departures (module docstring).
+
+    Parameters
+    ----------
+    case : CaseModel
+        A case with free departures, each train's starting at the case's departure.
+    inner : callable
+        ``inner(case, start=None, warm=None)``: the run curves optimised at
+        fixed departures (pipeline.optimize.optimize).
+    start, warm
+        The start of the first inner optimisation, at the case's departures
+        (as pipeline.optimize.optimize takes them).
+
+    Returns
+    -------
+    Search
+        Every run it kept, by departures, and the log of all it ran.
+    """
+    search = Search(case, inner, start, warm)
+    search.evaluate(search.initial, "start")
+    spacing, resolution = spacing_steps(case)
+    for cycle in range(MAX_CYCLES):
+        before = search.best()
+        for window in case.free_departures:
+            low, high = feasible_steps(case, search.best(), window.train)
+            if cycle == 0:
+                scan(search, window.train, low, high, spacing)
+            refine(search, window.train, low, high, spacing, resolution)
+            polish(search, window.train, low, high, resolution)
+        if search.best() == before or len(case.free_departures) == 1:
+            break
+    return search
+
+
+def optimize_departures(case: CaseModel, inner: Inner, start: layout.Trajectory | None = None,
+                        warm: WarmStart | None = None) -> OptimizationResult:
+    """The best run of :func:`search_departures`, its ``case`` at the chosen
+    departures; its counts and wall time are the whole search's, and its
+    message says where the departures ended and how many inner
+    optimisations that took."""
+    search = search_departures(case, inner, start, warm)
+    best = search.runs[search.best()]
+    chosen = ", ".join(f"{name} {seconds:g} s" for name, seconds in search.seconds(search.best()).items())
+    stages = {stage: sum(1 for s, *_ in search.log if s == stage) for stage in ("start", "scan", "refine", "polish")}
+    return dataclasses.replace(
+        best, **search.spent, wall_s=time.perf_counter() - search.started, timetable_evaluations=len(search.log),
+        stop_reason=f"departures chosen: {chosen}, the best of {len(search.log)} inner optimisations "
+                    f"({', '.join(f'{n} {k}' for k, n in stages.items() if n)}); {best.stop_reason}")
