@@ -84,7 +84,11 @@ def run_warm(spec: ScenarioSpec, warm: _Warm) -> _Outcome:
     returns the optimum, the start of the next scenario of the chain."""
     started = time.perf_counter()
     try:
-        case = spec.case
+        # A copy, so that what the run caches on its case (its kernel arrays,
+        # some 26 kB) goes with it: in this process (the serial executor)
+        # the study's own case stayed, and the client's memory grew with
+        # every scenario run.
+        case = dataclasses.replace(spec.case)
         tuned = baseline.tune(case)
         start = energy.totals(case, tuned.trajectory)
         if tuned.status != "converged":
