@@ -264,8 +264,13 @@ def optimize_departures(case: CaseModel, inner: Inner, start: layout.Trajectory 
     """The best run of :func:`search_departures`, its ``case`` at the chosen
     departures; its counts and wall time are the whole search's, and its
     message says where the departures ended and how many inner
-    optimisations that took."""
-    search = search_departures(case, inner, start, warm)
+    optimisations that took. A case cut to trains none of whose
+    departures is free (the runner's warm-up keeps the first) is
+    optimised as it is."""
+    held = tuple(f for f in case.free_departures if f.train in case.departures_s)
+    if not held:
+        return inner(dataclasses.replace(case, free_departures=()), start=start, warm=warm)
+    search = search_departures(dataclasses.replace(case, free_departures=held), inner, start, warm)
     best = search.runs[search.best()]
     chosen = ", ".join(f"{name} {seconds:g} s" for name, seconds in search.seconds(search.best()).items())
     stages = {stage: sum(1 for s, *_ in search.log if s == stage) for stage in ("start", "scan", "refine", "polish")}

@@ -5,6 +5,7 @@ paper line at a coarse setting against the phase sweep run there.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -116,6 +117,14 @@ def test_a_departure_never_breaks_a_headway(tmp_path):
     result = timetable.optimize_departures(case, inner)
     assert max(d for d, _ in calls) <= 40.0
     assert result.case.departures_s["train_2"] == 30.0
+
+
+def test_a_case_cut_to_fixed_trains_is_optimised_as_it_is(free_case):
+    # The runner warms its kernels up on the first train alone, whose departure is fixed.
+    cut = dataclasses.replace(free_case, trains=free_case.trains[:1])
+    inner_calls = []
+    result = timetable.optimize_departures(cut, lambda case, **kw: inner_calls.append(case) or "as it is")
+    assert result == "as it is" and inner_calls[0].free_departures == ()
 
 
 def test_spacings_are_whole_steps(free_case):
