@@ -582,10 +582,13 @@ def run_again(executor: concurrent.futures.Executor, loaded: loading.Study, stud
     if all(len(line) < 2 for line in loaded.lines):
         return
     by_id = {s.scenario_id: s for s in loaded.scenarios}
-    first = {sid: stored_row(scenario_dir(study_dir, sid)) for sid in by_id}
+    # Each run's row read once over the rounds: every round read every
+    # scenario's summary again, some 10 000 files a round on the largest study.
+    read: dict[Path, dict] = {}
+    first = {sid: chosen_run(study_dir, spec, before_round=0, rows=read)[1] for sid, spec in by_id.items()}
     tried = {(sid, row["warm_start_from"]) for sid, row in first.items()}  # "" (retry.COLD): started cold
     for round_ in range(1, MAX_ROUNDS + 1):
-        runs = {sid: chosen_run(study_dir, spec, before_round=round_) for sid, spec in by_id.items()}
+        runs = {sid: chosen_run(study_dir, spec, before_round=round_, rows=read) for sid, spec in by_id.items()}
         chosen = {sid: folder for sid, (folder, _) in runs.items()}
         rows = {sid: row for sid, (_, row) in runs.items()}
         todo, new = [], False
@@ -648,17 +651,25 @@ def stored_row(folder: Path) -> dict:
     return tables.SUMMARY.read(folder).iloc[0].to_dict()
 
 
-def chosen_run(study_dir: Path, spec: ScenarioSpec, before_round: int | None = None) -> tuple[Path, dict]:
+def chosen_run(study_dir: Path, spec: ScenarioSpec, before_round: int | None = None,
+               rows: dict[Path, dict] | None = None) -> tuple[Path, dict]:
     """The folder and summary row of a scenario's run the tables hold: its
     first run, or a run again (of a round before ``before_round``) that is
-    better (pipeline.run.retry.better; the first of equals in name order)."""
+    better (pipeline.run.retry.better; the first of equals in name order).
+    ``rows``: the rows of done runs read before, by folder, added to here
+    (run_again's rounds read each once: a stored run does not change)."""
+    rows = {} if rows is None else rows
     part = folder = scenario_dir(study_dir, spec.scenario_id)
-    best = stored_row(folder)
+    if folder not in rows:
+        rows[folder] = stored_row(folder)
+    best = rows[folder]
     for again in sorted(part.glob(RETRY)):
-        if (before_round is None or retry_round(again) < before_round) and folder_done(again, spec):
-            row = stored_row(again)
-            if retry.better(row, best):
-                folder, best = again, row
+        if before_round is not None and retry_round(again) >= before_round:
+            continue
+        if again not in rows and folder_done(again, spec):
+            rows[again] = stored_row(again)
+        if again in rows and retry.better(rows[again], best):
+            folder, best = again, rows[again]
     return folder, best
 
 
