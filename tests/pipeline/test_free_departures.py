@@ -60,35 +60,24 @@ def test_with_departures_moves_the_whole_train_and_fixes_it(write):
         case.with_departures({"train_9": 1.0})
 
 
-def test_a_window_that_ends_before_it_starts_is_refused_with_both_ends(write):
-    path = write(two_trains(extra_2=", departure_s: {earliest_s: 30.0, latest_s: 10.0}"))
-    assert problems_of(path, "latest_s must be") == [
-        f"{path}: trains[1].departure_s: latest_s must be >= earliest_s (got 10.0 < 30.0)"]
-
-
-def test_a_start_outside_its_window_is_refused(write):
-    path = write(two_trains(extra_2=", departure_s: {earliest_s: 30.0, latest_s: 60.0, start_s: 70.0}"))
-    assert problems_of(path, "start_s must") == [
-        f"{path}: trains[1].departure_s: start_s must lie in [earliest_s, latest_s] = [30.0, 60.0] (got 70.0)"]
-
-
-def test_a_window_off_the_time_grid_is_refused_by_its_key(write):
-    path = write(two_trains(extra_2=", departure_s: {earliest_s: 0.0, latest_s: 130.05, start_s: 40.0}"))
-    assert problems_of(path, "multiple of") == [
-        f"{path}: trains[1].departure_s.latest_s: must be a multiple of numerics.time_step_s=0.1 (got 130.05)"]
-
-
-def test_a_midpoint_off_the_time_grid_asks_for_a_start(write):
-    path = write(two_trains(extra_2=", departure_s: {earliest_s: 0.0, latest_s: 0.1}"))
-    assert problems_of(path, "give start_s") == [
-        f"{path}: trains[1].departure_s.start_s: none starts the search at the window's midpoint 0.05 s, "
-        f"not a multiple of numerics.time_step_s=0.1: give start_s"]
-
-
-def test_a_typo_in_a_window_is_named_inside_it(write):
-    path = write(two_trains(extra_2=", departure_s: {earliest_s: 0.0, latest_s: 130.0, strat_s: 4.0}"))
-    assert problems_of(path, "unknown key") == [
-        f"{path}: trains[1].departure_s.strat_s: unknown key; did you mean 'start_s'?"]
+@pytest.mark.parametrize(("window", "problem"), [
+    pytest.param("{earliest_s: 30.0, latest_s: 10.0}",
+                 "trains[1].departure_s: latest_s must be >= earliest_s (got 10.0 < 30.0)", id="ends before it starts"),
+    pytest.param("{earliest_s: 30.0, latest_s: 60.0, start_s: 70.0}",
+                 "trains[1].departure_s: start_s must lie in [earliest_s, latest_s] = [30.0, 60.0] (got 70.0)",
+                 id="starts outside"),
+    pytest.param("{earliest_s: 0.0, latest_s: 130.05, start_s: 40.0}",
+                 "trains[1].departure_s.latest_s: must be a multiple of numerics.time_step_s=0.1 (got 130.05)",
+                 id="off the time grid"),
+    pytest.param("{earliest_s: 0.0, latest_s: 0.1}",
+                 "trains[1].departure_s.start_s: none starts the search at the window's midpoint 0.05 s, "
+                 "not a multiple of numerics.time_step_s=0.1: give start_s", id="midpoint off the grid"),
+    pytest.param("{earliest_s: 0.0, latest_s: 130.0, strat_s: 4.0}",
+                 "trains[1].departure_s.strat_s: unknown key; did you mean 'start_s'?", id="a typo inside it"),
+])
+def test_a_window_that_cannot_hold_is_refused_by_its_key_with_the_numbers(write, window, problem):
+    path = write(two_trains(extra_2=f", departure_s: {window}"))
+    assert problems_of(path, "departure_s") == [f"{path}: {problem}"]
 
 
 def test_a_bad_number_in_a_window_is_reported_once_with_its_key(write):
