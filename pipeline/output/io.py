@@ -117,6 +117,9 @@ def concat_tables(sources: Sequence[Path], path: Path, record: dict) -> None:
     schema = schema.with_metadata(meta)
 
     def write(temporary: str) -> None:
+        # The record goes into the file once, from the writer's schema: the
+        # parts keep their own (a study's record grows with its scenarios,
+        # some 24 MB for 10 000, and a copy a group of rows added up).
         with pq.ParquetWriter(temporary, schema) as writer:
             gathered: list[pa.Table] = []
             rows = 0
@@ -128,10 +131,10 @@ def concat_tables(sources: Sequence[Path], path: Path, record: dict) -> None:
                 gathered.append(table)
                 rows += table.num_rows
                 if rows >= ROWS_PER_GROUP:
-                    writer.write_table(pa.concat_tables(gathered).replace_schema_metadata(meta))
+                    writer.write_table(pa.concat_tables(gathered))
                     gathered, rows = [], 0
             if gathered:
-                writer.write_table(pa.concat_tables(gathered).replace_schema_metadata(meta))
+                writer.write_table(pa.concat_tables(gathered))
 
     try:
         atomic_write(Path(path), write)
