@@ -97,17 +97,20 @@ def run_warm(spec: ScenarioSpec, warm: _Warm) -> _Outcome:
         if warm is not None and not optimize.warm_start_fits(case, warm[1]):
             warm = None
         result = optimize.optimize(case, start=tuned.trajectory, warm=warm[1] if warm else None)
+        # With free departures the optimum is of the case at the departures
+        # chosen; the baseline driver's figures stay those of the given one.
+        chosen = result.case or case
         traj = result.trajectory
         status = result.status
         message = result.stop_reason
         if np.any(traj.step_flags & STEP_NO_SOLUTION):
             status, message = "infeasible", "the circuit has no solution at some steps even without traction"
-        bad = first_nonfinite(traj, case.dt_s)
+        bad = first_nonfinite(traj, chosen.dt_s)
         if bad:
             return _failure(spec, "error", bad, started, baseline_energy_MJ=start["energy_MJ"]), {}, None
-        time_error, speed_error = passing.errors(case, traj)
+        time_error, speed_error = passing.errors(chosen, traj)
         row = tables.summary_row(
-            spec, status, message, method=result.method, **energy.totals(case, traj),
+            spec, status, message, method=result.method, **energy.totals(chosen, traj),
             passing_time_error_s=time_error, passing_speed_error_kmh=speed_error,
             baseline_passing_time_error_s=passing.errors(case, tuned.trajectory)[0],
             baseline_energy_MJ=start["energy_MJ"], iterations=result.iterations,
@@ -118,12 +121,13 @@ def run_warm(spec: ScenarioSpec, warm: _Warm) -> _Outcome:
             max_voltage_change_V=result.max_voltage_change_V, stationarity=result.stationarity,
             least_curvature_J=result.least_curvature_J,
             rule_storage_energy_MJ=result.rule_storage_energy_MJ,
-            warm_start_from=warm[0] if warm else "", wall_s=time.perf_counter() - started)
+            warm_start_from=warm[0] if warm else "", wall_s=time.perf_counter() - started,
+            **tables.timetable_columns(case, result.case, result.timetable_evaluations))
         # Only a converged optimum starts the next scenario: a stalled one's
         # multipliers can hold its neighbour far from feasible (paper t_s =
         # 40 s from a stalled coarse run: 354 MJ, against 318 MJ cold).
         optimum = result.warm_start() if result.converged else None
-        frames = tables.step_frames(case, traj, spec.scenario_id)
+        frames = tables.step_frames(chosen, traj, spec.scenario_id)
         if result.objective_history_MJ:
             frames[tables.ITERATIONS.name] = tables.iteration_frame(
                 result.objective_history_MJ, result.voltage_change_history_V, spec.scenario_id)

@@ -2,6 +2,7 @@
 
 Its own file, so that make test's two workers (one file each) share the load.
 """
+import json
 from pathlib import Path
 
 import pandas as pd
@@ -36,5 +37,13 @@ def test_every_study_runs_end_to_end_in_smoke_mode(path, tmp_path, capsys):
     summary = pd.read_parquet(folder / SUMMARY.file)
     assert len(summary) == min(study.SMOKE_SCENARIOS, len(study.load(path).scenarios))
     assert set(summary["status"]) <= {"converged", "stalled", "max_iterations"}
+    free = study.load(path).scenarios[0].case.free_departures
+    if free:  # the departures chosen reach the summary and the trains table
+        trains = pd.read_parquet(folder / "trains.parquet")
+        for row in summary.itertuples():
+            chosen = json.loads(row.departures_s)
+            assert set(chosen) == {f.train for f in free} and row.timetable_evaluations > 0
+            ran = trains[trains["scenario_id"] == row.scenario_id].groupby("train")["departure_s"].first()
+            assert all(ran[name] == departure for name, departure in chosen.items())
     assert (folder / "report.md").stat().st_size > 0
     assert list((folder / "figures").glob("*.png"))
