@@ -172,21 +172,43 @@ CONNECT_TIMEOUT_S = 30  # for a scheduler to answer at start-up (Dask's own defa
 
 
 class ClusterExecutor(concurrent.futures.Executor):
-    """A Dask client's executor that says which scheduler it runs on, so
-    that a run whose scheduler went away can name it (Lost)."""
+    """A Dask client as an executor that says which scheduler it runs on,
+    so that a run whose scheduler went away can name it (Lost). A result
+    the client cannot fetch any more is a cancelled future, as is a task
+    the lost scheduler dropped: Dask's own executor (Client.get_executor)
+    left such a future pending for ever and logged the fetch's traceback."""
 
     def __init__(self, client: object):
-        self._executor = client.get_executor()
+        self._client = client
         self.where = f"the Dask scheduler at {client.scheduler.address}"
         workers = len(client.scheduler_info().get("workers", {}))
         if not workers:
             log.warning("%s has no workers yet: the run waits for them", self.where)
 
     def submit(self, fn: Callable[_P, _T], /, *args: _P.args, **kwargs: _P.kwargs) -> concurrent.futures.Future[_T]:
-        return self._executor.submit(fn, *args, **kwargs)
+        task = self._client.submit(fn, *args, **kwargs)
+        future: concurrent.futures.Future[_T] = concurrent.futures.Future()
+        future.add_done_callback(lambda f: f.cancelled() and not task.done() and task.cancel())
+        task.add_done_callback(lambda task: _settle(task, future))  # in Dask's callback thread
+        return future
 
-    def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
-        self._executor.shutdown(wait=wait)
+
+def _settle(task: object, future: concurrent.futures.Future) -> None:
+    """Give a Dask task's outcome to its future: its result, the error it
+    raised, or cancelled where it was dropped or its result cannot be fetched."""
+    if future.done():  # cancelled here (Ctrl-C)
+        return
+    try:
+        if task.status == "finished":
+            future.set_result(task.result())
+            return
+        if task.status == "error":
+            future.set_exception(task.exception())
+            return
+    except Exception:  # noqa: BLE001, S110 - the connection went with the scheduler: the result is lost
+        pass
+    if future.cancel():  # and the run's wait() told, as Dask's executor does
+        future.set_running_or_notify_cancel()
 
 
 def _close(client: object) -> None:
