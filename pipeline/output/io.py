@@ -99,6 +99,10 @@ def write_table(frame: pd.DataFrame, path: Path, record: dict) -> None:
 
 
 ROWS_PER_GROUP = 1 << 18  # rows gathered before each write of concat_tables: some 40 MB of a trains table
+# and tables: each part's, however few its rows, holds some 70 kB (its
+# columns' buffers), so 10 000 one-row summaries gathered whole
+# took some 70 MB a thousand.
+TABLES_PER_GROUP = 512
 
 
 class _Unlike(Exception):
@@ -130,7 +134,7 @@ def concat_tables(sources: Sequence[Path], path: Path, record: dict) -> None:
                     raise _Unlike(source)
                 gathered.append(table)
                 rows += table.num_rows
-                if rows >= ROWS_PER_GROUP:
+                if rows >= ROWS_PER_GROUP or len(gathered) >= TABLES_PER_GROUP:
                     writer.write_table(pa.concat_tables(gathered))
                     gathered, rows = [], 0
             if gathered:
