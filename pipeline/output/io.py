@@ -100,8 +100,7 @@ def write_table(frame: pd.DataFrame, path: Path, record: dict) -> None:
 
 ROWS_PER_GROUP = 1 << 18  # rows gathered before each write of concat_tables: some 40 MB of a trains table
 # and tables: each part's, however few its rows, holds some 70 kB (its
-# columns' buffers), so 10 000 one-row summaries gathered whole
-# took some 70 MB a thousand.
+# columns' buffers), so one-row summaries gathered whole took 70 MB a thousand.
 TABLES_PER_GROUP = 512
 
 
