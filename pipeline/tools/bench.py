@@ -16,7 +16,7 @@ and the peak hour with no iteration cap; one iteration's cost and peak memory ag
 n_trains x n_steps (``--scale``, see :mod:`pipeline.tools.scale`), which also
 draws ``results/bench/scale.png``; whole L-BFGS-B optimisations against the
 same size, and the memory of 40 trains over 2 h (``--scale-optimisation``,
-see :mod:`pipeline.tools.scale_optimisation`, some 15 minutes).
+see :mod:`pipeline.tools.scale_optimisation`, some 5 minutes).
 ``--runner-overhead [N ...]``: the runner's own cost per scenario, its
 memory, and the time to assemble the tables and write the report, on
 studies of 1000, 3000 and 10 000 small scenarios (or of each N given), each

@@ -7,8 +7,8 @@ dt 0.5 s), one forward run and one gradient.
 ``python -m pipeline.tools.bench --scale-optimisation`` runs the grid
 (:data:`TRAIN_COUNTS` x :data:`HORIZONS_S` at :data:`TIME_STEP_S`), fits the
 exponents of the wall time and of the evaluations and draws
-``results/bench/scale_optimisation.png``. The grid is coarser than the
-per-iteration one (dt 1 s): its largest point runs for minutes.
+``results/bench/scale_optimisation.png``. The grid is far smaller than the
+per-iteration one: its largest point runs for minutes.
 """
 from __future__ import annotations
 
@@ -25,8 +25,11 @@ from pipeline.model import energy, simulation
 from pipeline.tools import scale
 
 FIGURE = scale.ROOT / "results" / "bench" / "scale_optimisation.png"
-TRAIN_COUNTS = (2, 4, 8, 16)
-HORIZONS_S = (1800.0, 3600.0)
+# Small: the iterations grow fast with the trains (2 trains over 30 min: 2488
+# iterations, 9 s; 4 trains: 19 849, 141 s), so 8 and 16 trains would take
+# most of an hour each (docs/optimiser_speed.md).
+TRAIN_COUNTS = (2, 3, 4)
+HORIZONS_S = (1800.0,)
 TIME_STEP_S = 1.0
 MAX_ITERATIONS = 20000
 LARGEST = (40, 7200.0, 0.5)  # n_trains, horizon [s], dt [s]: the memory guard's case
