@@ -10,7 +10,7 @@ from __future__ import annotations
 import json
 import os
 import subprocess
-import tempfile
+import uuid
 from collections.abc import Callable, Sequence
 from functools import lru_cache
 from importlib import metadata
@@ -79,8 +79,9 @@ def atomic_write(path: Path, write: Callable[[str], object]) -> None:
     temporary = None
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-        os.close(handle)
+        # A fresh name, the file made by ``write`` itself: mkstemp's file is
+        # private (0600), and the rename would carry that onto every result.
+        temporary = str(path.parent / f".{path.name}.{uuid.uuid4().hex}.tmp")
         write(temporary)
         os.replace(temporary, path)
     except BaseException as error:

@@ -1,4 +1,6 @@
 """Result files: tables joined a few at a time give what pandas gives."""
+import os
+
 import pandas as pd
 
 from pipeline.output import io
@@ -30,3 +32,15 @@ def test_tables_joined_a_few_at_a_time_are_the_pandas_concatenation(tmp_path, mo
     pd.testing.assert_frame_equal(pd.read_parquet(tmp_path / "joined.parquet"),
                                   pd.concat(unlike, ignore_index=True), check_exact=True)
     assert not list(tmp_path.glob("*.tmp"))
+
+
+def test_a_written_file_has_the_permissions_of_the_umask(tmp_path):
+    """A result is readable as any file its user writes: the rename of the
+    temporary file keeps the temporary's mode, and mkstemp's is 0600."""
+    old = os.umask(0o022)
+    try:
+        io.write_table(pd.DataFrame({"x": [1.0]}), tmp_path / "t.parquet", {})
+    finally:
+        os.umask(old)
+    assert (tmp_path / "t.parquet").stat().st_mode & 0o777 == 0o644
+    assert [p.name for p in tmp_path.iterdir()] == ["t.parquet"]
