@@ -36,7 +36,6 @@ class Curvature:
     negative: int        # Ritz values below -tolerance
     kinks: int           # of the probed negative ones, along which J' rises both ways
     better: np.ndarray | None  # a point that lowers J' (then not a minimum), else None
-    hessian_products: int
 
 
 def free_commands(x: np.ndarray) -> np.ndarray:
@@ -86,11 +85,9 @@ def curvature_check(problem: Problem, x: np.ndarray, terminal: layout.Terminal, 
     free = free_commands(x)
     size = int(free.sum())
     if size == 0:
-        return Curvature(float("nan"), 0, 0, None, 0)
-    used = [0]
+        return Curvature(float("nan"), 0, 0, None)
 
     def product(v: np.ndarray) -> np.ndarray:
-        used[0] += 1
         full = np.zeros_like(x)
         full[free] = v
         return problem.hessian_vector(x, full, terminal)[free]
@@ -111,4 +108,4 @@ def curvature_check(problem: Problem, x: np.ndarray, terminal: layout.Terminal, 
                 if trial_value < best_value:
                     best, best_value = trial, trial_value
         kinks += rises
-    return Curvature(float(theta[0]), int(negative.size), kinks, best, used[0])
+    return Curvature(float(theta[0]), int(negative.size), int(kinks), best)

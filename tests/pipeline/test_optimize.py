@@ -443,9 +443,9 @@ def test_a_saddle_the_curvature_check_finds_is_left_downhill(stiff, monkeypatch)
 
     def check(problem, z, terminal, value, settings):
         if len(lower) == 2:
-            return curvature.Curvature(-1.0, 1, 1, None, 40)
+            return curvature.Curvature(-1.0, 1, 1, None)
         lower.append(z.copy())
-        return curvature.Curvature(-1.0, 1, 0, lower[-1], 40)
+        return curvature.Curvature(-1.0, 1, 0, lower[-1])
 
     monkeypatch.setattr(exact, "curvature_check", check)
     start = optimize.WarmStart(x, problem.intervals_per_train, problem.penalty)
