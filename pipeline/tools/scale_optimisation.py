@@ -17,7 +17,6 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
 from matplotlib.figure import Figure
 
 from pipeline import optimize
@@ -82,10 +81,12 @@ def largest_memory_GiB() -> dict:
             "traced_GiB": traced, "resident_high_water_GiB": resident}
 
 
-def fit(runs: list[Run], value: str) -> float:
-    """Exponent p of ``value`` ~ (n_trains x n_steps)^p, least squares in log-log."""
-    slope, _ = np.polyfit(np.log([r.train_steps for r in runs]), np.log([getattr(r, value) for r in runs]), 1)
-    return float(slope)
+def _wall(run: Run) -> float:
+    return run.wall_s
+
+
+def _forward_runs(run: Run) -> float:
+    return run.function_evaluations
 
 
 def plot(runs: list[Run], path: Path) -> None:
@@ -97,12 +98,8 @@ def plot(runs: list[Run], path: Path) -> None:
         wall.loglog(size, [r.wall_s for r in chosen], marker, linestyle="none", label=f"{horizon / 60:g} min")
         evaluations.loglog(size, [r.function_evaluations for r in chosen], marker, linestyle="none",
                            label=f"{horizon / 60:g} min")
-    for axis, value, label in ((wall, "wall_s", "wall time [s]"), (evaluations, "function_evaluations",
-                                                                    "forward runs [-]")):
-        size = np.array([r.train_steps for r in runs], dtype=float)
-        slope, intercept = np.polyfit(np.log(size), np.log([getattr(r, value) for r in runs]), 1)
-        span = np.geomspace(size.min(), size.max(), 2)
-        axis.plot(span, np.exp(intercept) * span ** slope, "-", color="0.3", label=f"fit: p = {slope:.2f}")
+    for axis, value, label in ((wall, _wall, "wall time [s]"), (evaluations, _forward_runs, "forward runs [-]")):
+        scale._fitted_line(axis, runs, value, "-", "fit")
         axis.set(xlabel="n_trains x n_steps [-]", ylabel=label)
         axis.grid(True, which="both", alpha=0.3)
         axis.legend(fontsize=8)
@@ -131,7 +128,8 @@ def bench(into: list, figure: Path = FIGURE) -> None:
                  "converged": r.status == "converged", "status": r.status, "n_trains": r.n_trains,
                  "n_steps": r.n_steps} for r in runs)
     into.append({"case": "scale, whole optimisation: fit, ~ (n_trains x n_steps)^p", "method": "least squares, log-log",
-                 "wall_exponent": fit(runs, "wall_s"), "evaluations_exponent": fit(runs, "function_evaluations"),
+                 "wall_exponent": scale.fit_exponent(runs, _wall),
+                 "evaluations_exponent": scale.fit_exponent(runs, _forward_runs),
                  "points": len(runs)})
     into.append({"case": "scale: memory of the largest case, one forward + gradient", "method": "-",
                  **largest_memory_GiB()})
