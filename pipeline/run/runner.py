@@ -225,6 +225,30 @@ def _close(client: object) -> None:
         logger.setLevel(level)
 
 
+def _not_a_lost_connection(record: logging.LogRecord) -> bool:
+    """False for a Dask log record that carries a closed connection's
+    traceback: the one the client logs (even at INFO, "Batched Comm Closed")
+    as its scheduler goes, above the run's own message that says so (Lost)."""
+    from distributed.comm.core import CommClosedError
+    from tornado.iostream import StreamClosedError
+    error = record.exc_info[1] if record.exc_info else None
+    return not isinstance(error, (CommClosedError, StreamClosedError))
+
+
+@contextlib.contextmanager
+def _without_lost_connection_logs() -> Iterator[None]:
+    # distributed's own handler, if it made one (it does not where the root
+    # logger had one first, as the CLI's), and those its records propagate to
+    handlers = {*logging.getLogger("distributed").handlers, *logging.getLogger().handlers}
+    for handler in handlers:
+        handler.addFilter(_not_a_lost_connection)
+    try:
+        yield
+    finally:
+        for handler in handlers:
+            handler.removeFilter(_not_a_lost_connection)
+
+
 @contextlib.contextmanager
 def make_executor(kind: str, workers: int, scheduler: str | None = None) -> Iterator[concurrent.futures.Executor]:
     """serial, processes (spawned, so numba and threads stay sane) or dask
@@ -251,7 +275,8 @@ def make_executor(kind: str, workers: int, scheduler: str | None = None) -> Iter
                                    dashboard_address=None)
             client = Client(cluster)
         try:
-            yield ClusterExecutor(client)
+            with _without_lost_connection_logs():
+                yield ClusterExecutor(client)
         finally:
             _close(client)
             if cluster is not None:

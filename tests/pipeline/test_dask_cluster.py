@@ -4,6 +4,7 @@ ephemeral ports; a 24-scenario study runs on it through ``--scheduler``
 while one worker is killed (SIGKILL), or the scheduler is."""
 import contextlib
 import json
+import logging
 import os
 import signal
 import socket
@@ -162,3 +163,19 @@ def test_a_scheduler_that_does_not_answer_is_refused_before_compute(sweep, monke
     monkeypatch.setattr(runner, "run_study", lambda *args, **kwargs: pytest.fail("the run went on"))
     assert cli.main(["run", str(path), "--executor", "dask", "--scheduler", address]) == 2
     assert capsys.readouterr().err.startswith(f"--scheduler {address}: no Dask scheduler answers there (")
+
+
+def test_a_lost_connections_traceback_is_left_out_and_other_dask_logs_are_not(caplog):
+    """The client logs a closed connection's traceback (even at INFO) when
+    its scheduler goes, sometimes, by the timing of its background send: the
+    lost-scheduler run above printed it now and then. It is dropped while a
+    run uses Dask; any other record of Dask's goes on being printed."""
+    from distributed.comm.core import CommClosedError
+    caplog.set_level(logging.INFO, "distributed")
+    batched = logging.getLogger("distributed.batched")
+    closed = (CommClosedError, CommClosedError("in <TCP (closed) Client->Scheduler>: Stream is closed"), None)
+    with runner._without_lost_connection_logs():
+        batched.info("Batched Comm Closed", exc_info=closed)
+        batched.warning("a worker is slow")
+    batched.info("after the run", exc_info=closed)
+    assert [record.getMessage() for record in caplog.records] == ["a worker is slow", "after the run"]
