@@ -3,6 +3,7 @@ import os
 
 import numpy as np
 import pytest
+from hypothesis import settings
 
 from kernels import layout
 from kernels.circuit import CIRCUIT_WORK_ROWS, RUNNING, STANDING, solve_circuit
@@ -16,6 +17,14 @@ KMH = 1 / 3.6
 AS_PYTHON = os.environ.get("NUMBA_DISABLE_JIT") == "1"
 compiled_only = pytest.mark.skipif(AS_PYTHON, reason="takes minutes as plain Python; "
                                    "the compiled pass runs the same code")
+
+# The property tests draw new examples on every run here (and replay the
+# failures stored in .hypothesis/), which is how they find new bugs; CI, a
+# gate on a fresh clone, draws the same ones every time, so that what it says
+# of a commit does not depend on the draw.
+settings.register_profile("ci", derandomize=True, database=None)
+if os.environ.get("CI"):
+    settings.load_profile("ci")
 
 
 def envelope(force0, corners, top=100.0):
