@@ -84,15 +84,18 @@ def substation_current(e, m, feeding):
     """Current substation m sends into the line at its node voltage e [A],
     and dI/de [A/V]. Below E, a source E behind R through a diode rectifier;
     at E exactly it is taken as conducting (the side where more consumption
-    leaves it). Up to the inverter's start voltage, nothing. Above it, the
+    leaves it). Below the inverter's start voltage, nothing. From it, the
     inverter takes current (I < 0) by its droop line, (e - start) / R_droop,
-    up to its current cap."""
+    up to its current cap; at the start exactly it is taken as taking (the
+    side where more regeneration leaves it): Newton's steps down from the
+    squeezing band, clamped to newton_max_step_V, land there exactly (1750
+    to 1650 V), and an idle inverter left the line floating."""
     emf = feeding.substation_emf_V[m]
     if e.real <= emf:
         resistance = feeding.substation_resistance_ohm[m]
         return (emf - e) / resistance, -1.0 / resistance
     start = feeding.inverter_start_V[m]
-    if e.real <= start:
+    if e.real < start:
         return 0.0, 0.0
     droop = feeding.inverter_droop_ohm[m]
     taken = (e - start) / droop

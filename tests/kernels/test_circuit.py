@@ -167,6 +167,36 @@ def test_an_inverter_at_its_cap_takes_its_cap_and_the_line_rises():
     assert voltage[0] == pytest.approx(power_W / cap_A - 4e-5 * 1500.0 * cap_A, rel=REL)
 
 
+def test_a_surplus_no_rectifier_can_take_lifts_the_line_to_the_inverter():
+    """A train braking at 11.35 m/s at 312 m, downhill, sends 174 W more than a train
+    standing at the far substation (2000 m, its inverter from 1650 V) draws
+    with the line's loss: no rectifier can take the rest, so the line rises
+    to that inverter, and it takes the rest on its droop line. From no load
+    Newton circles at the rectifiers' corner; the simulator then starts it
+    in the squeezing band (1750 V), as here. Its first step down, clamped to
+    100 V, landed on the inverter's start exactly, where an idle inverter
+    left the line floating and Newton went back to the corner for good (a
+    hypothesis example of the simulator's power balance, the step then
+    left unsolved)."""
+    inverters = layout.Inverters(np.array([np.inf, 1650.0]), np.full(2, 0.05), np.array([0.0, 1500.0]),
+                                 np.array([0.0, 0.9]), np.array([0.0, 1.0]))
+    feeding = make_feeding(positions=[0.0, 2000.0], emf=[1500.0, 1500.0], resistance=[0.05, 0.05],
+                           inverters=inverters)
+    trains = make_trains(2, origin_m=[0.0, 2000.0], direction=[1.0, -1.0], aux_power_W=[1e5, 137e3])
+    downhill = layout.make_line([-np.inf, 423.0, np.inf], [-0.03125, 0.0], [-np.inf, np.inf], [10.0])
+    status, voltage, sub_current, train_current, line_loss = circuit_at(
+        trains, feeding, [312.05699047, 2000.0], [-0.05, 0.0], [11.35160412, 0.0], [True, False], guess=1750.0,
+        line=downhill)
+    assert status == CIRCUIT_OK
+    assert 1650.0 < voltage[1] < 1650.0 + 0.05 * 1500.0  # on the droop line, below the cap
+    assert sub_current[0] == 0.0
+    assert sub_current[1] == pytest.approx(-(voltage[1] - 1650.0) / 0.05, rel=REL)
+    assert sub_current[1] - train_current.sum() == pytest.approx(0.0, abs=1e-9)  # KCL
+    sent = -voltage[2] * train_current[0]
+    taken = voltage[3] * train_current[1] + voltage[1] * -sub_current[1] + line_loss
+    assert sent == pytest.approx(taken, rel=REL)
+
+
 def test_newton_finds_the_narrow_droop_band_of_an_inverter():
     """A braking train lifts a line starting just below the inverter's start
     into its droop band (24 V wide, from start to the cap). Newton's steps
