@@ -75,6 +75,9 @@ class TrainModel:
     section: int = 0
     present_from_s: float = 0.0
     present_until_s: float = 0.0
+    # Its departure as the study's timetable gives it [s]: a timetable search
+    # (CaseModel.with_departures) moves departure_s, not this.
+    timetabled_departure_s: float = 0.0
 
     @property
     def route_length_m(self) -> float:
@@ -87,6 +90,11 @@ class TrainModel:
     @property
     def arrival_s(self) -> float:
         return self.departure_s + self.run_time_s
+
+    @property
+    def dwell_s(self) -> float:
+        """Standing at its destination, in the circuit, before its next section departs. [s]"""
+        return self.present_until_s - self.arrival_s
 
     def top_speed_mps(self, line_limit_mps: float) -> float:
         """The fastest it may run on a line whose top limit is ``line_limit_mps``. [m/s]"""
@@ -461,6 +469,7 @@ def train_model(spec: config.Train, top_speed_mps: float, where: str) -> TrainMo
         aux_power_W=spec.aux_power_W, davis_a_N=davis.a_N, davis_b_N_per_mps=davis.b_N_per_mps,
         davis_c_N_per_mps2=davis.c_N_per_mps2, origin_m=spec.origin_m, destination_m=spec.destination_m,
         departure_s=spec.initial_departure_s, run_time_s=spec.run_time_s,
+        timetabled_departure_s=spec.initial_departure_s,
         traction_speed_mps=traction[0], traction_force_N=traction[1],
         brake_speed_mps=brake[0], brake_force_N=brake[1],
         max_speed_mps=np.inf if spec.max_speed_kmh is None else spec.max_speed_kmh * KMH,
@@ -485,7 +494,8 @@ def train_sections(spec: config.Train, stations: list[config.Station], top_speed
 
     return [dataclasses.replace(
         whole, origin_m=part.origin_m, destination_m=part.destination_m, departure_s=part.departure_s,
-        run_time_s=part.run_time_s, section=i, present_from_s=part.departure_s,
+        run_time_s=part.run_time_s, timetabled_departure_s=part.departure_s, section=i,
+        present_from_s=part.departure_s,
         present_until_s=part.departure_s + part.run_time_s + part.dwell_after_s, passing_points=passing(i))
         for i, part in enumerate(parts)]
 

@@ -156,7 +156,8 @@ def _section_rows(case: CaseModel, traj: layout.Trajectory) -> pd.DataFrame:
     rows = []
     for train, energies in zip(case.trains, energy.train_energies(case, traj)):
         rows.append({**energies, "origin_m": train.origin_m, "destination_m": train.destination_m,
-                     "departure_s": train.departure_s, "run_time_s": train.run_time_s})
+                     "departure_s": train.departure_s, "run_time_s": train.run_time_s, "dwell_s": train.dwell_s,
+                     "timetabled_departure_s": train.timetabled_departure_s})
     return SECTIONS.frame(rows)
 
 
@@ -224,7 +225,10 @@ STORAGES = Table("storages", {
 }, _storage_rows)
 SECTIONS = Table("sections", {
     "scenario_id": TEXT, "train": TEXT, "section": INT, "origin_m": FLOAT, "destination_m": FLOAT,
-    "departure_s": FLOAT, "run_time_s": FLOAT, "traction_energy_MJ": FLOAT, "aux_energy_MJ": FLOAT,
+    # departure_s as run (a free departure's as chosen); timetabled_departure_s
+    # as the study's timetable gives it; dwell_s standing after its arrival.
+    "departure_s": FLOAT, "run_time_s": FLOAT, "dwell_s": FLOAT, "timetabled_departure_s": FLOAT,
+    "traction_energy_MJ": FLOAT, "aux_energy_MJ": FLOAT,
     "regen_delivered_MJ": FLOAT, "regen_squeezed_MJ": FLOAT, "mechanical_brake_MJ": FLOAT,
     "traction_work_MJ": FLOAT, "brake_work_MJ": FLOAT, "resistance_work_MJ": FLOAT, "grade_work_MJ": FLOAT,
     "kinetic_energy_change_MJ": FLOAT,

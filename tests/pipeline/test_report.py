@@ -382,6 +382,34 @@ def test_write_report_adds_the_whole_line_of_the_best_converged_scenario(tmp_pat
     assert text.index("## Energy breakdown") < text.index(WHOLE_LINE) < text.index("## Run curves")
 
 
+def test_a_timetable_the_search_moved_is_tabled_and_drawn_beside_the_given_one(tmp_path):
+    """Train B's second section of the best scenario run 34 s later than
+    timetabled: the whole-line section tables every section's timetabled
+    and run departure, shift, arrival and dwell, and the train graph draws
+    that section where the timetable had it, dotted. A study whose sections
+    all run as timetabled gets neither."""
+    study_dir = write_study(tmp_path / "study", metadata={"study": "line", "parameters": [PARAMETER]})
+    sections = sections_table().assign(timetabled_departure_s=lambda t: t["departure_s"], dwell_s=0.0)
+    moved = (sections["scenario_id"] == "best") & (sections["train"] == "B") & (sections["section"] == 1)
+    sections.loc[moved, "departure_s"] += 34.0
+    sections.to_parquet(study_dir / "sections.parquet")
+    text = report.write_report(study_dir).read_text(encoding="utf-8")
+
+    section = section_lines(text, WHOLE_LINE)
+    assert any(line.startswith("The timetable as run: 1 train(s) depart at other times") for line in section)
+    assert ("| B | 1 | 1 | 2 | 0 | 34 | 34 | "
+            f"{34 + RUN_TIME_S:g} | 0 |") in section
+    best = sections[sections["scenario_id"] == "best"]
+    figure = report.plot_train_graph(trains_rows("best", 30.0), sections=best)
+    dotted = [line for line in figure.axes[0].lines if line.get_linestyle() == ":"]
+    assert len(dotted) == 1
+    np.testing.assert_allclose(dotted[0].get_xdata(), np.array([0.0, RUN_TIME_S]) * report.S_TO_MIN)
+    np.testing.assert_allclose(dotted[0].get_ydata(), [1.0, 2.0])
+    assert report.moved_sections(sections[sections["scenario_id"] == "worse"]).empty
+    assert "The timetable as run" not in "\n".join(section_lines(
+        report.write_report(write_study(tmp_path / "fixed")).read_text(encoding="utf-8"), WHOLE_LINE))
+
+
 def test_write_report_without_sections_has_no_whole_line(tmp_path):
     study_dir = write_study(tmp_path / "study", sections=False)
     text = report.write_report(study_dir).read_text(encoding="utf-8")

@@ -38,12 +38,17 @@ def test_every_study_runs_end_to_end_in_smoke_mode(path, tmp_path, capsys):
     assert len(summary) == min(study.SMOKE_SCENARIOS, len(study.load(path).scenarios))
     assert set(summary["status"]) <= {"converged", "stalled", "max_iterations"}
     free = study.load(path).scenarios[0].case.free_departures
-    if free:  # the departures chosen reach the summary and the trains table
+    if free:  # the departures chosen reach the summary, the trains table and, beside the given ones, the sections
         trains = pd.read_parquet(folder / "trains.parquet")
+        sections = pd.read_parquet(folder / "sections.parquet")
+        given = {spec.scenario_id: spec.case.departures_s for spec in study.load(path, smoke=True).scenarios}
         for row in summary.itertuples():
             chosen = json.loads(row.departures_s)
             assert set(chosen) == {f.train for f in free} and row.timetable_evaluations > 0
             ran = trains[trains["scenario_id"] == row.scenario_id].groupby("train")["departure_s"].first()
             assert all(ran[name] == departure for name, departure in chosen.items())
+            first = sections[(sections["scenario_id"] == row.scenario_id) & (sections["section"] == 0)]
+            assert dict(zip(first["train"], first["departure_s"])) == {**given[row.scenario_id], **chosen}
+            assert dict(zip(first["train"], first["timetabled_departure_s"])) == given[row.scenario_id]
     assert (folder / "report.md").stat().st_size > 0
     assert list((folder / "figures").glob("*.png"))

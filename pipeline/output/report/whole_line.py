@@ -71,8 +71,36 @@ def power_norm(power_MW: np.ndarray) -> CenteredNorm:
     return CenteredNorm(vcenter=0.0, halfrange=halfrange)
 
 
+def timetable_table(sections: pd.DataFrame) -> pd.DataFrame:
+    """Per train and section: where it runs from and to [km], its departure
+    as the timetable gives it and as run, the shift between them, its
+    arrival and its dwell after it [s]."""
+    departure = sections["departure_s"].to_numpy(dtype=float)
+    return pd.DataFrame({
+        "train": sections["train"].to_numpy(), "section": sections["section"].to_numpy(),
+        "from_km": sections["origin_m"].to_numpy(dtype=float) * M_TO_KM,
+        "to_km": sections["destination_m"].to_numpy(dtype=float) * M_TO_KM,
+        "timetabled_departure_s": sections["timetabled_departure_s"].to_numpy(dtype=float),
+        "departure_s": departure,
+        "shift_s": departure - sections["timetabled_departure_s"].to_numpy(dtype=float),
+        "arrival_s": departure + sections["run_time_s"].to_numpy(dtype=float),
+        "dwell_s": sections["dwell_s"].to_numpy(dtype=float),
+    })
+
+
+def moved_sections(sections: pd.DataFrame) -> pd.DataFrame:
+    """The sections run at another departure than the timetable's (a free
+    departure's search moved them); none for a study written before
+    sections.parquet had the timetable's departures."""
+    if "timetabled_departure_s" not in sections:
+        return sections.iloc[:0]
+    shift = (sections["departure_s"] - sections["timetabled_departure_s"]).abs().to_numpy(dtype=float)
+    return sections[shift > TIME_TOLERANCE_S]
+
+
 def plot_train_graph(trains: pd.DataFrame, substations: pd.DataFrame | None = None, *,
-                     title: str = "", path: str | Path | None = None) -> Figure:
+                     sections: pd.DataFrame | None = None, title: str = "",
+                     path: str | Path | None = None) -> Figure:
     """Time-distance diagram of every train, coloured by its electric power.
 
     Parameters
@@ -85,6 +113,10 @@ def plot_train_graph(trains: pd.DataFrame, substations: pd.DataFrame | None = No
     substations : DataFrame, optional
         Rows of ``substations.parquet`` with ``substation`` and
         ``position_m`` [m]; each substation is marked by a thin horizontal line.
+    sections : DataFrame, optional
+        Rows of ``sections.parquet``; each section run at another departure
+        than the timetable's is drawn where the timetable has it too, dotted,
+        from its timetabled departure to that plus its running time.
     title : str
         Figure title.
     path : str or Path, optional
@@ -119,6 +151,14 @@ def plot_train_graph(trains: pd.DataFrame, substations: pd.DataFrame | None = No
         rising = points[-1, 1] >= points[0, 1]
         ax.text(*points[0], str(name), fontsize="x-small", rotation=90, ha="right",
                 va="bottom" if rising else "top", clip_on=True)
+    moved = moved_sections(sections) if sections is not None else None
+    if moved is not None and not moved.empty:
+        departure = moved["timetabled_departure_s"].to_numpy(dtype=float)
+        times = np.column_stack([departure, departure + moved["run_time_s"].to_numpy(dtype=float)]) * S_TO_MIN
+        places = moved[["origin_m", "destination_m"]].to_numpy(dtype=float) * M_TO_KM
+        timetabled = [ax.plot(time, place, linestyle=":", color="0.3", linewidth=1.0, label="as timetabled")[0]
+                      for time, place in zip(times, places)]
+        ax.legend(handles=timetabled[:1], loc="upper right", fontsize="small")
     ax.autoscale_view()
     figure.colorbar(ScalarMappable(norm=norm, cmap=POWER_CMAP), ax=ax,
                     label="power [MW] (> 0 motoring, < 0 regenerating)")
@@ -285,7 +325,7 @@ def write_whole_line_figures(figures_dir: Path, line: WholeLine, title: str) -> 
     substations = None if line.substations.empty else line.substations
     if not line.trains.empty:
         path = figures_dir / "whole_line_train_graph.png"
-        plot_train_graph(line.trains, substations, title=title, path=path)
+        plot_train_graph(line.trains, substations, sections=line.sections, title=title, path=path)
         written.append(path)
     if substations is not None:
         path = figures_dir / "whole_line_substation_power.png"
@@ -311,6 +351,11 @@ def whole_line_lines(line: WholeLine, parameters: Sequence[str], figures: Sequen
              *(f + "\n" for f in figures),
              "Energy per train, summed over its sections [MJ]:", "",
              markdown_table(train_energy_table(line.sections)), ""]
+    moved = moved_sections(line.sections)
+    if not moved.empty:
+        lines += [f"The timetable as run: {moved['train'].nunique()} train(s) depart at other times than "
+                  "the study's timetable gives (free departures; dotted in the train graph). Times [s], "
+                  "places [km]:", "", markdown_table(timetable_table(line.sections)), ""]
     if not line.substations.empty:
         table = substation_energy_table(line.substations)
         lines += ["Energy drawn at each substation's source, sum(power_W) · dt [MJ], and its peak power [MW]:",
