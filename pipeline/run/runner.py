@@ -169,14 +169,17 @@ def _start_worker(parent_pid: int, threads: int) -> None:
 
 
 CONNECT_TIMEOUT_S = 30  # for a scheduler to answer at start-up (Dask's own default)
+RESUBMISSIONS = 3  # runs again of a task whose result was lost while its scheduler answers
 
 
 class ClusterExecutor(concurrent.futures.Executor):
     """A Dask client as an executor that says which scheduler it runs on,
-    so that a run whose scheduler went away can name it (Lost). A result
-    the client cannot fetch any more is a cancelled future, as is a task
-    the lost scheduler dropped: Dask's own executor (Client.get_executor)
-    left such a future pending for ever and logged the fetch's traceback."""
+    so that a run whose scheduler went away can name it (Lost). A task
+    whose result cannot be fetched, or that was dropped, runs again while
+    the scheduler answers (its worker was killed as it finished: the result
+    went with it), and is a cancelled future once it does not: Dask's own
+    executor (Client.get_executor) left such a future pending for ever and
+    logged the fetch's traceback."""
 
     def __init__(self, client: object):
         self._client = client
@@ -186,29 +189,35 @@ class ClusterExecutor(concurrent.futures.Executor):
             log.warning("%s has no workers yet: the run waits for them", self.where)
 
     def submit(self, fn: Callable[_P, _T], /, *args: _P.args, **kwargs: _P.kwargs) -> concurrent.futures.Future[_T]:
-        task = self._client.submit(fn, *args, **kwargs)
         future: concurrent.futures.Future[_T] = concurrent.futures.Future()
-        future.add_done_callback(lambda f: f.cancelled() and not task.done() and task.cancel())
-        task.add_done_callback(lambda task: _settle(task, future))  # in Dask's callback thread
+        self._send(future, lambda: self._client.submit(fn, *args, pure=False, **kwargs), RESUBMISSIONS)
         return future
 
+    def _send(self, future: concurrent.futures.Future, submit: Callable[[], object], again: int) -> None:
+        task = submit()
+        future.add_done_callback(lambda f: f.cancelled() and not task.done() and task.cancel())
+        task.add_done_callback(lambda task: self._settle(task, future, submit, again))  # in Dask's callback thread
 
-def _settle(task: object, future: concurrent.futures.Future) -> None:
-    """Give a Dask task's outcome to its future: its result, the error it
-    raised, or cancelled where it was dropped or its result cannot be fetched."""
-    if future.done():  # cancelled here (Ctrl-C)
-        return
-    try:
-        if task.status == "finished":
-            future.set_result(task.result())
+    def _settle(self, task: object, future: concurrent.futures.Future, submit: Callable[[], object],
+                again: int) -> None:
+        """Give a Dask task's outcome to its future: its result, the error it
+        raised; else the task again, or cancelled once the scheduler is gone."""
+        if future.done():  # cancelled here (Ctrl-C)
             return
-        if task.status == "error":
-            future.set_exception(task.exception())
+        try:
+            if task.status == "finished":
+                future.set_result(task.result())
+                return
+            if task.status == "error":
+                future.set_exception(task.exception())
+                return
+        except Exception:  # noqa: BLE001, S110 - the result went with its worker, or with the scheduler
+            pass
+        if again and self._client.status == "running":
+            self._send(future, submit, again - 1)
             return
-    except Exception:  # noqa: BLE001, S110 - the connection went with the scheduler: the result is lost
-        pass
-    if future.cancel():  # and the run's wait() told, as Dask's executor does
-        future.set_running_or_notify_cancel()
+        if future.cancel():  # and the run's wait() told, as Dask's executor does
+            future.set_running_or_notify_cancel()
 
 
 def _close(client: object) -> None:

@@ -179,3 +179,55 @@ def test_a_lost_connections_traceback_is_left_out_and_other_dask_logs_are_not(ca
         batched.warning("a worker is slow")
     batched.info("after the run", exc_info=closed)
     assert [record.getMessage() for record in caplog.records] == ["a worker is slow", "after the run"]
+
+
+class _Task:
+    """A Dask future as ClusterExecutor sees it: finished, its result gone
+    with its worker (fetching raises) unless it has one."""
+
+    def __init__(self, result=None):
+        self.status, self._result = "finished", result
+
+    def result(self):
+        if self._result is None:
+            raise OSError("the worker holding it is gone")
+        return self._result
+
+    def done(self):
+        return True
+
+    def add_done_callback(self, callback):
+        callback(self)
+
+
+class _Client:
+    """Hands out the tasks it is given, in order; ``status`` as Dask's."""
+
+    class scheduler:  # noqa: N801 - as Dask's client.scheduler
+        address = "tcp://127.0.0.1:1"
+
+    def __init__(self, tasks, status="running"):
+        self.tasks, self.status, self.submitted = list(tasks), status, 0
+
+    def scheduler_info(self):
+        return {"workers": {"w": {}}}
+
+    def submit(self, fn, *args, pure=True, **kwargs):
+        self.submitted += 1
+        return self.tasks.pop(0)
+
+
+def test_a_result_lost_with_its_worker_runs_again_while_the_scheduler_answers():
+    """A worker killed as its task finished takes the result with it:
+    fetching it fails. While the scheduler answers, the task runs again (up
+    to RESUBMISSIONS times); once it does not, the future is cancelled,
+    which the run reports as the scheduler lost. A full-suite run saw the
+    first as 'the Dask scheduler ... is gone' with only a worker killed."""
+    client = _Client([_Task(), _Task(), _Task("outcome")])
+    assert runner.ClusterExecutor(client).submit(print).result(timeout=1) == "outcome"
+    assert client.submitted == 3
+    client = _Client([_Task()] * (runner.RESUBMISSIONS + 2))
+    assert runner.ClusterExecutor(client).submit(print).cancelled()
+    assert client.submitted == runner.RESUBMISSIONS + 1
+    client = _Client([_Task(), _Task("outcome")], status="connecting")
+    assert runner.ClusterExecutor(client).submit(print).cancelled() and client.submitted == 1
