@@ -75,6 +75,7 @@ from pipeline.config.trains import (  # noqa: F401
     Car,
     DavisResistance,
     DepartureWindow,
+    DwellWindow,
     ForceTable,
     JnrEmuResistance,
     ParametricBrake,

@@ -39,6 +39,7 @@ class Scenario(Strict):
         problems += substation_problems(self)
         problems += passing_problems(self)
         problems += timetable_problems(self.trains, self.timetable)
+        problems += dwell_problems(self.trains, self.line.stations)
         if self.optimizer.method == "algorithm3":
             problems += [f"trains[{j}].passing_points: a time window needs an exact method (optimizer.method "
                          f"lbfgsb or exact_cg): algorithm3's per-train costates do not hold it"
@@ -72,8 +73,8 @@ def sections(train: Train, stations: list[Station]) -> list[Section]:
     for stop in train.stops:
         position = _stop_position(stop, stations)
         arrival = stop.arrival_s if stop.arrival_s is not None else departure + stop.run_time_s
-        result.append(Section(origin, position, departure, arrival - departure, stop.dwell_s))
-        origin, departure = position, arrival + stop.dwell_s
+        result.append(Section(origin, position, departure, arrival - departure, stop.initial_dwell_s))
+        origin, departure = position, arrival + stop.initial_dwell_s
     arrival = train.initial_departure_s + train.run_time_s
     result.append(Section(origin, train.destination_m, departure, arrival - departure, 0.0))
     return result
@@ -222,3 +223,23 @@ def passing_section(point: PassingPoint, parts: list[Section]) -> int | None:
     """The section whose run passes ``point`` strictly between its ends, if any."""
     return next((i for i, s in enumerate(parts)
                  if min(s.origin_m, s.destination_m) < point.position_m < max(s.origin_m, s.destination_m)), None)
+
+
+def dwell_problems(trains: list[Train], stations: list[Station]) -> list[str]:
+    """Free dwells whose longest leaves the next section no running time:
+    the arrivals at the stop and at the next one are kept, so what the
+    dwell takes above where it starts comes out of that section's."""
+    problems = []
+    for j, train in enumerate(trains):
+        parts = sections(train, stations)
+        for i, stop in enumerate(train.stops):
+            window = stop.dwell_window
+            if window is None:
+                continue
+            left = parts[i + 1].run_time_s - (window.max_s - window.initial_s)
+            if left <= 0.0:
+                problems.append(
+                    f"trains[{j}].stops[{i}].dwell_s.max_s: a dwell of {window.max_s:g} s leaves the next section "
+                    f"{left:g} s of running time ({parts[i + 1].run_time_s:g} s at the dwell's start "
+                    f"{window.initial_s:g} s): lower max_s below {window.initial_s + parts[i + 1].run_time_s:g} s")
+    return problems

@@ -104,6 +104,40 @@ class DavisResistance(Strict):
     c_N_per_mps2: NonNegative = Field(description="Quadratic term C [N/(m/s)^2].")
 
 
+class DwellWindow(Strict):
+    """A dwell left free: the optimiser chooses it on the time grid within
+    [min_s, max_s], with the run curves (pipeline.optimize.timetable). The
+    arrival at the stop and at the next one are kept: the next section's
+    running time gives or takes what the dwell takes or gives."""
+    min_s: NonNegative = Field(description="The shortest dwell, a multiple of numerics.time_step_s [s].")
+    max_s: NonNegative = Field(description="The longest dwell, a multiple of numerics.time_step_s [s].")
+    start_s: NonNegative | None = Field(None, description=(
+        "Where the search starts: the run curves are first optimised at this dwell; none for the range's "
+        "midpoint. A multiple of numerics.time_step_s [s]."))
+
+    @model_validator(mode="after")
+    def _ordered(self):
+        if self.max_s < self.min_s:
+            raise ValueError(f"max_s must be >= min_s (got {self.max_s} < {self.min_s})")
+        if self.start_s is not None and not self.min_s <= self.start_s <= self.max_s:
+            raise ValueError(f"start_s must lie in [min_s, max_s] = [{self.min_s}, {self.max_s}] (got {self.start_s})")
+        return self
+
+    @property
+    def initial_s(self) -> float:
+        """The dwell the search starts at: start_s, or the midpoint. [s]"""
+        return self.start_s if self.start_s is not None else 0.5 * (self.min_s + self.max_s)
+
+
+def _dwell_kind(value: object) -> str:
+    """A dwell_s mapping is a window, anything else a time."""
+    return "window" if isinstance(value, (dict, DwellWindow)) else "time"
+
+
+Dwell = Annotated[Annotated[NonNegative, Tag("time")] | Annotated[DwellWindow, Tag("window")],
+                  Discriminator(_dwell_kind)]
+
+
 class Stop(Strict):
     """An intermediate stop: where, when the section to it ends, how long the train stands."""
     station: str | None = Field(None, description="Name of a station of line.stations (or give position_m).")
@@ -111,7 +145,18 @@ class Stop(Strict):
     run_time_s: Positive | None = Field(None, description=(
         "Running time of the section ending here, from the previous departure (or give arrival_s) [s]."))
     arrival_s: NonNegative | None = Field(None, description="Scheduled arrival time (or give run_time_s) [s].")
-    dwell_s: NonNegative = Field(0.0, description="Time standing at the stop, in the circuit [s].")
+    dwell_s: Dwell = Field(0.0, description=(
+        "Time standing at the stop, in the circuit; or a window {min_s, max_s, start_s} the optimiser "
+        "chooses it in, the next section's running time giving or taking the difference [s]."))
+
+    @property
+    def dwell_window(self) -> DwellWindow | None:
+        return self.dwell_s if isinstance(self.dwell_s, DwellWindow) else None
+
+    @property
+    def initial_dwell_s(self) -> float:
+        """The dwell as given, or where a free one's search starts (DwellWindow.initial_s). [s]"""
+        return self.dwell_s.initial_s if isinstance(self.dwell_s, DwellWindow) else self.dwell_s
 
     @model_validator(mode="after")
     def _one_of_each(self):

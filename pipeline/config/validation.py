@@ -9,7 +9,7 @@ from pipeline.config.errors import StudyError, _field_value, describe_errors
 from pipeline.config.numerics import Numerics
 from pipeline.config.scenario import Scenario
 from pipeline.config.study_blocks import expand_services
-from pipeline.config.trains import DepartureWindow, Stop, Train
+from pipeline.config.trains import DepartureWindow, DwellWindow, Stop, Train
 
 
 def schedule_problems(resolved: dict) -> list[str]:
@@ -33,14 +33,18 @@ def schedule_problems(resolved: dict) -> list[str]:
         stops = train.get("stops") if isinstance(train, dict) else None
         for i, stop in enumerate(stops if isinstance(stops, list) else []):
             for key in ("run_time_s", "arrival_s", "dwell_s"):
-                problems += _off_grid(f"trains[{j}].stops[{i}].{key}", _field_value(Stop, key, stop), dt)
+                value = _field_value(Stop, key, stop)
+                path = f"trains[{j}].stops[{i}].{key}"
+                problems += (_window_off_grid(path, value, dt) if isinstance(value, DwellWindow)
+                             else _off_grid(path, value, dt))
     return problems
 
 
-def _window_off_grid(path: str, window: DepartureWindow, dt: float) -> list[str]:
-    """A free departure's bounds and start off the grid; where no start is
-    given, its midpoint, which the search would start at."""
-    problems = [p for key in ("earliest_s", "latest_s", "start_s")
+def _window_off_grid(path: str, window: DepartureWindow | DwellWindow, dt: float) -> list[str]:
+    """A free departure's or dwell's bounds and start off the grid; where
+    no start is given, its midpoint, which the search would start at."""
+    bounds = ("earliest_s", "latest_s") if isinstance(window, DepartureWindow) else ("min_s", "max_s")
+    problems = [p for key in (*bounds, "start_s")
                 for p in _off_grid(f"{path}.{key}", getattr(window, key), dt)]
     if window.start_s is None and _off_grid(path, window.initial_s, dt):
         problems.append(f"{path}.start_s: none starts the search at the window's midpoint {window.initial_s:g} s, "

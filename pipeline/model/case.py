@@ -76,7 +76,7 @@ class TrainModel:
     present_from_s: float = 0.0
     present_until_s: float = 0.0
     # Its departure as the study's timetable gives it [s]: a timetable search
-    # (CaseModel.with_departures) moves departure_s, not this.
+    # (CaseModel.with_timetable) moves departure_s, not this.
     timetabled_departure_s: float = 0.0
 
     @property
@@ -109,6 +109,20 @@ class FreeDeparture(NamedTuple):
     train: str
     earliest_s: float
     latest_s: float
+
+
+class FreeDwell(NamedTuple):
+    """A stop whose dwell the optimiser chooses (config.DwellWindow): the
+    train's name and the stop's place among its stops (its section's). [s]"""
+    train: str
+    stop: int
+    min_s: float
+    max_s: float
+
+    @property
+    def name(self) -> str:
+        """The dwell's name among the timetable's variables (CaseModel.timetable_s)."""
+        return f"{self.train} dwell at stop {self.stop}"
 
 
 class Headway(NamedTuple):
@@ -145,6 +159,7 @@ class CaseModel:
     # the headways kept while they move, and the horizon that holds the
     # latest arrival they allow, so every departure is run on one time axis.
     free_departures: tuple[FreeDeparture, ...] = ()
+    free_dwells: tuple[FreeDwell, ...] = ()
     headways: tuple[Headway, ...] = ()
     horizon_s: float = 0.0
 
@@ -162,19 +177,45 @@ class CaseModel:
         return {name: next(t.departure_s for t in self.trains if t.name == name)
                 for name in dict.fromkeys(t.name for t in self.trains)}
 
-    def with_departures(self, departures_s: dict[str, float]) -> CaseModel:
-        """A copy of the case with the named trains departing at these times,
-        each moved whole (its sections' departures, dwells and presence, by
-        the same shift; its passing windows stay put), and every departure
-        fixed: the case one evaluation of the timetable's search optimises."""
-        shift = {name: departures_s[name] - old for name, old in self.departures_s.items() if name in departures_s}
-        unknown = set(departures_s) - set(shift)
+    def dwell_of(self, free: FreeDwell) -> float:
+        """The dwell at a free dwell's stop, as this case runs it. [s]"""
+        return next(t.dwell_s for t in self.trains if t.name == free.train and t.section == free.stop)
+
+    @property
+    def timetable_s(self) -> dict[str, float]:
+        """The timetable's free variables as this case runs them, by name:
+        each free departure (the train's name) and free dwell (FreeDwell.name). [s]"""
+        departures = self.departures_s
+        return {**{f.train: departures[f.train] for f in self.free_departures},
+                **{f.name: self.dwell_of(f) for f in self.free_dwells}}
+
+    def with_timetable(self, values_s: dict[str, float]) -> CaseModel:
+        """A copy of the case with these departures (by train name) and
+        dwells (by FreeDwell.name), and every one fixed: the case one
+        evaluation of the timetable's search optimises. A train departing
+        elsewhere moves whole (its sections' departures, dwells and
+        presence, by the same shift; its passing windows stay put). A dwell
+        moves the departure from its stop, and the next section's running
+        time gives or takes the difference: both arrivals stay."""
+        dwells = {f.name: f for f in self.free_dwells}
+        shift = {name: values_s[name] - old for name, old in self.departures_s.items() if name in values_s}
+        longer = {(dwells[name].train, dwells[name].stop): value - self.dwell_of(dwells[name])
+                  for name, value in values_s.items() if name in dwells}
+        unknown = set(values_s) - set(shift) - set(dwells)
         if unknown:
-            raise KeyError(f"no such train: {sorted(unknown)}")
-        trains = tuple(t if not shift.get(t.name) else dataclasses.replace(
-            t, departure_s=t.departure_s + shift[t.name], present_from_s=t.present_from_s + shift[t.name],
-            present_until_s=t.present_until_s + shift[t.name]) for t in self.trains)
-        return dataclasses.replace(self, trains=trains, free_departures=())
+            raise KeyError(f"no such train or free dwell: {sorted(unknown)}")
+
+        def moved(t: TrainModel) -> TrainModel:
+            by = shift.get(t.name, 0.0)
+            after = longer.get((t.name, t.section), 0.0)  # its dwell at its destination
+            before = longer.get((t.name, t.section - 1), 0.0)  # the dwell that ends before it departs
+            if not (by or after or before):
+                return t
+            return dataclasses.replace(
+                t, departure_s=t.departure_s + by + before, run_time_s=t.run_time_s - before,
+                present_from_s=t.present_from_s + by + before, present_until_s=t.present_until_s + by + after)
+        return dataclasses.replace(self, trains=tuple(moved(t) for t in self.trains), free_departures=(),
+                                   free_dwells=())
 
     @property
     def time_s(self) -> np.ndarray:
@@ -574,6 +615,8 @@ def case_model(scenario: config.Scenario) -> CaseModel:
     trains = tuple(section for j, t in enumerate(scenario.trains)
                    for section in train_sections(t, scenario.line.stations, table_reach_mps(t), f"trains[{j}]"))
     free, headways, horizon = timetable_freedom(scenario)
+    dwells = tuple(FreeDwell(t.name, i, stop.dwell_window.min_s, stop.dwell_window.max_s)
+                   for t in scenario.trains for i, stop in enumerate(t.stops) if stop.dwell_window)
     return CaseModel(
         trains=trains,
         substation_position_m=np.array([s.position_m for s in feeding.substations]),
@@ -587,7 +630,7 @@ def case_model(scenario: config.Scenario) -> CaseModel:
         speed_limit_breaks_m=limit_breaks, speed_limit_mps=limit_mps,
         numerics=scenario.numerics, driver=scenario.baseline_driver, optimizer=scenario.optimizer,
         curve_resistance=curve_resistance, tunnel_area_m2=tunnel_area_m2,
-        free_departures=free, headways=headways, horizon_s=horizon,
+        free_departures=free, free_dwells=dwells, headways=headways, horizon_s=horizon,
     )
 
 

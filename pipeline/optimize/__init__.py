@@ -103,7 +103,7 @@ def optimize(case: CaseModel, start: layout.Trajectory | None = None,
     default the tuned baseline driver's) with the paper's penalty and no
     multipliers. A case with free departures is searched over them, each
     departure's run curves optimised here (timetable.optimize_departures)."""
-    if case.free_departures:
+    if case.free_departures or case.free_dwells:
         return timetable.optimize_departures(case, optimize, start, warm)
     problem = Problem(case)
     if warm is not None and warm.intervals_per_train != problem.intervals_per_train:

@@ -38,7 +38,9 @@ from pipeline.optimize.results import OptimizationResult
 
 # An inner optimisation: optimize(case, start, warm) on a case whose departures are fixed.
 Inner = Callable[..., OptimizationResult]
-Departures = tuple[tuple[str, int], ...]  # (train, departure in time steps), in the case's order of free trains
+# (variable, value in time steps), in CaseModel.timetable_s's order: a free
+# departure by its train's name, a free dwell by FreeDwell.name.
+Departures = tuple[tuple[str, int], ...]
 
 MAX_CYCLES = 4      # coordinate-wise cycles over several free departures
 MAX_POLISH = 4      # rounds of polish while the best improves
@@ -66,9 +68,8 @@ class Search:
 
     @property
     def initial(self) -> Departures:
-        """The departures the search starts at: the case's own (the windows' starts)."""
-        at = self.case.departures_s
-        return tuple((f.train, self.case.step_of(at[f.train])) for f in self.case.free_departures)
+        """The departures and dwells the search starts at: the case's own (the windows' starts)."""
+        return tuple((name, self.case.step_of(value)) for name, value in self.case.timetable_s.items())
 
     def seconds(self, at: Departures) -> dict[str, float]:
         return {name: step * self.case.dt_s for name, step in at}
@@ -83,11 +84,16 @@ class Search:
         if source is None and at in self.runs:
             return None
         source = source if source is not None else (self.nearest(at) or COLD)
+        # A dwell moved gives the section after it other control intervals: a
+        # neighbour's optimum at another dwell does not fit, so that run is cold.
+        dwells = {f.name for f in self.case.free_dwells}
+        if source != COLD and any(value != dict(source)[name] for name, value in at if name in dwells):
+            source = COLD
         key = (at, source, self.value(source) if source != COLD else 0.0)
         if key in self.tried:
             return None
         self.tried.add(key)
-        case = self.case.with_departures(self.seconds(at))
+        case = self.case.with_timetable(self.seconds(at))
         if source != COLD:
             result = self.inner(case, warm=self.runs[source].warm_start())
         elif at == self.initial:  # the caller's start is of these departures
@@ -147,9 +153,13 @@ def step_of(at: Departures, name: str) -> int:
 
 
 def feasible_steps(case: CaseModel, at: Departures, name: str) -> tuple[int, int]:
-    """The first and last time step train ``name`` may depart at, the other
-    departures held at ``at``: its window, narrowed by each headway to its
-    leader and its follower (fixed trains at the case's departures)."""
+    """The least and greatest value, in time steps, of the free departure
+    or dwell ``name``, the others held at ``at``: a dwell's range; a
+    departure's window, narrowed by each headway to its leader and its
+    follower (fixed trains at the case's departures)."""
+    dwell = next((f for f in case.free_dwells if f.name == name), None)
+    if dwell is not None:
+        return case.step_of(dwell.min_s), case.step_of(dwell.max_s)
     window = next(f for f in case.free_departures if f.train == name)
     steps = {n: case.step_of(s) for n, s in case.departures_s.items()} | dict(at)
     low, high = case.step_of(window.earliest_s), case.step_of(window.latest_s)
@@ -248,13 +258,13 @@ def search_departures(case: CaseModel, inner: Inner, start: layout.Trajectory | 
     spacing, resolution = spacing_steps(case)
     for cycle in range(MAX_CYCLES):
         before = search.best()
-        for window in case.free_departures:
-            low, high = feasible_steps(case, search.best(), window.train)
+        for name in case.timetable_s:
+            low, high = feasible_steps(case, search.best(), name)
             if cycle == 0:
-                scan(search, window.train, low, high, spacing)
-            refine(search, window.train, low, high, spacing, resolution)
-            polish(search, window.train, low, high, resolution)
-        if search.best() == before or len(case.free_departures) == 1:
+                scan(search, name, low, high, spacing)
+            refine(search, name, low, high, spacing, resolution)
+            polish(search, name, low, high, resolution)
+        if search.best() == before or len(case.timetable_s) == 1:
             break
     return search
 
@@ -268,13 +278,15 @@ def optimize_departures(case: CaseModel, inner: Inner, start: layout.Trajectory 
     departures is free (the runner's warm-up keeps the first) is
     optimised as it is."""
     held = tuple(f for f in case.free_departures if f.train in case.departures_s)
-    if not held:
-        return inner(dataclasses.replace(case, free_departures=()), start=start, warm=warm)
-    search = search_departures(dataclasses.replace(case, free_departures=held), inner, start, warm)
+    dwells = tuple(f for f in case.free_dwells if f.train in case.departures_s)
+    if not held and not dwells:
+        return inner(dataclasses.replace(case, free_departures=(), free_dwells=()), start=start, warm=warm)
+    search = search_departures(dataclasses.replace(case, free_departures=held, free_dwells=dwells), inner, start,
+                               warm)
     best = search.runs[search.best()]
     chosen = ", ".join(f"{name} {seconds:g} s" for name, seconds in search.seconds(search.best()).items())
     stages = {stage: sum(1 for s, *_ in search.log if s == stage) for stage in ("start", "scan", "refine", "polish")}
     return dataclasses.replace(
         best, **search.spent, wall_s=time.perf_counter() - search.started, timetable_evaluations=len(search.log),
-        stop_reason=f"departures chosen: {chosen}, the best of {len(search.log)} inner optimisations "
+        stop_reason=f"timetable chosen: {chosen}, the best of {len(search.log)} inner optimisations "
                     f"({', '.join(f'{n} {k}' for k, n in stages.items() if n)}); {best.stop_reason}")

@@ -200,6 +200,7 @@ SUMMARY = Table("summary", {
     # as JSON {train: departure [s]}, and how many inner optimisations the
     # search ran; empty otherwise.
     "departures_s": TEXT,
+    "dwells_s": TEXT,         # the free dwells chosen, as JSON {"<train> dwell at stop <i>": dwell [s]}
     "timetable_evaluations": INT,
     "wall_s": FLOAT,
 })
@@ -259,10 +260,11 @@ def timetable_columns(given: CaseModel, chosen: CaseModel | None, evaluations: i
     """The summary's departures_s and timetable_evaluations: the departures
     the optimiser chose for ``given``'s free trains (in ``chosen``, the case
     its run is of), or none where no departure is free."""
-    if not given.free_departures or chosen is None:
+    if not (given.free_departures or given.free_dwells) or chosen is None:
         return {}
     at = chosen.departures_s
     return {"departures_s": json.dumps({f.train: at[f.train] for f in given.free_departures}),
+            "dwells_s": json.dumps({f.name: chosen.dwell_of(f) for f in given.free_dwells}),
             "timetable_evaluations": evaluations}
 
 

@@ -15,6 +15,7 @@ import yaml
 
 from kernels import layout
 from pipeline import optimize
+from pipeline.model.case import FreeDwell
 from pipeline.optimize import timetable
 from pipeline.output import tables
 from pipeline.run import runner
@@ -117,6 +118,44 @@ def test_a_departure_never_breaks_a_headway(tmp_path):
     result = timetable.optimize_departures(case, inner)
     assert max(d for d, _ in calls) <= 40.0
     assert result.case.departures_s["train_2"] == 30.0
+
+
+def test_a_free_dwell_is_searched_in_its_range_each_other_dwell_from_cold(tmp_path):
+    """studies/dwell_free.yaml at dt 0.5 s, train 2's dwell at its stop free
+    in [10, 40] s: on a made-up J lowest at a 23 s dwell, the search ends
+    there, runs no dwell outside the range, and starts every run at another
+    dwell than its source's from the baseline driver (a neighbour's
+    commands do not fit the section after the stop, which runs longer or
+    shorter)."""
+    raw = study.read_study(ROOT / "studies" / "dwell_free.yaml")
+    raw.pop("sweep")
+    raw["numerics"] = {**raw.get("numerics", {}), "time_step_s": 0.5}
+    path = tmp_path / "dwell.yaml"
+    path.write_text(yaml.safe_dump(raw))
+    case = study.case_of(study.load(path).scenarios[0])
+    name = "train_2 dwell at stop 0"
+    assert timetable.feasible_steps(case, ((name, 20),), name) == (case.step_of(10.0), case.step_of(40.0))
+    calls = []
+
+    def inner(case, start=None, warm=None):
+        dwell = case.dwell_of(FreeDwell("train_2", 0, 10.0, 40.0))
+        calls.append((dwell, warm is not None))
+        n = len(case.trains)
+        terminal = layout.Terminal(*(np.zeros(n) for _ in layout.Terminal._fields))
+        return optimize.OptimizationResult(
+            method="made_up", traction=np.zeros((n, 1)), brake=np.zeros((n, 1)), trajectory=None,
+            energy_MJ=300.0 + (dwell - 23.0) ** 2, start_energy_MJ=math.inf, objective_MJ=0.0,
+            status="converged", stop_reason="made up", iterations=1, function_evaluations=1,
+            gradient_evaluations=1, terminal_position_error_m=0.0, terminal_speed_error_mps=0.0,
+            stationarity=0.0, max_voltage_change_V=0.0, wall_s=0.0, terminal=terminal,
+            commands=np.zeros(2), intervals_per_train=(1,) * n)
+
+    result = timetable.optimize_departures(case, inner)
+    assert result.case.timetable_s == {}
+    assert result.case.dwell_of(FreeDwell("train_2", 0, 10.0, 40.0)) == 23.0
+    assert all(10.0 <= dwell <= 40.0 for dwell, _ in calls)
+    assert not any(warm for _, warm in calls)
+    assert result.stop_reason.startswith(f"timetable chosen: {name} 23 s, the best of")
 
 
 def test_a_case_cut_to_fixed_trains_is_optimised_as_it_is(free_case):

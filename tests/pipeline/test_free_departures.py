@@ -9,7 +9,7 @@ import re
 
 import pytest
 
-from pipeline.model.case import FreeDeparture, Headway
+from pipeline.model.case import FreeDeparture, FreeDwell, Headway
 from pipeline.study import loading as study
 from tests.pipeline import test_config_errors
 from tests.pipeline.test_config_errors import problems_of, two_trains
@@ -44,10 +44,10 @@ def test_a_fixed_departure_leaves_the_case_as_it_was(write):
     assert case.n_steps == case.step_of(90.0 + 130.0)
 
 
-def test_with_departures_moves_the_whole_train_and_fixes_it(write):
+def test_with_timetable_moves_the_whole_train_and_fixes_it(write):
     body = two_trains(extra_2=WINDOW + ", stops: [{station: M, run_time_s: 90.0, dwell_s: 20.0}]")
     case = case_of(write(body + STATIONS + "train_defaults: {run_time_s: 200.0}\n"))
-    moved = case.with_departures({"train_2": 55.0})
+    moved = case.with_timetable({"train_2": 55.0})
     assert moved.free_departures == ()
     before = [t for t in case.trains if t.name == "train_2"]
     after = [t for t in moved.trains if t.name == "train_2"]
@@ -57,7 +57,7 @@ def test_with_departures_moves_the_whole_train_and_fixes_it(write):
     assert moved.n_steps == case.n_steps
     assert [t.departure_s for t in moved.trains if t.name == "train_1"] == [0.0]
     with pytest.raises(KeyError, match="train_9"):
-        case.with_departures({"train_9": 1.0})
+        case.with_timetable({"train_9": 1.0})
 
 
 @pytest.mark.parametrize(("window", "problem"), [
@@ -146,3 +146,39 @@ def test_a_passing_window_is_checked_at_the_latest_departure(write):
                         f"the 1000 m to 1180 m take at least 36.0 s at the speed limits"]
     fixed = write(two_trains(extra_2=", departure_s: 40.0" + point), name="fixed.yaml")
     assert study.load(fixed).scenarios
+
+
+DWELL = ", stops: [{station: M, run_time_s: 90.0, dwell_s: {min_s: 10.0, max_s: 40.0, start_s: 20.0}}]"
+
+
+def test_a_dwell_window_builds_a_free_dwell_the_next_section_gives_time_to(write):
+    """train_2: 200 s from 0 s, 90 s to M, a dwell free in [10, 40] s from
+    20 s: the section after M runs 90 s. A 35 s dwell departs M 15 s later
+    and runs 15 s less, both arrivals kept, the first section untouched."""
+    case = case_of(write(two_trains(extra_2=", departure_s: 0.0" + DWELL) + STATIONS
+                         + "train_defaults: {run_time_s: 200.0}\n"))
+    assert case.free_dwells == (FreeDwell("train_2", 0, 10.0, 40.0),)
+    assert case.timetable_s == {"train_2 dwell at stop 0": 20.0}
+    moved = case.with_timetable({"train_2 dwell at stop 0": 35.0})
+    assert moved.free_dwells == () and moved.timetable_s == {}
+    first, second = [t for t in moved.trains if t.name == "train_2"]
+    assert (first.departure_s, first.run_time_s, first.dwell_s) == (0.0, 90.0, 35.0)
+    assert (second.departure_s, second.run_time_s, second.arrival_s) == (125.0, 75.0, 200.0)
+    assert second.present_from_s == 125.0 and second.timetabled_departure_s == 110.0
+    assert moved.dwell_of(case.free_dwells[0]) == 35.0
+
+
+@pytest.mark.parametrize(("dwell", "problem"), [
+    pytest.param("{min_s: 10.0, max_s: 120.0, start_s: 20.0}",
+                 "trains[1].stops[0].dwell_s.max_s: a dwell of 120 s leaves the next section -10 s of running time "
+                 "(90 s at the dwell's start 20 s): lower max_s below 110 s", id="no running time left"),
+    pytest.param("{min_s: 40.0, max_s: 10.0}",
+                 "trains[1].stops[0].dwell_s: max_s must be >= min_s (got 10.0 < 40.0)", id="ends before it starts"),
+    pytest.param("{min_s: 10.0, max_s: 40.05, start_s: 20.0}",
+                 "trains[1].stops[0].dwell_s.max_s: must be a multiple of numerics.time_step_s=0.1 (got 40.05)",
+                 id="off the time grid"),
+])
+def test_a_dwell_window_that_cannot_hold_is_refused_by_its_key_with_the_numbers(write, dwell, problem):
+    body = two_trains(extra_2=", departure_s: 0.0, stops: [{station: M, run_time_s: 90.0, dwell_s: " + dwell + "}]")
+    path = write(body + STATIONS + "train_defaults: {run_time_s: 200.0}\n")
+    assert problems_of(path, "dwell_s") == [f"{path}: {problem}"]
