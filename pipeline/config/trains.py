@@ -1,7 +1,7 @@
 """A train's schema: its cars, characteristics (traction, brake, running resistance), route and timetable."""
 from __future__ import annotations
 
-from typing import Annotated, Literal
+from typing import Annotated, ClassVar, Literal
 
 from pydantic import Discriminator, Field, Tag, model_validator
 
@@ -104,7 +104,40 @@ class DavisResistance(Strict):
     c_N_per_mps2: NonNegative = Field(description="Quadratic term C [N/(m/s)^2].")
 
 
-class DwellWindow(Strict):
+class _Window(Strict):
+    """A time the optimiser chooses on the time grid between two bounds
+    (BOUNDS, the names of its fields), from start_s or their midpoint."""
+    BOUNDS: ClassVar[tuple[str, str]]
+
+    @model_validator(mode="after")
+    def _ordered(self):
+        (low_name, high_name), (low, high) = self.BOUNDS, self.bounds_s
+        if high < low:
+            raise ValueError(f"{high_name} must be >= {low_name} (got {high} < {low})")
+        if self.start_s is not None and not low <= self.start_s <= high:
+            raise ValueError(f"start_s must lie in [{low_name}, {high_name}] = [{low}, {high}] (got {self.start_s})")
+        return self
+
+    @property
+    def bounds_s(self) -> tuple[float, float]:
+        return getattr(self, self.BOUNDS[0]), getattr(self, self.BOUNDS[1])
+
+    @property
+    def initial_s(self) -> float:
+        """Where the search starts: start_s, or the midpoint of the bounds. [s]"""
+        return self.start_s if self.start_s is not None else 0.5 * sum(self.bounds_s)
+
+
+def time_or_window(window: type[_Window]) -> object:
+    """A time or a ``window``, told apart by the value's shape (a mapping is
+    a window), so that a bad number is reported once, as a time, and not
+    also as a window that it is not."""
+    def kind(value: object) -> str:
+        return "window" if isinstance(value, (dict, window)) else "time"
+    return Annotated[Annotated[NonNegative, Tag("time")] | Annotated[window, Tag("window")], Discriminator(kind)]
+
+
+class DwellWindow(_Window):
     """A dwell left free: the optimiser chooses it on the time grid within
     [min_s, max_s], with the run curves (pipeline.optimize.timetable). The
     arrival at the stop and at the next one are kept: the next section's
@@ -114,28 +147,10 @@ class DwellWindow(Strict):
     start_s: NonNegative | None = Field(None, description=(
         "Where the search starts: the run curves are first optimised at this dwell; none for the range's "
         "midpoint. A multiple of numerics.time_step_s [s]."))
-
-    @model_validator(mode="after")
-    def _ordered(self):
-        if self.max_s < self.min_s:
-            raise ValueError(f"max_s must be >= min_s (got {self.max_s} < {self.min_s})")
-        if self.start_s is not None and not self.min_s <= self.start_s <= self.max_s:
-            raise ValueError(f"start_s must lie in [min_s, max_s] = [{self.min_s}, {self.max_s}] (got {self.start_s})")
-        return self
-
-    @property
-    def initial_s(self) -> float:
-        """The dwell the search starts at: start_s, or the midpoint. [s]"""
-        return self.start_s if self.start_s is not None else 0.5 * (self.min_s + self.max_s)
+    BOUNDS = ("min_s", "max_s")
 
 
-def _dwell_kind(value: object) -> str:
-    """A dwell_s mapping is a window, anything else a time."""
-    return "window" if isinstance(value, (dict, DwellWindow)) else "time"
-
-
-Dwell = Annotated[Annotated[NonNegative, Tag("time")] | Annotated[DwellWindow, Tag("window")],
-                  Discriminator(_dwell_kind)]
+Dwell = time_or_window(DwellWindow)
 
 
 class Stop(Strict):
@@ -188,7 +203,7 @@ class PassingPoint(Strict):
         return self
 
 
-class DepartureWindow(Strict):
+class DepartureWindow(_Window):
     """A departure left free: the optimiser chooses it on the time grid within
     [earliest_s, latest_s], with the run curves (pipeline.optimize.timetable).
     The whole train moves with it: its run time, its stops' run times and
@@ -198,31 +213,10 @@ class DepartureWindow(Strict):
     start_s: NonNegative | None = Field(None, description=(
         "Where the search starts: the run curves are first optimised at this departure; none for the "
         "window's midpoint. A multiple of numerics.time_step_s [s]."))
-
-    @model_validator(mode="after")
-    def _ordered(self):
-        if self.latest_s < self.earliest_s:
-            raise ValueError(f"latest_s must be >= earliest_s (got {self.latest_s} < {self.earliest_s})")
-        if self.start_s is not None and not self.earliest_s <= self.start_s <= self.latest_s:
-            raise ValueError(f"start_s must lie in [earliest_s, latest_s] = [{self.earliest_s}, {self.latest_s}] "
-                             f"(got {self.start_s})")
-        return self
-
-    @property
-    def initial_s(self) -> float:
-        """The departure the search starts at: start_s, or the midpoint. [s]"""
-        return self.start_s if self.start_s is not None else 0.5 * (self.earliest_s + self.latest_s)
+    BOUNDS = ("earliest_s", "latest_s")
 
 
-def _departure_kind(value: object) -> str:
-    """A departure_s mapping is a window, anything else a time (and refused as one if not a number)."""
-    return "window" if isinstance(value, (dict, DepartureWindow)) else "time"
-
-
-# A time or a window, told apart by the value's shape, so that a bad number
-# is reported once, as a time, and not also as a window that it is not.
-Departure = Annotated[Annotated[NonNegative, Tag("time")] | Annotated[DepartureWindow, Tag("window")],
-                      Discriminator(_departure_kind)]
+Departure = time_or_window(DepartureWindow)
 
 
 class Train(Strict):

@@ -43,8 +43,7 @@ def schedule_problems(resolved: dict) -> list[str]:
 def _window_off_grid(path: str, window: DepartureWindow | DwellWindow, dt: float) -> list[str]:
     """A free departure's or dwell's bounds and start off the grid; where
     no start is given, its midpoint, which the search would start at."""
-    bounds = ("earliest_s", "latest_s") if isinstance(window, DepartureWindow) else ("min_s", "max_s")
-    problems = [p for key in (*bounds, "start_s")
+    problems = [p for key in (*window.BOUNDS, "start_s")
                 for p in _off_grid(f"{path}.{key}", getattr(window, key), dt)]
     if window.start_s is None and _off_grid(path, window.initial_s, dt):
         problems.append(f"{path}.start_s: none starts the search at the window's midpoint {window.initial_s:g} s, "
