@@ -224,7 +224,8 @@ def spec_of(study_name: str, parameters: dict, swept: dict) -> sweep.ScenarioSpe
     resolved = config.apply_train_defaults(swept)
     scenario = config.validate_scenario(resolved)
     case = case_model(scenario)
-    problems = too_big(case) or schedule_too_short(case, [t.name for t in scenario.trains])
+    names = [t.name for t in scenario.trains]
+    problems = too_big(case) or schedule_too_short(case, names) or longest_dwell_too_short(case, names)
     if problems:
         raise config.StudyError(problems)
     return sweep.ScenarioSpec(study_name, sweep.scenario_id(scenario), dict(parameters), resolved, case)
@@ -296,6 +297,20 @@ def schedule_too_short(case: CaseModel, names: list[str]) -> list[str]:
                 f"needs more than {baseline.minimum_time_horizon_s(ideal, j):g} s, if it gets there at all"
             problems.append(f"{where}: {train.route_length_m:g} m from {train.origin_m:g} m scheduled in "
                             f"{train.run_time_s:g} s; alone, flat out, on any supply it {reach}")
+    return problems
+
+
+def longest_dwell_too_short(case: CaseModel, names: list[str]) -> list[str]:
+    """Free dwells whose longest leaves the section after them less time
+    than it needs alone, flat out (schedule_too_short at dwell_s.max_s): the
+    search would run dwells no run curve can keep."""
+    problems = []
+    for free in case.free_dwells:
+        j = names.index(free.train)
+        after = f"trains[{j}] section {free.stop + 1}:"
+        problems += [f"trains[{j}].stops[{free.stop}].dwell_s.max_s: at {free.max_s:g} s, {problem}"
+                     for problem in schedule_too_short(case.with_timetable({free.name: free.max_s}), names)
+                     if problem.startswith(after)]
     return problems
 
 

@@ -182,3 +182,17 @@ def test_a_dwell_window_that_cannot_hold_is_refused_by_its_key_with_the_numbers(
     body = two_trains(extra_2=", departure_s: 0.0, stops: [{station: M, run_time_s: 90.0, dwell_s: " + dwell + "}]")
     path = write(body + STATIONS + "train_defaults: {run_time_s: 200.0}\n")
     assert problems_of(path, "dwell_s") == [f"{path}: {problem}"]
+
+
+def test_a_longest_dwell_the_next_run_cannot_keep_is_refused(write):
+    """[10, 80] s from 20 s leaves the 1000 m after M 90 s at the start but
+    30 s at the longest, less than the train needs alone, flat out."""
+    body = two_trains(extra_2=", departure_s: 0.0, stops: [{station: M, run_time_s: 90.0, "
+                      "dwell_s: {min_s: 10.0, max_s: 80.0, start_s: 20.0}}]")
+    path = write(body + STATIONS + "train_defaults: {run_time_s: 200.0}\n")
+    problems = problems_of(path, "dwell_s")
+    assert len(problems) == 1
+    assert re.fullmatch(re.escape(f"{path}: trains[1].stops[0].dwell_s.max_s: at 80 s, trains[1] section 1: 1000 m "
+                                  "from 1000 m scheduled in 30 s; alone, flat out, on any supply it needs at least ")
+                        + r"\d+\.\d s", problems[0]), problems[0]
+
