@@ -614,9 +614,7 @@ def case_model(scenario: config.Scenario) -> CaseModel:
 
     trains = tuple(section for j, t in enumerate(scenario.trains)
                    for section in train_sections(t, scenario.line.stations, table_reach_mps(t), f"trains[{j}]"))
-    free, headways, horizon = timetable_freedom(scenario)
-    dwells = tuple(FreeDwell(t.name, i, stop.dwell_window.min_s, stop.dwell_window.max_s)
-                   for t in scenario.trains for i, stop in enumerate(t.stops) if stop.dwell_window)
+    free, dwells, headways, horizon = timetable_freedom(scenario)
     return CaseModel(
         trains=trains,
         substation_position_m=np.array([s.position_m for s in feeding.substations]),
@@ -634,14 +632,18 @@ def case_model(scenario: config.Scenario) -> CaseModel:
     )
 
 
-def timetable_freedom(scenario: config.Scenario) -> tuple[tuple[FreeDeparture, ...], tuple[Headway, ...], float]:
-    """The scenario's free departures, its headways between following
-    trains (where timetable.min_headway_s is set) and the latest arrival
-    its windows allow (0 where no departure is free). [s]"""
+def timetable_freedom(scenario: config.Scenario) -> tuple[tuple[FreeDeparture, ...], tuple[FreeDwell, ...],
+                                                           tuple[Headway, ...], float]:
+    """The scenario's free departures and free dwells, its headways between
+    following trains (where timetable.min_headway_s is set) and the latest
+    arrival its departure windows allow (0 where no departure is free; a
+    free dwell moves no arrival). [s]"""
     trains = scenario.trains
     free = tuple(FreeDeparture(t.name, *config.departure_range_s(t)) for t in trains if t.departure_window)
+    dwells = tuple(FreeDwell(t.name, i, *stop.dwell_window.bounds_s)
+                   for t in trains for i, stop in enumerate(t.stops) if stop.dwell_window)
     gap = scenario.timetable.min_headway_s
     headways = () if gap is None else tuple(Headway(trains[a].name, trains[b].name, gap)
                                             for a, b in config.following_pairs(trains))
     horizon = max((config.departure_range_s(t)[1] + t.run_time_s for t in trains), default=0.0) if free else 0.0
-    return free, headways, horizon
+    return free, dwells, headways, horizon

@@ -306,11 +306,11 @@ def longest_dwell_too_short(case: CaseModel, names: list[str]) -> list[str]:
     search would run dwells no run curve can keep."""
     problems = []
     for free in case.free_dwells:
-        j = names.index(free.train)
-        after = f"trains[{j}] section {free.stop + 1}:"
-        problems += [f"trains[{j}].stops[{free.stop}].dwell_s.max_s: at {free.max_s:g} s, {problem}"
-                     for problem in schedule_too_short(case.with_timetable({free.name: free.max_s}), names)
-                     if problem.startswith(after)]
+        longest = case.with_timetable({free.name: free.max_s})
+        after = next(t for t in longest.trains if t.name == free.train and t.section == free.stop + 1)
+        key = f"trains[{names.index(free.train)}].stops[{free.stop}].dwell_s.max_s"
+        problems += [f"{key}: at {free.max_s:g} s, {problem}"
+                     for problem in schedule_too_short(dataclasses.replace(longest, trains=(after,)), names)]
     return problems
 
 
