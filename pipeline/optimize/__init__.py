@@ -52,7 +52,7 @@ The package's modules, one job each:
   ``arrival_gradients``, ``running_together``);
 - ``algorithm_iii``: ``algorithm3`` and its helpers;
 - ``timetable``: ``optimize_departures``, the outer search over free
-  departures around this module's ``optimize``;
+  departures and dwells around this module's ``optimize``;
 - this module: ``optimize``, ``METHODS``, ``joint`` (the storages' schedules
   with the trains', by the case's method) and ``warm_start_fits``, and the
   names above that callers and tests reach as ``optimize.<name>``.
@@ -101,8 +101,8 @@ def optimize(case: CaseModel, start: layout.Trajectory | None = None,
     """Optimise by ``case.optimizer`` from ``warm`` (a neighbour's optimum,
     which must fit: warm_start_fits), else from the commands of ``start`` (by
     default the tuned baseline driver's) with the paper's penalty and no
-    multipliers. A case with free departures is searched over them, each
-    departure's run curves optimised here (timetable.optimize_departures)."""
+    multipliers. A case with free departures or dwells is searched over
+    them, each timetable's run curves optimised here (timetable.optimize_departures)."""
     if case.free_departures or case.free_dwells:
         return timetable.optimize_departures(case, optimize, start, warm)
     problem = Problem(case)

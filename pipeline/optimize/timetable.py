@@ -1,7 +1,10 @@
-"""Free departures optimised with the run curves (docs/model.md sec. 7).
+"""Free departures and dwells optimised with the run curves (docs/model.md sec. 7).
 
-An outer search over the free departures of a case (``case.free_departures``);
-each evaluation is an inner optimisation of every train's run curve at fixed
+An outer search over the free departures of a case (``case.free_departures``)
+and its free dwells (``case.free_dwells``, searched the same way, each in
+its range, every run at another dwell than its source's from the baseline
+driver: the section after the stop has other control intervals); each
+evaluation is an inner optimisation of every train's run curve at fixed
 departures, by the case's method, warm-started from the optimum of the
 nearest departure evaluated so far (a train's commands are counted from its
 own departure, so a shifted departure keeps them). J as a function of a
@@ -144,7 +147,7 @@ def score(result: OptimizationResult | None) -> float:
 
 
 def moved(at: Departures, name: str, step: int) -> Departures:
-    """``at`` with train ``name``'s departure at ``step``."""
+    """``at`` with the free departure or dwell ``name`` at ``step``."""
     return tuple((n, step if n == name else s) for n, s in at)
 
 
@@ -183,7 +186,7 @@ def spacing_steps(case: CaseModel) -> tuple[int, int]:
 
 
 def scan(search: Search, name: str, low: int, high: int, spacing: int) -> None:
-    """Train ``name``'s departure at every ``spacing`` steps of [low, high]
+    """The free departure or dwell ``name`` at every ``spacing`` steps of [low, high]
     through where it stands, and at both ends: upward from there, then
     downward, so that each point starts from its neighbour's optimum."""
     here = step_of(search.best(), name)
@@ -195,7 +198,7 @@ def scan(search: Search, name: str, low: int, high: int, spacing: int) -> None:
 
 
 def refine(search: Search, name: str, low: int, high: int, spacing: int, resolution: int) -> None:
-    """A pattern search on train ``name``'s departure from the best run:
+    """A pattern search on the free departure or dwell ``name`` from the best run:
     both sides at the step tried, a move to the lower, the step halved (on
     the resolution's grid) when neither is lower, until it is below the resolution."""
     step = spacing // 2 // resolution * resolution
@@ -210,7 +213,7 @@ def refine(search: Search, name: str, low: int, high: int, spacing: int, resolut
 
 
 def polish(search: Search, name: str, low: int, high: int, resolution: int) -> None:
-    """The best departure of train ``name`` and its neighbours within
+    """The best value of the free departure or dwell ``name`` and its neighbours within
     POLISH_WIDTH resolutions, each run once from the baseline driver and
     then again from its neighbours' best runs, in rounds while the best
     gains more than POLISH_RTOL: warm starts carried along a scan keep to
@@ -235,7 +238,7 @@ def polish(search: Search, name: str, low: int, high: int, resolution: int) -> N
 
 def search_departures(case: CaseModel, inner: Inner, start: layout.Trajectory | None = None,
                       warm: WarmStart | None = None) -> Search:
-    """The outer search over ``case``'s free departures (module docstring).
+    """The outer search over ``case``'s free departures and dwells (module docstring).
 
     Parameters
     ----------

@@ -257,9 +257,9 @@ def summary_row(spec: ScenarioSpec, status: str, message: str, **fields: object)
 
 
 def timetable_columns(given: CaseModel, chosen: CaseModel | None, evaluations: int) -> dict:
-    """The summary's departures_s and timetable_evaluations: the departures
-    the optimiser chose for ``given``'s free trains (in ``chosen``, the case
-    its run is of), or none where no departure is free."""
+    """The summary's departures_s, dwells_s and timetable_evaluations: the
+    departures and dwells the optimiser chose for ``given``'s free ones (in
+    ``chosen``, the case its run is of), or none where nothing is free."""
     if not (given.free_departures or given.free_dwells) or chosen is None:
         return {}
     at = chosen.departures_s
