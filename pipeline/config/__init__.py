@@ -82,6 +82,7 @@ from pipeline.config.trains import (  # noqa: F401
     ParametricTraction,
     PassingPoint,
     PowerLimited,
+    RunTimeWindow,
     Stop,
     Train,
     TunnelResistance,

@@ -52,12 +52,16 @@ def _tag(model: type[BaseModel]) -> str | None:
 
 
 def _tagged_members(annotation: object) -> dict[str, list[type[BaseModel]]]:
-    """Tag -> the schema classes of that member, for a union whose members carry pydantic Tags."""
+    """Tag -> the schema classes of that member, for a union whose members
+    carry pydantic Tags, also where the union is Optional (a stop's running
+    time: a time, a window or none)."""
     members = {}
     for arg in typing.get_args(annotation):
         tags = [m.tag for m in getattr(arg, "__metadata__", ()) if isinstance(m, Tag)]
         if tags:
             members[tags[0]] = _schema_classes(typing.get_args(arg)[0])
+        elif typing.get_origin(arg) is not None:
+            members |= _tagged_members(arg)
     return members
 
 

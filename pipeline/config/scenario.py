@@ -72,7 +72,7 @@ def sections(train: Train, stations: list[Station]) -> list[Section]:
     origin, departure = train.origin_m, train.initial_departure_s
     for stop in train.stops:
         position = _stop_position(stop, stations)
-        arrival = stop.arrival_s if stop.arrival_s is not None else departure + stop.run_time_s
+        arrival = stop.arrival_s if stop.arrival_s is not None else departure + stop.initial_run_time_s
         result.append(Section(origin, position, departure, arrival - departure, stop.initial_dwell_s))
         origin, departure = position, arrival + stop.initial_dwell_s
     arrival = train.initial_departure_s + train.run_time_s
@@ -225,21 +225,38 @@ def passing_section(point: PassingPoint, parts: list[Section]) -> int | None:
                  if min(s.origin_m, s.destination_m) < point.position_m < max(s.origin_m, s.destination_m)), None)
 
 
+_WINDOW_NOUNS = {"run_time_s": "a running time", "dwell_s": "a dwell"}
+
+
 def dwell_problems(trains: list[Train], stations: list[Station]) -> list[str]:
-    """Free dwells whose longest leaves the next section no running time:
-    the arrivals at the stop and at the next one are kept, so what the
-    dwell takes above where it starts comes out of that section's."""
+    """Free running times and free dwells whose longest leaves the next
+    section no running time: the arrival at the next stop is kept, so what
+    they take above where they start comes out of that section's (both at
+    their longest, where a stop has both)."""
     problems = []
     for j, train in enumerate(trains):
         parts = sections(train, stations)
         for i, stop in enumerate(train.stops):
-            window = stop.dwell_window
-            if window is None:
+            windows = {key: window for key, window in (("run_time_s", stop.run_time_window),
+                                                        ("dwell_s", stop.dwell_window)) if window is not None}
+            if not windows:
                 continue
-            left = parts[i + 1].run_time_s - (window.max_s - window.initial_s)
-            if left <= 0.0:
+            room = parts[i + 1].run_time_s
+            left = room - sum(window.max_s - window.initial_s for window in windows.values())
+            if left > 0.0:
+                continue
+            where = f"trains[{j}].stops[{i}]."
+            if len(windows) == 1:
+                (key, window), = windows.items()
                 problems.append(
-                    f"trains[{j}].stops[{i}].dwell_s.max_s: a dwell of {window.max_s:g} s leaves the next section "
-                    f"{left:g} s of running time ({parts[i + 1].run_time_s:g} s at the dwell's start "
-                    f"{window.initial_s:g} s): lower max_s below {window.initial_s + parts[i + 1].run_time_s:g} s")
+                    f"{where}{key}.max_s: {_WINDOW_NOUNS[key]} of {window.max_s:g} s leaves the next section "
+                    f"{left:g} s of running time ({room:g} s at its start {window.initial_s:g} s): lower max_s "
+                    f"below {window.initial_s + room:g} s")
+            else:
+                keys = " and ".join(f"{key}.max_s" for key in windows)
+                longest = " and ".join(f"{_WINDOW_NOUNS[key]} of {w.max_s:g} s" for key, w in windows.items())
+                starts = " and ".join(f"{w.initial_s:g}" for w in windows.values())
+                problems.append(
+                    f"{where}{keys}: {longest} leave the next section {left:g} s of running time ({room:g} s at "
+                    f"their starts {starts} s): together they must take less than {room:g} s above their starts")
     return problems

@@ -128,13 +128,13 @@ class _Window(Strict):
         return self.start_s if self.start_s is not None else 0.5 * sum(self.bounds_s)
 
 
-def time_or_window(window: type[_Window]) -> object:
-    """A time or a ``window``, told apart by the value's shape (a mapping is
-    a window), so that a bad number is reported once, as a time, and not
+def time_or_window(window: type[_Window], time: object = NonNegative) -> object:
+    """A ``time`` or a ``window``, told apart by the value's shape (a mapping
+    is a window), so that a bad number is reported once, as a time, and not
     also as a window that it is not."""
     def kind(value: object) -> str:
         return "window" if isinstance(value, (dict, window)) else "time"
-    return Annotated[Annotated[NonNegative, Tag("time")] | Annotated[window, Tag("window")], Discriminator(kind)]
+    return Annotated[Annotated[time, Tag("time")] | Annotated[window, Tag("window")], Discriminator(kind)]
 
 
 class DwellWindow(_Window):
@@ -153,12 +153,32 @@ class DwellWindow(_Window):
 Dwell = time_or_window(DwellWindow)
 
 
+class RunTimeWindow(_Window):
+    """A section's running time left free: the optimiser chooses it on the
+    time grid within [min_s, max_s], with the run curves
+    (pipeline.optimize.timetable). The dwell at the stop and the arrival at
+    the next one are kept: the arrival here moves, the next section departs
+    as much later and its running time gives the difference, so the
+    journey's total stays."""
+    min_s: Positive = Field(description="The shortest running time, a multiple of numerics.time_step_s [s].")
+    max_s: Positive = Field(description="The longest running time, a multiple of numerics.time_step_s [s].")
+    start_s: Positive | None = Field(None, description=(
+        "Where the search starts: the run curves are first optimised at this running time; none for the "
+        "range's midpoint. A multiple of numerics.time_step_s [s]."))
+    BOUNDS = ("min_s", "max_s")
+
+
+RunTime = time_or_window(RunTimeWindow, Positive)
+
+
 class Stop(Strict):
     """An intermediate stop: where, when the section to it ends, how long the train stands."""
     station: str | None = Field(None, description="Name of a station of line.stations (or give position_m).")
     position_m: float | None = Field(None, description="Line position of the stop (or give station) [m].")
-    run_time_s: Positive | None = Field(None, description=(
-        "Running time of the section ending here, from the previous departure (or give arrival_s) [s]."))
+    run_time_s: RunTime | None = Field(None, description=(
+        "Running time of the section ending here, from the previous departure (or give arrival_s); or a "
+        "window {min_s, max_s, start_s} the optimiser chooses it in, the next section's running time giving "
+        "or taking the difference [s]."))
     arrival_s: NonNegative | None = Field(None, description="Scheduled arrival time (or give run_time_s) [s].")
     dwell_s: Dwell = Field(0.0, description=(
         "Time standing at the stop, in the circuit; or a window {min_s, max_s, start_s} the optimiser "
@@ -167,6 +187,16 @@ class Stop(Strict):
     @property
     def dwell_window(self) -> DwellWindow | None:
         return self.dwell_s if isinstance(self.dwell_s, DwellWindow) else None
+
+    @property
+    def run_time_window(self) -> RunTimeWindow | None:
+        return self.run_time_s if isinstance(self.run_time_s, RunTimeWindow) else None
+
+    @property
+    def initial_run_time_s(self) -> float | None:
+        """The running time as given, or where a free one's search starts
+        (RunTimeWindow.initial_s); none where the stop gives arrival_s. [s]"""
+        return self.run_time_s.initial_s if isinstance(self.run_time_s, RunTimeWindow) else self.run_time_s
 
     @property
     def initial_dwell_s(self) -> float:

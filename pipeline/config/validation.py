@@ -9,7 +9,7 @@ from pipeline.config.errors import StudyError, _field_value, describe_errors
 from pipeline.config.numerics import Numerics
 from pipeline.config.scenario import Scenario
 from pipeline.config.study_blocks import expand_services
-from pipeline.config.trains import DepartureWindow, DwellWindow, Stop, Train
+from pipeline.config.trains import DepartureWindow, DwellWindow, RunTimeWindow, Stop, Train
 
 
 def schedule_problems(resolved: dict) -> list[str]:
@@ -35,13 +35,13 @@ def schedule_problems(resolved: dict) -> list[str]:
             for key in ("run_time_s", "arrival_s", "dwell_s"):
                 value = _field_value(Stop, key, stop)
                 path = f"trains[{j}].stops[{i}].{key}"
-                problems += (_window_off_grid(path, value, dt) if isinstance(value, DwellWindow)
+                problems += (_window_off_grid(path, value, dt) if isinstance(value, (DwellWindow, RunTimeWindow))
                              else _off_grid(path, value, dt))
     return problems
 
 
-def _window_off_grid(path: str, window: DepartureWindow | DwellWindow, dt: float) -> list[str]:
-    """A free departure's or dwell's bounds and start off the grid; where
+def _window_off_grid(path: str, window: DepartureWindow | DwellWindow | RunTimeWindow, dt: float) -> list[str]:
+    """A free departure's, dwell's or running time's bounds and start off the grid; where
     no start is given, its midpoint, which the search would start at."""
     problems = [p for key in (*window.BOUNDS, "start_s")
                 for p in _off_grid(f"{path}.{key}", getattr(window, key), dt)]

@@ -75,9 +75,11 @@ class TrainModel:
     section: int = 0
     present_from_s: float = 0.0
     present_until_s: float = 0.0
-    # Its departure as the study's timetable gives it [s]: a timetable search
-    # (CaseModel.with_timetable) moves departure_s, not this.
+    # Its departure and running time as the study's timetable gives them [s]:
+    # a timetable search (CaseModel.with_timetable) moves departure_s and
+    # run_time_s, not these.
     timetabled_departure_s: float = 0.0
+    timetabled_run_time_s: float = 0.0
 
     @property
     def route_length_m(self) -> float:
@@ -125,6 +127,21 @@ class FreeDwell(NamedTuple):
         return f"{self.train} dwell at stop {self.stop}"
 
 
+class FreeRunTime(NamedTuple):
+    """A section whose running time the optimiser chooses
+    (config.RunTimeWindow): the train's name and the stop it ends at, by its
+    place among the train's stops (the section's). [s]"""
+    train: str
+    stop: int
+    min_s: float
+    max_s: float
+
+    @property
+    def name(self) -> str:
+        """The running time's name among the timetable's variables (CaseModel.timetable_s)."""
+        return f"{self.train} run time to stop {self.stop}"
+
+
 class Headway(NamedTuple):
     """Two following trains on the same track (config.following_pairs), by
     name: the follower departs at least min_headway_s after the leader. [s]"""
@@ -160,6 +177,7 @@ class CaseModel:
     # latest arrival they allow, so every departure is run on one time axis.
     free_departures: tuple[FreeDeparture, ...] = ()
     free_dwells: tuple[FreeDwell, ...] = ()
+    free_run_times: tuple[FreeRunTime, ...] = ()
     headways: tuple[Headway, ...] = ()
     horizon_s: float = 0.0
 
@@ -181,41 +199,64 @@ class CaseModel:
         """The dwell at a free dwell's stop, as this case runs it. [s]"""
         return next(t.dwell_s for t in self.trains if t.name == free.train and t.section == free.stop)
 
+    def run_time_of(self, free: FreeRunTime) -> float:
+        """The running time of a free running time's section, as this case runs it. [s]"""
+        return next(t.run_time_s for t in self.trains if t.name == free.train and t.section == free.stop)
+
+    @property
+    def reshaping(self) -> tuple[FreeDwell | FreeRunTime, ...]:
+        """The free variables that change how long some section runs (its
+        control intervals with it): the free dwells and running times."""
+        return (*self.free_dwells, *self.free_run_times)
+
     @property
     def timetable_s(self) -> dict[str, float]:
         """The timetable's free variables as this case runs them, by name:
-        each free departure (the train's name) and free dwell (FreeDwell.name). [s]"""
+        each free departure (the train's name), free dwell (FreeDwell.name)
+        and free running time (FreeRunTime.name). [s]"""
         departures = self.departures_s
         return {**{f.train: departures[f.train] for f in self.free_departures},
-                **{f.name: self.dwell_of(f) for f in self.free_dwells}}
+                **{f.name: self.dwell_of(f) for f in self.free_dwells},
+                **{f.name: self.run_time_of(f) for f in self.free_run_times}}
 
     def with_timetable(self, values_s: dict[str, float]) -> CaseModel:
-        """A copy of the case with these departures (by train name) and
-        dwells (by FreeDwell.name), and every one fixed: the case one
-        evaluation of the timetable's search optimises. A train departing
-        elsewhere moves whole (its sections' departures, dwells and
-        presence, by the same shift; its passing windows stay put). A dwell
-        moves the departure from its stop, and the next section's running
-        time gives or takes the difference: both arrivals stay."""
+        """A copy of the case with these departures (by train name), dwells
+        (by FreeDwell.name) and running times (by FreeRunTime.name), and
+        every one fixed: the case one evaluation of the timetable's search
+        optimises. A train departing elsewhere moves whole (its sections'
+        departures, dwells and presence, by the same shift; its passing
+        windows stay put). A dwell moves the departure from its stop; a
+        running time moves the arrival at its stop and, the dwell held, the
+        departure from it. Either way the next section's running time gives
+        or takes the difference: the arrival at the next stop stays."""
         dwells = {f.name: f for f in self.free_dwells}
+        runs = {f.name: f for f in self.free_run_times}
         shift = {name: values_s[name] - old for name, old in self.departures_s.items() if name in values_s}
+        # By (train, section): how much later it arrives, and how much
+        # longer it stands at its destination.
+        later = {(runs[name].train, runs[name].stop): value - self.run_time_of(runs[name])
+                 for name, value in values_s.items() if name in runs}
         longer = {(dwells[name].train, dwells[name].stop): value - self.dwell_of(dwells[name])
                   for name, value in values_s.items() if name in dwells}
-        unknown = set(values_s) - set(shift) - set(dwells)
+        unknown = set(values_s) - set(shift) - set(dwells) - set(runs)
         if unknown:
-            raise KeyError(f"no such train or free dwell: {sorted(unknown)}")
+            raise KeyError(f"no such train, free dwell or free running time: {sorted(unknown)}")
 
         def moved(t: TrainModel) -> TrainModel:
             by = shift.get(t.name, 0.0)
-            after = longer.get((t.name, t.section), 0.0)  # its dwell at its destination
-            before = longer.get((t.name, t.section - 1), 0.0)  # the dwell that ends before it departs
-            if not (by or after or before):
+            arrives = later.get((t.name, t.section), 0.0)  # its arrival at its destination
+            stands = longer.get((t.name, t.section), 0.0)  # its dwell there
+            # What the section before it moved its departure by: that
+            # section's arrival and the dwell after it.
+            departs = later.get((t.name, t.section - 1), 0.0) + longer.get((t.name, t.section - 1), 0.0)
+            if not (by or arrives or stands or departs):
                 return t
             return dataclasses.replace(
-                t, departure_s=t.departure_s + by + before, run_time_s=t.run_time_s - before,
-                present_from_s=t.present_from_s + by + before, present_until_s=t.present_until_s + by + after)
+                t, departure_s=t.departure_s + by + departs, run_time_s=t.run_time_s + arrives - departs,
+                present_from_s=t.present_from_s + by + departs,
+                present_until_s=t.present_until_s + by + arrives + stands)
         return dataclasses.replace(self, trains=tuple(moved(t) for t in self.trains), free_departures=(),
-                                   free_dwells=())
+                                   free_dwells=(), free_run_times=())
 
     @property
     def time_s(self) -> np.ndarray:
@@ -510,7 +551,7 @@ def train_model(spec: config.Train, top_speed_mps: float, where: str) -> TrainMo
         aux_power_W=spec.aux_power_W, davis_a_N=davis.a_N, davis_b_N_per_mps=davis.b_N_per_mps,
         davis_c_N_per_mps2=davis.c_N_per_mps2, origin_m=spec.origin_m, destination_m=spec.destination_m,
         departure_s=spec.initial_departure_s, run_time_s=spec.run_time_s,
-        timetabled_departure_s=spec.initial_departure_s,
+        timetabled_departure_s=spec.initial_departure_s, timetabled_run_time_s=spec.run_time_s,
         traction_speed_mps=traction[0], traction_force_N=traction[1],
         brake_speed_mps=brake[0], brake_force_N=brake[1],
         max_speed_mps=np.inf if spec.max_speed_kmh is None else spec.max_speed_kmh * KMH,
@@ -535,7 +576,8 @@ def train_sections(spec: config.Train, stations: list[config.Station], top_speed
 
     return [dataclasses.replace(
         whole, origin_m=part.origin_m, destination_m=part.destination_m, departure_s=part.departure_s,
-        run_time_s=part.run_time_s, timetabled_departure_s=part.departure_s, section=i,
+        run_time_s=part.run_time_s, timetabled_departure_s=part.departure_s, timetabled_run_time_s=part.run_time_s,
+        section=i,
         present_from_s=part.departure_s,
         present_until_s=part.departure_s + part.run_time_s + part.dwell_after_s, passing_points=passing(i))
         for i, part in enumerate(parts)]
@@ -614,7 +656,7 @@ def case_model(scenario: config.Scenario) -> CaseModel:
 
     trains = tuple(section for j, t in enumerate(scenario.trains)
                    for section in train_sections(t, scenario.line.stations, table_reach_mps(t), f"trains[{j}]"))
-    free, dwells, headways, horizon = timetable_freedom(scenario)
+    free, dwells, runs, headways, horizon = timetable_freedom(scenario)
     return CaseModel(
         trains=trains,
         substation_position_m=np.array([s.position_m for s in feeding.substations]),
@@ -628,22 +670,25 @@ def case_model(scenario: config.Scenario) -> CaseModel:
         speed_limit_breaks_m=limit_breaks, speed_limit_mps=limit_mps,
         numerics=scenario.numerics, driver=scenario.baseline_driver, optimizer=scenario.optimizer,
         curve_resistance=curve_resistance, tunnel_area_m2=tunnel_area_m2,
-        free_departures=free, free_dwells=dwells, headways=headways, horizon_s=horizon,
+        free_departures=free, free_dwells=dwells, free_run_times=runs, headways=headways, horizon_s=horizon,
     )
 
 
-def timetable_freedom(scenario: config.Scenario) -> tuple[tuple[FreeDeparture, ...], tuple[FreeDwell, ...],
-                                                           tuple[Headway, ...], float]:
-    """The scenario's free departures and free dwells, its headways between
-    following trains (where timetable.min_headway_s is set) and the latest
-    arrival its departure windows allow (0 where no departure is free; a
-    free dwell moves no arrival). [s]"""
+def timetable_freedom(scenario: config.Scenario) -> tuple[
+        tuple[FreeDeparture, ...], tuple[FreeDwell, ...], tuple[FreeRunTime, ...], tuple[Headway, ...], float]:
+    """The scenario's free departures, free dwells and free running times,
+    its headways between following trains (where timetable.min_headway_s is
+    set) and the latest arrival its departure windows allow (0 where no
+    departure is free; a free dwell or running time moves no train's last
+    arrival). [s]"""
     trains = scenario.trains
     free = tuple(FreeDeparture(t.name, *config.departure_range_s(t)) for t in trains if t.departure_window)
     dwells = tuple(FreeDwell(t.name, i, *stop.dwell_window.bounds_s)
                    for t in trains for i, stop in enumerate(t.stops) if stop.dwell_window)
+    runs = tuple(FreeRunTime(t.name, i, *stop.run_time_window.bounds_s)
+                 for t in trains for i, stop in enumerate(t.stops) if stop.run_time_window)
     gap = scenario.timetable.min_headway_s
     headways = () if gap is None else tuple(Headway(trains[a].name, trains[b].name, gap)
                                             for a, b in config.following_pairs(trains))
     horizon = max((config.departure_range_s(t)[1] + t.run_time_s for t in trains), default=0.0) if free else 0.0
-    return free, dwells, headways, horizon
+    return free, dwells, runs, headways, horizon

@@ -101,9 +101,10 @@ def optimize(case: CaseModel, start: layout.Trajectory | None = None,
     """Optimise by ``case.optimizer`` from ``warm`` (a neighbour's optimum,
     which must fit: warm_start_fits), else from the commands of ``start`` (by
     default the tuned baseline driver's) with the paper's penalty and no
-    multipliers. A case with free departures or dwells is searched over
-    them, each timetable's run curves optimised here (timetable.optimize_departures)."""
-    if case.free_departures or case.free_dwells:
+    multipliers. A case with free departures, dwells or running times is
+    searched over them, each timetable's run curves optimised here
+    (timetable.optimize_departures)."""
+    if case.free_departures or case.reshaping:
         return timetable.optimize_departures(case, optimize, start, warm)
     problem = Problem(case)
     if warm is not None and warm.intervals_per_train != problem.intervals_per_train:

@@ -1,9 +1,9 @@
-"""Free departures and dwells optimised with the run curves (docs/model.md sec. 7).
+"""Free departures, dwells and running times optimised with the run curves (docs/model.md sec. 7).
 
-An outer search over the free departures of a case (``case.free_departures``)
-and its free dwells (``case.free_dwells``, searched the same way, each in
-its range, every run at another dwell than its source's from the baseline
-driver: the section after the stop has other control intervals); each
+An outer search over the free departures of a case (``case.free_departures``),
+its free dwells and its free running times (``case.reshaping``, searched the
+same way, each in its range, every run at another one than its source's from
+the baseline driver: a section around the stop has other control intervals); each
 evaluation is an inner optimisation of every train's run curve at fixed
 departures, by the case's method, warm-started from the optimum of the
 nearest departure evaluated so far (a train's commands are counted from its
@@ -42,7 +42,7 @@ from pipeline.optimize.results import OptimizationResult
 # An inner optimisation: optimize(case, start, warm) on a case whose departures are fixed.
 Inner = Callable[..., OptimizationResult]
 # (variable, value in time steps), in CaseModel.timetable_s's order: a free
-# departure by its train's name, a free dwell by FreeDwell.name.
+# departure by its train's name, a free dwell or running time by its FreeDwell.name or FreeRunTime.name.
 Departures = tuple[tuple[str, int], ...]
 
 MAX_CYCLES = 4      # coordinate-wise cycles over several free departures
@@ -71,7 +71,7 @@ class Search:
 
     @property
     def initial(self) -> Departures:
-        """The departures and dwells the search starts at: the case's own (the windows' starts)."""
+        """The timetable the search starts at: the case's own (the windows' starts)."""
         return tuple((name, self.case.step_of(value)) for name, value in self.case.timetable_s.items())
 
     def seconds(self, at: Departures) -> dict[str, float]:
@@ -87,10 +87,10 @@ class Search:
         if source is None and at in self.runs:
             return None
         source = source if source is not None else (self.nearest(at) or COLD)
-        # A dwell moved gives the section after it other control intervals: a
-        # neighbour's optimum at another dwell does not fit, so that run is cold.
-        dwells = {f.name for f in self.case.free_dwells}
-        if source != COLD and any(value != dict(source)[name] for name, value in at if name in dwells):
+        # A dwell or running time moved gives a section other control intervals:
+        # a neighbour's optimum at another one does not fit, so that run is cold.
+        reshaping = {f.name for f in self.case.reshaping}
+        if source != COLD and any(value != dict(source)[name] for name, value in at if name in reshaping):
             source = COLD
         key = (at, source, self.value(source) if source != COLD else 0.0)
         if key in self.tried:
@@ -147,7 +147,7 @@ def score(result: OptimizationResult | None) -> float:
 
 
 def moved(at: Departures, name: str, step: int) -> Departures:
-    """``at`` with the free departure or dwell ``name`` at ``step``."""
+    """``at`` with the free variable ``name`` (a departure, dwell or running time) at ``step``."""
     return tuple((n, step if n == name else s) for n, s in at)
 
 
@@ -156,13 +156,13 @@ def step_of(at: Departures, name: str) -> int:
 
 
 def feasible_steps(case: CaseModel, at: Departures, name: str) -> tuple[int, int]:
-    """The least and greatest value, in time steps, of the free departure
-    or dwell ``name``, the others held at ``at``: a dwell's range; a
+    """The least and greatest value, in time steps, of the free variable
+    ``name``, the others held at ``at``: a dwell's or running time's range; a
     departure's window, narrowed by each headway to its leader and its
     follower (fixed trains at the case's departures)."""
-    dwell = next((f for f in case.free_dwells if f.name == name), None)
-    if dwell is not None:
-        return case.step_of(dwell.min_s), case.step_of(dwell.max_s)
+    ranged = next((f for f in case.reshaping if f.name == name), None)
+    if ranged is not None:
+        return case.step_of(ranged.min_s), case.step_of(ranged.max_s)
     window = next(f for f in case.free_departures if f.train == name)
     steps = {n: case.step_of(s) for n, s in case.departures_s.items()} | dict(at)
     low, high = case.step_of(window.earliest_s), case.step_of(window.latest_s)
@@ -186,7 +186,7 @@ def spacing_steps(case: CaseModel) -> tuple[int, int]:
 
 
 def scan(search: Search, name: str, low: int, high: int, spacing: int) -> None:
-    """The free departure or dwell ``name`` at every ``spacing`` steps of [low, high]
+    """The free variable ``name`` (a departure, dwell or running time) at every ``spacing`` steps of [low, high]
     through where it stands, and at both ends: upward from there, then
     downward, so that each point starts from its neighbour's optimum."""
     here = step_of(search.best(), name)
@@ -198,7 +198,7 @@ def scan(search: Search, name: str, low: int, high: int, spacing: int) -> None:
 
 
 def refine(search: Search, name: str, low: int, high: int, spacing: int, resolution: int) -> None:
-    """A pattern search on the free departure or dwell ``name`` from the best run:
+    """A pattern search on the free variable ``name`` (a departure, dwell or running time) from the best run:
     both sides at the step tried, a move to the lower, the step halved (on
     the resolution's grid) when neither is lower, until it is below the resolution."""
     step = spacing // 2 // resolution * resolution
@@ -213,7 +213,7 @@ def refine(search: Search, name: str, low: int, high: int, spacing: int, resolut
 
 
 def polish(search: Search, name: str, low: int, high: int, resolution: int) -> None:
-    """The best value of the free departure or dwell ``name`` and its neighbours within
+    """The best value of the free variable ``name`` (a departure, dwell or running time) and its neighbours within
     POLISH_WIDTH resolutions, each run once from the baseline driver and
     then again from its neighbours' best runs, in rounds while the best
     gains more than POLISH_RTOL: warm starts carried along a scan keep to
@@ -238,7 +238,7 @@ def polish(search: Search, name: str, low: int, high: int, resolution: int) -> N
 
 def search_departures(case: CaseModel, inner: Inner, start: layout.Trajectory | None = None,
                       warm: WarmStart | None = None) -> Search:
-    """The outer search over ``case``'s free departures and dwells (module docstring).
+    """The outer search over ``case``'s free timetable variables (module docstring).
 
     Parameters
     ----------
@@ -280,12 +280,12 @@ def optimize_departures(case: CaseModel, inner: Inner, start: layout.Trajectory 
     optimisations that took. A case cut to trains none of whose
     departures is free (the runner's warm-up keeps the first) is
     optimised as it is."""
-    held = tuple(f for f in case.free_departures if f.train in case.departures_s)
-    dwells = tuple(f for f in case.free_dwells if f.train in case.departures_s)
-    if not held and not dwells:
-        return inner(dataclasses.replace(case, free_departures=(), free_dwells=()), start=start, warm=warm)
-    search = search_departures(dataclasses.replace(case, free_departures=held, free_dwells=dwells), inner, start,
-                               warm)
+    kept = {name: tuple(f for f in getattr(case, name) if f.train in case.departures_s)
+            for name in ("free_departures", "free_dwells", "free_run_times")}
+    if not any(kept.values()):
+        return inner(dataclasses.replace(case, free_departures=(), free_dwells=(), free_run_times=()),
+                     start=start, warm=warm)
+    search = search_departures(dataclasses.replace(case, **kept), inner, start, warm)
     best = search.runs[search.best()]
     chosen = ", ".join(f"{name} {seconds:g} s" for name, seconds in search.seconds(search.best()).items())
     stages = {stage: sum(1 for s, *_ in search.log if s == stage) for stage in ("start", "scan", "refine", "polish")}

@@ -157,7 +157,8 @@ def _section_rows(case: CaseModel, traj: layout.Trajectory) -> pd.DataFrame:
     for train, energies in zip(case.trains, energy.train_energies(case, traj)):
         rows.append({**energies, "origin_m": train.origin_m, "destination_m": train.destination_m,
                      "departure_s": train.departure_s, "run_time_s": train.run_time_s, "dwell_s": train.dwell_s,
-                     "timetabled_departure_s": train.timetabled_departure_s})
+                     "timetabled_departure_s": train.timetabled_departure_s,
+                     "timetabled_run_time_s": train.timetabled_run_time_s})
     return SECTIONS.frame(rows)
 
 
@@ -201,6 +202,7 @@ SUMMARY = Table("summary", {
     # search ran; empty otherwise.
     "departures_s": TEXT,
     "dwells_s": TEXT,         # the free dwells chosen, as JSON {"<train> dwell at stop <i>": dwell [s]}
+    "run_times_s": TEXT,      # the free running times chosen, as JSON {"<train> run time to stop <i>": [s]}
     "timetable_evaluations": INT,
     "wall_s": FLOAT,
 })
@@ -226,9 +228,11 @@ STORAGES = Table("storages", {
 }, _storage_rows)
 SECTIONS = Table("sections", {
     "scenario_id": TEXT, "train": TEXT, "section": INT, "origin_m": FLOAT, "destination_m": FLOAT,
-    # departure_s as run (a free departure's as chosen); timetabled_departure_s
-    # as the study's timetable gives it; dwell_s standing after its arrival.
+    # departure_s and run_time_s as run (as a timetable search chose them);
+    # timetabled_departure_s and timetabled_run_time_s as the study's
+    # timetable gives them; dwell_s standing after its arrival.
     "departure_s": FLOAT, "run_time_s": FLOAT, "dwell_s": FLOAT, "timetabled_departure_s": FLOAT,
+    "timetabled_run_time_s": FLOAT,
     "traction_energy_MJ": FLOAT, "aux_energy_MJ": FLOAT,
     "regen_delivered_MJ": FLOAT, "regen_squeezed_MJ": FLOAT, "mechanical_brake_MJ": FLOAT,
     "traction_work_MJ": FLOAT, "brake_work_MJ": FLOAT, "resistance_work_MJ": FLOAT, "grade_work_MJ": FLOAT,
@@ -257,14 +261,16 @@ def summary_row(spec: ScenarioSpec, status: str, message: str, **fields: object)
 
 
 def timetable_columns(given: CaseModel, chosen: CaseModel | None, evaluations: int) -> dict:
-    """The summary's departures_s, dwells_s and timetable_evaluations: the
-    departures and dwells the optimiser chose for ``given``'s free ones (in
-    ``chosen``, the case its run is of), or none where nothing is free."""
-    if not (given.free_departures or given.free_dwells) or chosen is None:
+    """The summary's departures_s, dwells_s, run_times_s and
+    timetable_evaluations: the departures, dwells and running times the
+    optimiser chose for ``given``'s free ones (in ``chosen``, the case its
+    run is of), or none where nothing is free."""
+    if not (given.free_departures or given.reshaping) or chosen is None:
         return {}
     at = chosen.departures_s
     return {"departures_s": json.dumps({f.train: at[f.train] for f in given.free_departures}),
             "dwells_s": json.dumps({f.name: chosen.dwell_of(f) for f in given.free_dwells}),
+            "run_times_s": json.dumps({f.name: chosen.run_time_of(f) for f in given.free_run_times}),
             "timetable_evaluations": evaluations}
 
 

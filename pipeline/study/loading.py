@@ -225,7 +225,7 @@ def spec_of(study_name: str, parameters: dict, swept: dict) -> sweep.ScenarioSpe
     scenario = config.validate_scenario(resolved)
     case = case_model(scenario)
     names = [t.name for t in scenario.trains]
-    problems = too_big(case) or schedule_too_short(case, names) or longest_dwell_too_short(case, names)
+    problems = too_big(case) or schedule_too_short(case, names) or window_ends_too_short(case, names)
     if problems:
         raise config.StudyError(problems)
     return sweep.ScenarioSpec(study_name, sweep.scenario_id(scenario), dict(parameters), resolved, case)
@@ -300,17 +300,23 @@ def schedule_too_short(case: CaseModel, names: list[str]) -> list[str]:
     return problems
 
 
-def longest_dwell_too_short(case: CaseModel, names: list[str]) -> list[str]:
-    """Free dwells whose longest leaves the section after them less time
-    than it needs alone, flat out (schedule_too_short at dwell_s.max_s): the
-    search would run dwells no run curve can keep."""
+def window_ends_too_short(case: CaseModel, names: list[str]) -> list[str]:
+    """Free dwells and running times at whose ends a section has less time
+    than it needs alone, flat out (schedule_too_short there): at its
+    longest, a dwell or running time shortens the section after its stop;
+    at its shortest, a running time is its own section's. The search would
+    run timetables no run curve can keep."""
+    ends = [(free, "dwell_s", "max_s", 1) for free in case.free_dwells]
+    ends += [(free, "run_time_s", bound, after) for free in case.free_run_times
+             for bound, after in (("max_s", 1), ("min_s", 0))]
     problems = []
-    for free in case.free_dwells:
-        longest = case.with_timetable({free.name: free.max_s})
-        after = next(t for t in longest.trains if t.name == free.train and t.section == free.stop + 1)
-        key = f"trains[{names.index(free.train)}].stops[{free.stop}].dwell_s.max_s"
-        problems += [f"{key}: at {free.max_s:g} s, {problem}"
-                     for problem in schedule_too_short(dataclasses.replace(longest, trains=(after,)), names)]
+    for free, key, bound, after in ends:
+        value = getattr(free, bound)
+        there = case.with_timetable({free.name: value})
+        section = next(t for t in there.trains if t.name == free.train and t.section == free.stop + after)
+        where = f"trains[{names.index(free.train)}].stops[{free.stop}].{key}.{bound}"
+        problems += [f"{where}: at {value:g} s, {problem}"
+                     for problem in schedule_too_short(dataclasses.replace(there, trains=(section,)), names)]
     return problems
 
 

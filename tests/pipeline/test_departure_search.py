@@ -15,7 +15,7 @@ import yaml
 
 from kernels import layout
 from pipeline import optimize
-from pipeline.model.case import FreeDwell
+from pipeline.model.case import FreeDwell, FreeRunTime
 from pipeline.optimize import timetable
 from pipeline.output import tables
 from pipeline.run import runner
@@ -41,13 +41,14 @@ def paper_study(tmp_path: Path, departure: object, name: str = "free", **changes
 
 # --- the search on a made-up J --------------------------------------------------------------
 
-def made_up_inner(energy_of_departure):
-    """An inner optimiser whose J at train 2's departure d [s] is
+def made_up_inner(energy_of_departure, variable=lambda case: case.departures_s["train_2"]):
+    """An inner optimiser whose J at the value d [s] that ``variable`` reads
+    off a case (train 2's departure unless given) is
     ``energy_of_departure(d)``, converged, on target; it counts its calls."""
     calls = []
 
     def inner(case, start=None, warm=None):
-        d = case.departures_s["train_2"]
+        d = variable(case)
         calls.append((d, warm is not None))
         n = len(case.trains)
         terminal = layout.Terminal(*(np.zeros(n) for _ in layout.Terminal._fields))
@@ -120,6 +121,16 @@ def test_a_departure_never_breaks_a_headway(tmp_path):
     assert result.case.departures_s["train_2"] == 30.0
 
 
+def first_case_at_half_a_second(tmp_path: Path, name: str):
+    """The first scenario of studies/<name>.yaml, unswept, at dt 0.5 s."""
+    raw = study.read_study(ROOT / "studies" / f"{name}.yaml")
+    raw.pop("sweep")
+    raw["numerics"] = {**raw.get("numerics", {}), "time_step_s": 0.5}
+    path = tmp_path / f"{name}.yaml"
+    path.write_text(yaml.safe_dump(raw))
+    return study.case_of(study.load(path).scenarios[0])
+
+
 def test_a_free_dwell_is_searched_in_its_range_each_other_dwell_from_cold(tmp_path):
     """studies/dwell_free.yaml at dt 0.5 s, train 2's dwell at its stop free
     in [10, 40] s: on a made-up J lowest at a 23 s dwell, the search ends
@@ -127,35 +138,35 @@ def test_a_free_dwell_is_searched_in_its_range_each_other_dwell_from_cold(tmp_pa
     dwell than its source's from the baseline driver (a neighbour's
     commands do not fit the section after the stop, which runs longer or
     shorter)."""
-    raw = study.read_study(ROOT / "studies" / "dwell_free.yaml")
-    raw.pop("sweep")
-    raw["numerics"] = {**raw.get("numerics", {}), "time_step_s": 0.5}
-    path = tmp_path / "dwell.yaml"
-    path.write_text(yaml.safe_dump(raw))
-    case = study.case_of(study.load(path).scenarios[0])
+    case = first_case_at_half_a_second(tmp_path, "dwell_free")
     name = "train_2 dwell at stop 0"
     assert timetable.feasible_steps(case, ((name, 20),), name) == (case.step_of(10.0), case.step_of(40.0))
-    calls = []
-
-    def inner(case, start=None, warm=None):
-        dwell = case.dwell_of(FreeDwell("train_2", 0, 10.0, 40.0))
-        calls.append((dwell, warm is not None))
-        n = len(case.trains)
-        terminal = layout.Terminal(*(np.zeros(n) for _ in layout.Terminal._fields))
-        return optimize.OptimizationResult(
-            method="made_up", traction=np.zeros((n, 1)), brake=np.zeros((n, 1)), trajectory=None,
-            energy_MJ=300.0 + (dwell - 23.0) ** 2, start_energy_MJ=math.inf, objective_MJ=0.0,
-            status="converged", stop_reason="made up", iterations=1, function_evaluations=1,
-            gradient_evaluations=1, terminal_position_error_m=0.0, terminal_speed_error_mps=0.0,
-            stationarity=0.0, max_voltage_change_V=0.0, wall_s=0.0, terminal=terminal,
-            commands=np.zeros(2), intervals_per_train=(1,) * n)
-
+    dwell = FreeDwell("train_2", 0, 10.0, 40.0)
+    inner, calls = made_up_inner(lambda d: 300.0 + (d - 23.0) ** 2, variable=lambda case: case.dwell_of(dwell))
     result = timetable.optimize_departures(case, inner)
     assert result.case.timetable_s == {}
-    assert result.case.dwell_of(FreeDwell("train_2", 0, 10.0, 40.0)) == 23.0
-    assert all(10.0 <= dwell <= 40.0 for dwell, _ in calls)
+    assert result.case.dwell_of(dwell) == 23.0
+    assert all(10.0 <= d <= 40.0 for d, _ in calls)
     assert not any(warm for _, warm in calls)
     assert result.stop_reason.startswith(f"timetable chosen: {name} 23 s, the best of")
+
+
+def test_a_free_split_is_searched_in_its_range_each_other_split_from_cold(tmp_path):
+    """studies/run_time_split.yaml at dt 0.5 s, the running time of train
+    2's first section free in [90, 130] s: on a made-up J lowest at 117 s,
+    the search ends there with the journey's total and the dwell kept, runs
+    no split outside the range, and starts every run at another split from
+    the baseline driver (both sections' control intervals change)."""
+    case = first_case_at_half_a_second(tmp_path, "run_time_split")
+    split = FreeRunTime("train_2", 0, 90.0, 130.0)
+    assert case.free_run_times == (split,)
+    inner, calls = made_up_inner(lambda d: 300.0 + (d - 117.0) ** 2, variable=lambda case: case.run_time_of(split))
+    result = timetable.optimize_departures(case, inner)
+    first, second = [t for t in result.case.trains if t.name == "train_2"]
+    assert (first.run_time_s, first.dwell_s, second.departure_s, second.arrival_s) == (117.0, 20.0, 157.0, 260.0)
+    assert all(90.0 <= d <= 130.0 for d, _ in calls)
+    assert not any(warm for _, warm in calls)
+    assert result.stop_reason.startswith(f"timetable chosen: {split.name} 117 s, the best of")
 
 
 def test_a_case_cut_to_fixed_trains_is_optimised_as_it_is(free_case):

@@ -9,7 +9,7 @@ import re
 
 import pytest
 
-from pipeline.model.case import FreeDeparture, FreeDwell, Headway
+from pipeline.model.case import FreeDeparture, FreeDwell, FreeRunTime, Headway
 from pipeline.study import loading as study
 from tests.pipeline import test_config_errors
 from tests.pipeline.test_config_errors import problems_of, two_trains
@@ -171,7 +171,7 @@ def test_a_dwell_window_builds_a_free_dwell_the_next_section_gives_time_to(write
 @pytest.mark.parametrize(("dwell", "problem"), [
     pytest.param("{min_s: 10.0, max_s: 120.0, start_s: 20.0}",
                  "trains[1].stops[0].dwell_s.max_s: a dwell of 120 s leaves the next section -10 s of running time "
-                 "(90 s at the dwell's start 20 s): lower max_s below 110 s", id="no running time left"),
+                 "(90 s at its start 20 s): lower max_s below 110 s", id="no running time left"),
     pytest.param("{min_s: 40.0, max_s: 10.0}",
                  "trains[1].stops[0].dwell_s: max_s must be >= min_s (got 10.0 < 40.0)", id="ends before it starts"),
     pytest.param("{min_s: 10.0, max_s: 40.05, start_s: 20.0}",
@@ -196,3 +196,80 @@ def test_a_longest_dwell_the_next_run_cannot_keep_is_refused(write):
                                   "from 1000 m scheduled in 30 s; alone, flat out, on any supply it needs at least ")
                         + r"\d+\.\d s", problems[0]), problems[0]
 
+
+
+SPLIT = ", stops: [{station: M, run_time_s: {min_s: 80.0, max_s: 110.0, start_s: 90.0}, dwell_s: 20.0}]"
+
+
+def test_a_run_time_window_builds_a_free_split_whose_journey_keeps_its_total(write):
+    """train_2: 200 s from 0 s, 90 s to M (free in [80, 110] s), 20 s there:
+    the section after M runs 90 s. At 100 s to M it arrives 10 s later,
+    departs 10 s later and runs 10 s less: the dwell and both ends kept."""
+    case = case_of(write(two_trains(extra_2=", departure_s: 0.0" + SPLIT) + STATIONS
+                         + "train_defaults: {run_time_s: 200.0}\n"))
+    assert case.free_run_times == (FreeRunTime("train_2", 0, 80.0, 110.0),)
+    assert case.timetable_s == {"train_2 run time to stop 0": 90.0}
+    moved = case.with_timetable({"train_2 run time to stop 0": 100.0})
+    assert moved.free_run_times == () and moved.timetable_s == {}
+    first, second = [t for t in moved.trains if t.name == "train_2"]
+    assert (first.departure_s, first.run_time_s, first.arrival_s, first.dwell_s) == (0.0, 100.0, 100.0, 20.0)
+    assert (second.departure_s, second.run_time_s, second.arrival_s) == (120.0, 80.0, 200.0)
+    assert second.present_from_s == 120.0 and second.timetabled_departure_s == 110.0
+    assert moved.run_time_of(case.free_run_times[0]) == 100.0
+
+
+def test_a_free_split_and_a_free_dwell_at_one_stop_both_come_out_of_the_next_run(write):
+    """At M both free: 100 s to M and 30 s there leave the next section
+    200 - 130 = 70 s; the search moves them one at a time, so each alone
+    keeps what the other set."""
+    stop = ", stops: [{station: M, run_time_s: {min_s: 80.0, max_s: 110.0, start_s: 90.0}, " \
+           "dwell_s: {min_s: 10.0, max_s: 30.0, start_s: 20.0}}]"
+    case = case_of(write(two_trains(extra_2=", departure_s: 0.0" + stop) + STATIONS
+                         + "train_defaults: {run_time_s: 200.0}\n"))
+    moved = case.with_timetable({"train_2 run time to stop 0": 100.0, "train_2 dwell at stop 0": 30.0})
+    first, second = [t for t in moved.trains if t.name == "train_2"]
+    assert (first.arrival_s, first.dwell_s) == (100.0, 30.0)
+    assert (second.departure_s, second.run_time_s, second.arrival_s) == (130.0, 70.0, 200.0)
+
+
+@pytest.mark.parametrize(("stop", "problem"), [
+    pytest.param("run_time_s: {min_s: 80.0, max_s: 190.0, start_s: 90.0}, dwell_s: 20.0",
+                 "trains[1].stops[0].run_time_s.max_s: a running time of 190 s leaves the next section -10 s of "
+                 "running time (90 s at its start 90 s): lower max_s below 180 s", id="no running time left"),
+    pytest.param("run_time_s: {min_s: 80.0, max_s: 150.0, start_s: 90.0}, dwell_s: {min_s: 10.0, max_s: 60.0, "
+                 "start_s: 20.0}",
+                 "trains[1].stops[0].run_time_s.max_s and dwell_s.max_s: a running time of 150 s and a dwell of "
+                 "60 s leave the next section -10 s of running time (90 s at their starts 90 and 20 s): together "
+                 "they must take less than 90 s above their starts", id="none left by the two together"),
+    pytest.param("run_time_s: {min_s: 100.0, max_s: 80.0}, dwell_s: 20.0",
+                 "trains[1].stops[0].run_time_s: max_s must be >= min_s (got 80.0 < 100.0)",
+                 id="ends before it starts"),
+    pytest.param("run_time_s: {min_s: 80.0, max_s: 110.05, start_s: 90.0}, dwell_s: 20.0",
+                 "trains[1].stops[0].run_time_s.max_s: must be a multiple of numerics.time_step_s=0.1 "
+                 "(got 110.05)",
+                 id="off the time grid"),
+    pytest.param("run_time_s: {min_s: 0.0, max_s: 110.0, start_s: 90.0}, dwell_s: 20.0",
+                 "trains[1].stops[0].run_time_s.min_s: Input should be greater than 0 (got 0.0)", id="no time at all"),
+])
+def test_a_run_time_window_that_cannot_hold_is_refused_by_its_key_with_the_numbers(write, stop, problem):
+    path = write(two_trains(extra_2=", departure_s: 0.0, stops: [{station: M, " + stop + "}]") + STATIONS
+                 + "train_defaults: {run_time_s: 200.0}\n")
+    assert problems_of(path, "run_time_s") == [f"{path}: {problem}"]
+
+
+@pytest.mark.parametrize(("window", "bound", "at", "where"), [
+    pytest.param("{min_s: 30.0, max_s: 110.0, start_s: 90.0}", "min_s", 30, "trains[1]: 1180 m from 2180 m",
+                 id="the run to the stop"),
+    pytest.param("{min_s: 80.0, max_s: 150.0, start_s: 90.0}", "max_s", 150, "trains[1] section 1: 1000 m from 1000 m",
+                 id="the run after it"),
+])
+def test_a_split_end_no_run_can_keep_is_refused(write, window, bound, at, where):
+    """At its shortest a free running time is too short for its own run,
+    at its longest for the run after the stop (flat out, alone)."""
+    path = write(two_trains(extra_2=", departure_s: 0.0, stops: [{station: M, run_time_s: " + window
+                            + ", dwell_s: 20.0}]") + STATIONS + "train_defaults: {run_time_s: 200.0}\n")
+    problems = problems_of(path, "run_time_s")
+    assert len(problems) == 1
+    assert re.fullmatch(re.escape(f"{path}: trains[1].stops[0].run_time_s.{bound}: at {at} s, {where} scheduled "
+                                  "in 30 s; alone, flat out, on any supply it needs at least ") + r"\d+\.\d s",
+                        problems[0]), problems[0]
