@@ -396,8 +396,9 @@ def test_a_timetable_the_search_moved_is_tabled_and_drawn_beside_the_given_one(t
     text = report.write_report(study_dir).read_text(encoding="utf-8")
 
     section = section_lines(text, WHOLE_LINE)
-    assert any(line.startswith("The timetable as run: 1 train(s) depart at other times") for line in section)
-    assert ("| B | 1 | 1 | 2 | 0 | 34 | 34 | "
+    assert any(line.startswith("The timetable as run: 1 train(s) depart or arrive at other times")
+               for line in section)
+    assert (f"| B | 1 | 1 | 2 | 0 | 34 | 34 | {RUN_TIME_S:g} | "
             f"{34 + RUN_TIME_S:g} | 0 |") in section
     best = sections[sections["scenario_id"] == "best"]
     figure = report.plot_train_graph(trains_rows("best", 30.0), sections=best)
@@ -408,6 +409,29 @@ def test_a_timetable_the_search_moved_is_tabled_and_drawn_beside_the_given_one(t
     assert report.moved_sections(sections[sections["scenario_id"] == "worse"]).empty
     assert "The timetable as run" not in "\n".join(section_lines(
         report.write_report(write_study(tmp_path / "fixed")).read_text(encoding="utf-8"), WHOLE_LINE))
+
+
+def test_a_running_time_the_search_moved_tables_both_sections_it_changed():
+    """Train B's first section 10 s longer and its second departing 10 s
+    later and 10 s shorter (a free split, the dwell and the journey's end
+    kept): both are moved, the first by its arrival alone, and the dotted
+    line of the first runs for its timetabled time."""
+    sections = sections_table().assign(timetabled_departure_s=lambda t: t["departure_s"],
+                                       timetabled_run_time_s=lambda t: t["run_time_s"], dwell_s=0.0)
+    best = sections[sections["scenario_id"] == "best"].copy()
+    first, second = [(best["train"] == "B") & (best["section"] == i) for i in (0, 1)]
+    best.loc[first, "run_time_s"] += 10.0
+    best.loc[second, "departure_s"] += 10.0
+    best.loc[second, "run_time_s"] -= 10.0
+    moved = report.moved_sections(best)
+    assert list(zip(moved["train"], moved["section"])) == [("B", 0), ("B", 1)]
+    table = report.timetable_table(moved)
+    assert table["shift_s"].tolist() == [0.0, 10.0]
+    assert (table["arrival_s"] - table["timetabled_arrival_s"]).tolist() == [10.0, 0.0]
+    figure = report.plot_train_graph(trains_rows("best", 30.0), sections=best)
+    dotted = [line for line in figure.axes[0].lines if line.get_linestyle() == ":"]
+    start = float(best.loc[first, "departure_s"].iloc[0])
+    np.testing.assert_allclose(dotted[0].get_xdata(), np.array([start, start + RUN_TIME_S]) * report.S_TO_MIN)
 
 
 def test_write_report_without_sections_has_no_whole_line(tmp_path):

@@ -50,14 +50,18 @@ def test_every_study_runs_end_to_end_in_smoke_mode(path, tmp_path, capsys):
             first = sections[(sections["scenario_id"] == row.scenario_id) & (sections["section"] == 0)]
             assert dict(zip(first["train"], first["departure_s"])) == {**given[row.scenario_id], **chosen}
             assert dict(zip(first["train"], first["timetabled_departure_s"])) == given[row.scenario_id]
-    dwells = study.load(path).scenarios[0].case.free_dwells
-    if dwells:  # the dwells chosen reach the summary and the sections, inside their ranges
+    given = study.load(path).scenarios[0].case
+    # The dwells and running times chosen reach the summary and the sections, inside their ranges.
+    for frees, column, kept in ((given.free_dwells, "dwells_s", "dwell_s"),
+                                (given.free_run_times, "run_times_s", "run_time_s")):
+        if not frees:
+            continue
         sections = pd.read_parquet(folder / "sections.parquet").set_index(["scenario_id", "train", "section"])
         for row in summary.itertuples():
-            chosen = json.loads(row.dwells_s)
-            assert set(chosen) == {f.name for f in dwells} and row.timetable_evaluations > 0
-            for f in dwells:
+            chosen = json.loads(getattr(row, column))
+            assert set(chosen) == {f.name for f in frees} and row.timetable_evaluations > 0
+            for f in frees:
                 assert f.min_s <= chosen[f.name] <= f.max_s
-                assert sections.loc[(row.scenario_id, f.train, f.stop), "dwell_s"] == chosen[f.name]
+                assert sections.loc[(row.scenario_id, f.train, f.stop), kept] == chosen[f.name]
     assert (folder / "report.md").stat().st_size > 0
     assert list((folder / "figures").glob("*.png"))

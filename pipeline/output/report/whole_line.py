@@ -74,28 +74,42 @@ def power_norm(power_MW: np.ndarray) -> CenteredNorm:
 def timetable_table(sections: pd.DataFrame) -> pd.DataFrame:
     """Per train and section: where it runs from and to [km], its departure
     as the timetable gives it and as run, the shift between them, its
-    arrival and its dwell after it [s]."""
+    arrival as timetabled and as run, and its dwell after it [s]."""
     departure = sections["departure_s"].to_numpy(dtype=float)
+    timetabled = sections["timetabled_departure_s"].to_numpy(dtype=float)
     return pd.DataFrame({
         "train": sections["train"].to_numpy(), "section": sections["section"].to_numpy(),
         "from_km": sections["origin_m"].to_numpy(dtype=float) * M_TO_KM,
         "to_km": sections["destination_m"].to_numpy(dtype=float) * M_TO_KM,
-        "timetabled_departure_s": sections["timetabled_departure_s"].to_numpy(dtype=float),
+        "timetabled_departure_s": timetabled,
         "departure_s": departure,
-        "shift_s": departure - sections["timetabled_departure_s"].to_numpy(dtype=float),
+        "shift_s": departure - timetabled,
+        "timetabled_arrival_s": timetabled + timetabled_run_times_s(sections),
         "arrival_s": departure + sections["run_time_s"].to_numpy(dtype=float),
         "dwell_s": sections["dwell_s"].to_numpy(dtype=float),
     })
 
 
+def timetabled_run_times_s(sections: pd.DataFrame) -> np.ndarray:
+    """Each section's running time as the timetable gives it; as run for a
+    study written before sections.parquet had them. [s]"""
+    column = "timetabled_run_time_s" if "timetabled_run_time_s" in sections else "run_time_s"
+    return sections[column].to_numpy(dtype=float)
+
+
 def moved_sections(sections: pd.DataFrame) -> pd.DataFrame:
-    """The sections run at another departure than the timetable's (a free
-    departure's search moved them); none for a study written before
-    sections.parquet had the timetable's departures."""
+    """The sections run at another departure or arrival than the
+    timetable's (a search moved a departure, a dwell or a running time);
+    none for a study written before sections.parquet had the timetable's
+    departures."""
     if "timetabled_departure_s" not in sections:
         return sections.iloc[:0]
-    shift = (sections["departure_s"] - sections["timetabled_departure_s"]).abs().to_numpy(dtype=float)
-    return sections[shift > TIME_TOLERANCE_S]
+    timetabled = sections["timetabled_departure_s"].to_numpy(dtype=float)
+    departure = sections["departure_s"].to_numpy(dtype=float)
+    arrival = departure + sections["run_time_s"].to_numpy(dtype=float)
+    moved = (np.abs(departure - timetabled) > TIME_TOLERANCE_S) | (
+        np.abs(arrival - timetabled - timetabled_run_times_s(sections)) > TIME_TOLERANCE_S)
+    return sections[moved]
 
 
 def plot_train_graph(trains: pd.DataFrame, substations: pd.DataFrame | None = None, *,
@@ -154,7 +168,7 @@ def plot_train_graph(trains: pd.DataFrame, substations: pd.DataFrame | None = No
     moved = moved_sections(sections) if sections is not None else None
     if moved is not None and not moved.empty:
         departure = moved["timetabled_departure_s"].to_numpy(dtype=float)
-        times = np.column_stack([departure, departure + moved["run_time_s"].to_numpy(dtype=float)]) * S_TO_MIN
+        times = np.column_stack([departure, departure + timetabled_run_times_s(moved)]) * S_TO_MIN
         places = moved[["origin_m", "destination_m"]].to_numpy(dtype=float) * M_TO_KM
         timetabled = [ax.plot(time, place, linestyle=":", color="0.3", linewidth=1.0, label="as timetabled")[0]
                       for time, place in zip(times, places)]
@@ -353,9 +367,9 @@ def whole_line_lines(line: WholeLine, parameters: Sequence[str], figures: Sequen
              markdown_table(train_energy_table(line.sections)), ""]
     moved = moved_sections(line.sections)
     if not moved.empty:
-        lines += [f"The timetable as run: {moved['train'].nunique()} train(s) depart at other times than "
-                  "the study's timetable gives (free departures; dotted in the train graph). Times [s], "
-                  "places [km]:", "", markdown_table(timetable_table(line.sections)), ""]
+        lines += [f"The timetable as run: {moved['train'].nunique()} train(s) depart or arrive at other times "
+                  "than the study's timetable gives (free departures, dwells or running times; dotted in the "
+                  "train graph). Times [s], places [km]:", "", markdown_table(timetable_table(line.sections)), ""]
     if not line.substations.empty:
         table = substation_energy_table(line.substations)
         lines += ["Energy drawn at each substation's source, sum(power_W) · dt [MJ], and its peak power [MW]:",
