@@ -8,6 +8,7 @@ from pydantic import Field, ValidationError, model_validator
 
 from pipeline.config.base import NonNegative, Positive, Strict
 from pipeline.config.errors import StudyError, describe_errors
+from pipeline.config.trains import Departure, DepartureWindow
 
 
 class CalibrationCase(Strict):
@@ -60,7 +61,9 @@ class Service(Strict):
     name: str = Field(description="Prefix of the generated trains' names (name_01, name_02, ...).")
     stations: list[str] = Field(min_length=2, description=(
         "Stopping pattern in running order, names of line.stations: origin first, destination last."))
-    first_departure_s: NonNegative = Field(description="Departure of the first train from the origin [s].")
+    first_departure_s: Departure = Field(description=(
+        "Departure of the first train from the origin; or a window {earliest_s, latest_s, start_s} the "
+        "optimiser chooses it in, the pattern's other trains moving with the first (moves_with) [s]."))
     headway_s: Positive = Field(description="Time between two trains' departures [s].")
     count: Annotated[int, Field(ge=1, le=1000)] = Field(description="How many trains the pattern generates.")
     dwell_s: NonNegative = Field(description="Standing time at every intermediate stop [s].")
@@ -82,10 +85,25 @@ class Service(Strict):
                  for name, run in zip(self.stations[1:-1], self.section_run_times_s)]
         run_time = sum(self.section_run_times_s) + self.dwell_s * len(stops)
         top = {} if self.max_speed_kmh is None else {"max_speed_kmh": self.max_speed_kmh}
-        return [{"name": f"{self.name}_{i + 1:02d}", "origin_m": positions[self.stations[0]],
-                 "destination_m": positions[self.stations[-1]],
-                 "departure_s": self.first_departure_s + i * self.headway_s, "run_time_s": run_time,
+        return [{"name": self._train_name(i), "origin_m": positions[self.stations[0]],
+                 "destination_m": positions[self.stations[-1]], **self._departure(i), "run_time_s": run_time,
                  "stops": stops, **top} for i in range(self.count)]
+
+    def _train_name(self, i: int) -> str:
+        return f"{self.name}_{i + 1:02d}"
+
+    def _departure(self, i: int) -> dict:
+        """The departure of the pattern's i-th train: its window, the first's
+        shifted by i headways, where the first departure is free; its
+        moves_with the first (which moves alone)."""
+        after = i * self.headway_s
+        window = self.first_departure_s
+        if not isinstance(window, DepartureWindow):
+            return {"departure_s": window + after}
+        shifted = {key: getattr(window, key) + after for key in window.BOUNDS}
+        if window.start_s is not None:
+            shifted["start_s"] = window.start_s + after
+        return {"departure_s": shifted, **({"moves_with": self._train_name(0)} if i else {})}
 
 
 def expand_services(raw: dict) -> dict:

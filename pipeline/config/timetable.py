@@ -87,9 +87,45 @@ def fixed_arrival_problems(trains: list[Train]) -> list[str]:
     return problems
 
 
+def moves_with_problems(trains: list[Train]) -> list[str]:
+    """Trains whose moves_with names no train, a train that does not move
+    alone, or a train whose window is not this one's shifted by one offset
+    (the two could not move by the same shift through both windows)."""
+    index = {t.name: j for j, t in enumerate(trains)}
+    problems = []
+    for j, train in enumerate(trains):
+        if train.moves_with is None:
+            continue
+        where = f"trains[{j}].moves_with"
+        k = index.get(train.moves_with)
+        if k is None or k == j:
+            problems.append(f"{where}: {train.moves_with!r} is no other train of the scenario")
+            continue
+        leader = trains[k]
+        if leader.departure_window is None or leader.moves_with is not None:
+            problems.append(f"{where}: trains[{k}] ({leader.name}) "
+                            + ("has a fixed departure" if leader.departure_window is None
+                               else f"moves with {leader.moves_with!r} itself")
+                            + ": name a train whose departure is free and moves alone")
+            continue
+        own, theirs = train.departure_window, leader.departure_window
+        if own is None:
+            problems.append(f"trains[{j}].departure_s: moves with trains[{k}] ({leader.name}), so it needs a window, "
+                            f"trains[{k}]'s shifted: e.g. {{earliest_s: {theirs.earliest_s:g} + offset, latest_s: "
+                            f"{theirs.latest_s:g} + offset}}")
+            continue
+        offsets = [a - b for a, b in ((own.earliest_s, theirs.earliest_s), (own.latest_s, theirs.latest_s),
+                                      (own.initial_s, theirs.initial_s))]
+        if max(offsets) - min(offsets) > 1e-9:
+            problems.append(f"trains[{j}].departure_s: moves with trains[{k}] ({leader.name}), so its window must be "
+                            f"trains[{k}]'s shifted by one offset, but its earliest_s, latest_s and start are "
+                            f"{', '.join(f'{d:g}' for d in offsets)} s from trains[{k}]'s")
+    return problems
+
+
 def timetable_problems(trains: list[Train], timetable: Timetable) -> list[str]:
     """Every bound of ``timetable`` and every free departure that cannot hold, one line each."""
-    problems = fixed_arrival_problems(trains)
+    problems = fixed_arrival_problems(trains) + moves_with_problems(trains)
     if timetable.min_headway_s is not None:
         problems += headway_problems(trains, timetable.min_headway_s)
     if timetable.latest_arrival_s is not None:

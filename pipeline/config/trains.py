@@ -258,6 +258,10 @@ class Train(Strict):
     departure_s: Departure = Field(description=(
         "Departure time, a multiple of numerics.time_step_s; or a window {earliest_s, latest_s, start_s} "
         "the optimiser chooses it in [s]."))
+    moves_with: str | None = Field(None, description=(
+        "The name of another train with a free departure that this one's moves with, by the same shift: "
+        "its own departure_s window must be that train's shifted by one offset (as a timetable pattern's "
+        "trains keep their headway); none to move alone."))
     run_time_s: Positive = Field(description=(
         "Scheduled time from departure at origin to arrival at destination, dwells included, "
         "a multiple of numerics.time_step_s [s]."))

@@ -107,10 +107,13 @@ KernelInputs = namedtuple("KernelInputs", ["trains", "feeding", "line", "numeric
 
 
 class FreeDeparture(NamedTuple):
-    """A train whose departure the optimiser chooses (config.DepartureWindow), by the train's name. [s]"""
+    """A train whose departure the optimiser chooses (config.DepartureWindow),
+    by the train's name, and the trains that move with it by the same shift
+    (config.Train.moves_with). [s]"""
     train: str
     earliest_s: float
     latest_s: float
+    followers: tuple[str, ...] = ()
 
 
 class FreeDwell(NamedTuple):
@@ -225,13 +228,16 @@ class CaseModel:
         every one fixed: the case one evaluation of the timetable's search
         optimises. A train departing elsewhere moves whole (its sections'
         departures, dwells and presence, by the same shift; its passing
-        windows stay put). A dwell moves the departure from its stop; a
+        windows stay put), and the trains that move with it
+        (FreeDeparture.followers) by the same shift. A dwell moves the departure from its stop; a
         running time moves the arrival at its stop and, the dwell held, the
         departure from it. Either way the next section's running time gives
         or takes the difference: the arrival at the next stop stays."""
         dwells = {f.name: f for f in self.free_dwells}
         runs = {f.name: f for f in self.free_run_times}
         shift = {name: values_s[name] - old for name, old in self.departures_s.items() if name in values_s}
+        shift |= {follower: shift[f.train] for f in self.free_departures if f.train in shift
+                  for follower in f.followers}
         # By (train, section): how much later it arrives, and how much
         # longer it stands at its destination.
         later = {(runs[name].train, runs[name].stop): value - self.run_time_of(runs[name])
@@ -682,7 +688,9 @@ def timetable_freedom(scenario: config.Scenario) -> tuple[
     departure is free; a free dwell or running time moves no train's last
     arrival). [s]"""
     trains = scenario.trains
-    free = tuple(FreeDeparture(t.name, *config.departure_range_s(t)) for t in trains if t.departure_window)
+    free = tuple(FreeDeparture(t.name, *config.departure_range_s(t),
+                               tuple(other.name for other in trains if other.moves_with == t.name))
+                 for t in trains if t.departure_window and t.moves_with is None)
     dwells = tuple(FreeDwell(t.name, i, *stop.dwell_window.bounds_s)
                    for t in trains for i, stop in enumerate(t.stops) if stop.dwell_window)
     runs = tuple(FreeRunTime(t.name, i, *stop.run_time_window.bounds_s)

@@ -158,20 +158,25 @@ def step_of(at: Departures, name: str) -> int:
 def feasible_steps(case: CaseModel, at: Departures, name: str) -> tuple[int, int]:
     """The least and greatest value, in time steps, of the free variable
     ``name``, the others held at ``at``: a dwell's or running time's range; a
-    departure's window, narrowed by each headway to its leader and its
-    follower (fixed trains at the case's departures)."""
+    departure's window, narrowed by each headway between a train of its
+    group (itself and the trains that move with it, each at its own offset)
+    and a train outside it (fixed trains at the case's departures)."""
     ranged = next((f for f in case.reshaping if f.name == name), None)
     if ranged is not None:
         return case.step_of(ranged.min_s), case.step_of(ranged.max_s)
     window = next(f for f in case.free_departures if f.train == name)
-    steps = {n: case.step_of(s) for n, s in case.departures_s.items()} | dict(at)
+    given = {n: case.step_of(s) for n, s in case.departures_s.items()}
+    steps = given | dict(at)
+    for free in case.free_departures:  # followers where their leaders are at ``at``
+        steps |= {f: given[f] + steps[free.train] - given[free.train] for f in free.followers}
+    offset = {member: given[member] - given[name] for member in (name, *window.followers)}
     low, high = case.step_of(window.earliest_s), case.step_of(window.latest_s)
     for headway in case.headways:
         gap = int(math.ceil(headway.min_headway_s / case.dt_s - 1e-9))
-        if headway.follower == name:
-            low = max(low, steps[headway.leader] + gap)
-        if headway.leader == name:
-            high = min(high, steps[headway.follower] - gap)
+        if headway.follower in offset and headway.leader not in offset:
+            low = max(low, steps[headway.leader] + gap - offset[headway.follower])
+        if headway.leader in offset and headway.follower not in offset:
+            high = min(high, steps[headway.follower] - gap - offset[headway.leader])
     return low, high
 
 

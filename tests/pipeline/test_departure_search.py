@@ -169,6 +169,20 @@ def test_a_free_split_is_searched_in_its_range_each_other_split_from_cold(tmp_pa
     assert result.stop_reason.startswith(f"timetable chosen: {split.name} 117 s, the best of")
 
 
+def test_a_free_pattern_offset_moves_the_whole_pattern(tmp_path):
+    """studies/service_offset.yaml at dt 0.5 s: the down pattern's first
+    departure free in [0, 360] s, its second train 360 s behind it. On a
+    made-up J lowest at 137 s the search ends there with down_02 at 497 s,
+    the up trains where they were, and runs no offset outside the window."""
+    case = first_case_at_half_a_second(tmp_path, "service_offset")
+    inner, calls = made_up_inner(lambda d: 1500.0 + (d - 137.0) ** 2,
+                                 variable=lambda case: case.departures_s["down_01"])
+    result = timetable.optimize_departures(case, inner)
+    assert result.case.departures_s == {"up_01": 0.0, "up_02": 360.0, "down_01": 137.0, "down_02": 497.0}
+    assert all(0.0 <= d <= 360.0 for d, _ in calls)
+    assert result.stop_reason.startswith("timetable chosen: down_01 137 s, the best of")
+
+
 def test_a_case_cut_to_fixed_trains_is_optimised_as_it_is(free_case):
     # The runner warms its kernels up on the first train alone, whose departure is fixed.
     cut = dataclasses.replace(free_case, trains=free_case.trains[:1])

@@ -10,6 +10,7 @@ import re
 import pytest
 
 from pipeline.model.case import FreeDeparture, FreeDwell, FreeRunTime, Headway
+from pipeline.optimize import timetable
 from pipeline.study import loading as study
 from tests.pipeline import test_config_errors
 from tests.pipeline.test_config_errors import problems_of, two_trains
@@ -273,3 +274,67 @@ def test_a_split_end_no_run_can_keep_is_refused(write, window, bound, at, where)
     assert re.fullmatch(re.escape(f"{path}: trains[1].stops[0].run_time_s.{bound}: at {at} s, {where} scheduled "
                                   "in 30 s; alone, flat out, on any supply it needs at least ") + r"\d+\.\d s",
                         problems[0]), problems[0]
+
+
+def services(first_departure: str, extra: str = "") -> str:
+    """Two trains of a pattern A -> B, 60 s apart, whose first departure is
+    ``first_departure``, and one train the other way at 100 s."""
+    return ("trains:\n  - {name: back, origin_m: 2180.0, destination_m: 0.0, departure_s: 100.0}\n"
+            "services:\n  - {name: out, stations: [A, B], first_departure_s: " + first_departure
+            + ", headway_s: 60.0, count: 2, dwell_s: 0.0, section_run_times_s: [130.0]" + extra + "}\n"
+            + STATIONS)
+
+
+def test_a_pattern_with_a_free_first_departure_moves_all_its_trains_by_one_shift(write):
+    """out's first departure free in [0, 40] s from 20 s: out_01 has that
+    window, out_02 it shifted by the headway and moves with out_01; the
+    case has one free departure, and moving it to 35 s moves out_02 to 95 s."""
+    path = write(services("{earliest_s: 0.0, latest_s: 40.0, start_s: 20.0}"))
+    loaded = study.load(path).scenarios[0]
+    second = loaded.resolved["trains"][2]
+    assert (second["name"], second["moves_with"]) == ("out_02", "out_01")
+    assert second["departure_s"] == {"earliest_s": 60.0, "latest_s": 100.0, "start_s": 80.0}
+    case = study.case_of(loaded)
+    assert case.free_departures == (FreeDeparture("out_01", 0.0, 40.0, ("out_02",)),)
+    assert case.timetable_s == {"out_01": 20.0}
+    moved = case.with_timetable({"out_01": 35.0})
+    assert moved.departures_s == {"back": 100.0, "out_01": 35.0, "out_02": 95.0}
+    assert [t.timetabled_departure_s for t in moved.trains] == [100.0, 20.0, 80.0]
+
+
+@pytest.mark.parametrize(("trains", "problem"), [
+    pytest.param("[{name: a, departure_s: {earliest_s: 0.0, latest_s: 40.0}}, "
+                 "{name: b, departure_s: {earliest_s: 60.0, latest_s: 100.0}, moves_with: c}]",
+                 "trains[1].moves_with: 'c' is no other train of the scenario", id="no such train"),
+    pytest.param("[{name: a, departure_s: 0.0}, {name: b, departure_s: {earliest_s: 60.0, latest_s: 100.0}, "
+                 "moves_with: a}]",
+                 "trains[1].moves_with: trains[0] (a) has a fixed departure: name a train whose departure is free "
+                 "and moves alone", id="a fixed leader"),
+    pytest.param("[{name: a, departure_s: {earliest_s: 0.0, latest_s: 40.0}}, {name: b, departure_s: 60.0, "
+                 "moves_with: a}]",
+                 "trains[1].departure_s: moves with trains[0] (a), so it needs a window, trains[0]'s shifted: "
+                 "e.g. {earliest_s: 0 + offset, latest_s: 40 + offset}", id="a fixed follower"),
+    pytest.param("[{name: a, departure_s: {earliest_s: 0.0, latest_s: 40.0}}, "
+                 "{name: b, departure_s: {earliest_s: 60.0, latest_s: 110.0}, moves_with: a}]",
+                 "trains[1].departure_s: moves with trains[0] (a), so its window must be trains[0]'s shifted by "
+                 "one offset, but its earliest_s, latest_s and start are 60, 70, 65 s from trains[0]'s",
+                 id="windows of other widths"),
+])
+def test_a_train_that_cannot_move_with_another_is_refused(write, trains, problem):
+    body = "train_defaults: {origin_m: 0.0, destination_m: 2180.0}\ntrains: " + trains + "\n"
+    path = write(body)
+    assert problems_of(path, "trains\\[1\\]") == [f"{path}: {problem}"]
+
+
+def test_a_headway_bounds_the_whole_pattern_by_its_nearest_train(write):
+    """out_01 free in [0, 40] s from 20 s, out_02 60 s behind it, then a
+    fixed train 'mid' from A at 110 s on the same track. A 30 s headway
+    holds out_02 by 80 s, so the pattern's first train by 20 s; its
+    window bounds it below, and the headway inside the pattern, which
+    moves whole, bounds nothing."""
+    body = services("{earliest_s: 0.0, latest_s: 40.0, start_s: 20.0}").replace(
+        "trains:\n", "trains:\n  - {name: mid, origin_m: 0.0, destination_m: 2180.0, departure_s: 110.0}\n")
+    path = write(body + "timetable: {min_headway_s: 30.0}\n")
+    case = study.case_of(study.load(path).scenarios[0])
+    low, high = timetable.feasible_steps(case, (("out_01", case.step_of(20.0)),), "out_01")
+    assert (low, high) == (case.step_of(0.0), case.step_of(20.0))

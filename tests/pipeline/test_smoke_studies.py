@@ -41,15 +41,16 @@ def test_every_study_runs_end_to_end_in_smoke_mode(path, tmp_path, capsys):
     if free:  # the departures chosen reach the summary, the trains table and, beside the given ones, the sections
         trains = pd.read_parquet(folder / "trains.parquet")
         sections = pd.read_parquet(folder / "sections.parquet")
-        given = {spec.scenario_id: spec.case.departures_s for spec in study.load(path, smoke=True).scenarios}
+        cases = {spec.scenario_id: spec.case for spec in study.load(path, smoke=True).scenarios}
         for row in summary.itertuples():
             chosen = json.loads(row.departures_s)
             assert set(chosen) == {f.train for f in free} and row.timetable_evaluations > 0
+            expected = cases[row.scenario_id].with_timetable(chosen).departures_s  # followers moved too
             ran = trains[trains["scenario_id"] == row.scenario_id].groupby("train")["departure_s"].first()
-            assert all(ran[name] == departure for name, departure in chosen.items())
+            assert ran.to_dict() == expected
             first = sections[(sections["scenario_id"] == row.scenario_id) & (sections["section"] == 0)]
-            assert dict(zip(first["train"], first["departure_s"])) == {**given[row.scenario_id], **chosen}
-            assert dict(zip(first["train"], first["timetabled_departure_s"])) == given[row.scenario_id]
+            assert dict(zip(first["train"], first["departure_s"])) == expected
+            assert dict(zip(first["train"], first["timetabled_departure_s"])) == cases[row.scenario_id].departures_s
     given = study.load(path).scenarios[0].case
     # The dwells and running times chosen reach the summary and the sections, inside their ranges.
     for frees, column, kept in ((given.free_dwells, "dwells_s", "dwell_s"),
