@@ -38,6 +38,25 @@ class WarmStart:
     intervals_per_train: tuple
     terminal: layout.Terminal
 
+    def fitted(self, intervals_per_train: tuple) -> WarmStart:
+        """The same start for trains with ``intervals_per_train`` control
+        intervals: each train's traction and brake commands stretched or
+        shrunk over its new count, as functions of the share of its run
+        gone (linear between interval centres), so that a run whose running
+        time moved starts from a neighbour's run curve. Where the counts
+        agree, the commands as they are."""
+        if tuple(intervals_per_train) == tuple(self.intervals_per_train):
+            return self
+        old = np.concatenate([[0], np.cumsum(self.intervals_per_train)])
+        half = old[-1]
+        parts = []
+        for kind in (self.commands[:half], self.commands[half:2 * half]):
+            for j, count in enumerate(intervals_per_train):
+                own = kind[old[j]:old[j + 1]]
+                parts.append(np.interp((np.arange(count) + 0.5) / count,
+                                       (np.arange(own.size) + 0.5) / own.size, own))
+        return WarmStart(np.concatenate(parts), tuple(intervals_per_train), self.terminal)
+
 
 class Problem:
     """J' of a case as a function of interval commands x = (a, b, c, d), and

@@ -2,12 +2,12 @@
 
 An outer search over the free departures of a case (``case.free_departures``),
 its free dwells and its free running times (``case.reshaping``, searched the
-same way, each in its range, every run at another one than its source's from
-the baseline driver: a section around the stop has other control intervals); each
-evaluation is an inner optimisation of every train's run curve at fixed
-departures, by the case's method, warm-started from the optimum of the
-nearest departure evaluated so far (a train's commands are counted from its
-own departure, so a shifted departure keeps them). J as a function of a
+same way, each in its range); each evaluation is an inner optimisation of
+every train's run curve at fixed departures, by the case's method,
+warm-started from the optimum of the nearest timetable evaluated so far (a
+train's commands are counted from its own departure, so a shifted departure
+keeps them; a moved dwell or running time gives a section other control
+intervals, and the commands are stretched to fit: WarmStart.fitted). J as a function of a
 departure is not convex: its optima sit on kinks of the circuit, and
 neighbouring departures' optima scatter by some 0.2 %. So, for each free
 departure in turn (coordinate-wise, the others held, until a cycle moves
@@ -36,7 +36,7 @@ from collections.abc import Callable
 
 from kernels import layout
 from pipeline.model.case import CaseModel
-from pipeline.optimize.problem import WarmStart
+from pipeline.optimize.problem import Problem, WarmStart
 from pipeline.optimize.results import OptimizationResult
 
 # An inner optimisation: optimize(case, start, warm) on a case whose departures are fixed.
@@ -87,18 +87,16 @@ class Search:
         if source is None and at in self.runs:
             return None
         source = source if source is not None else (self.nearest(at) or COLD)
-        # A dwell or running time moved gives a section other control intervals:
-        # a neighbour's optimum at another one does not fit, so that run is cold.
-        reshaping = {f.name for f in self.case.reshaping}
-        if source != COLD and any(value != dict(source)[name] for name, value in at if name in reshaping):
-            source = COLD
         key = (at, source, self.value(source) if source != COLD else 0.0)
         if key in self.tried:
             return None
         self.tried.add(key)
         case = self.case.with_timetable(self.seconds(at))
         if source != COLD:
-            result = self.inner(case, warm=self.runs[source].warm_start())
+            # A dwell or running time moved gives a section other control
+            # intervals: the neighbour's commands are stretched to fit.
+            warm = self.runs[source].warm_start()
+            result = self.inner(case, warm=warm.fitted(Problem(case).intervals_per_train))
         elif at == self.initial:  # the caller's start is of these departures
             result = self.inner(case, start=self.start, warm=self.warm)
         else:

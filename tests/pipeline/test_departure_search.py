@@ -58,7 +58,7 @@ def made_up_inner(energy_of_departure, variable=lambda case: case.departures_s["
             status="converged", stop_reason="made up", iterations=1, function_evaluations=1,
             gradient_evaluations=1, terminal_position_error_m=0.0, terminal_speed_error_mps=0.0,
             stationarity=0.0, max_voltage_change_V=0.0, wall_s=0.0, terminal=terminal,
-            commands=np.zeros(2), intervals_per_train=(1,) * n)
+            commands=np.zeros(2 * n), intervals_per_train=(1,) * n)
 
     return inner, calls
 
@@ -134,10 +134,9 @@ def first_case_at_half_a_second(tmp_path: Path, name: str):
 def test_a_free_dwell_is_searched_in_its_range_each_other_dwell_from_cold(tmp_path):
     """studies/dwell_free.yaml at dt 0.5 s, train 2's dwell at its stop free
     in [10, 40] s: on a made-up J lowest at a 23 s dwell, the search ends
-    there, runs no dwell outside the range, and starts every run at another
-    dwell than its source's from the baseline driver (a neighbour's
-    commands do not fit the section after the stop, which runs longer or
-    shorter)."""
+    there, runs no dwell outside the range, and starts runs from their
+    neighbours' optima (stretched to the section after the stop, which runs
+    longer or shorter: WarmStart.fitted)."""
     case = first_case_at_half_a_second(tmp_path, "dwell_free")
     name = "train_2 dwell at stop 0"
     assert timetable.feasible_steps(case, ((name, 20),), name) == (case.step_of(10.0), case.step_of(40.0))
@@ -147,7 +146,7 @@ def test_a_free_dwell_is_searched_in_its_range_each_other_dwell_from_cold(tmp_pa
     assert result.case.timetable_s == {}
     assert result.case.dwell_of(dwell) == 23.0
     assert all(10.0 <= d <= 40.0 for d, _ in calls)
-    assert not any(warm for _, warm in calls)
+    assert any(warm for _, warm in calls)
     assert result.stop_reason.startswith(f"timetable chosen: {name} 23 s, the best of")
 
 
@@ -155,8 +154,8 @@ def test_a_free_split_is_searched_in_its_range_each_other_split_from_cold(tmp_pa
     """studies/run_time_split.yaml at dt 0.5 s, the running time of train
     2's first section free in [90, 130] s: on a made-up J lowest at 117 s,
     the search ends there with the journey's total and the dwell kept, runs
-    no split outside the range, and starts every run at another split from
-    the baseline driver (both sections' control intervals change)."""
+    no split outside the range, and starts runs from their neighbours'
+    optima, stretched to both sections' new control intervals."""
     case = first_case_at_half_a_second(tmp_path, "run_time_split")
     split = FreeRunTime("train_2", 0, 90.0, 130.0)
     assert case.free_run_times == (split,)
@@ -165,7 +164,7 @@ def test_a_free_split_is_searched_in_its_range_each_other_split_from_cold(tmp_pa
     first, second = [t for t in result.case.trains if t.name == "train_2"]
     assert (first.run_time_s, first.dwell_s, second.departure_s, second.arrival_s) == (117.0, 20.0, 157.0, 260.0)
     assert all(90.0 <= d <= 130.0 for d, _ in calls)
-    assert not any(warm for _, warm in calls)
+    assert any(warm for _, warm in calls)
     assert result.stop_reason.startswith(f"timetable chosen: {split.name} 117 s, the best of")
 
 

@@ -112,6 +112,24 @@ def test_every_method_the_schema_allows_is_implemented():
     assert len(allowed) >= 3 and set(allowed) == set(optimize.METHODS)
 
 
+def test_a_warm_start_stretched_to_other_intervals_keeps_each_trains_run_curve_in_shape():
+    """Two trains of 4 and 2 intervals, fitted to 8 and 2: the first's
+    commands, a ramp over its run, stay that ramp at the new interval
+    centres; the second's are as they were; the terminal terms kept. Counts
+    that agree give the start itself."""
+    terminal = layout.Terminal(*(np.full(2, float(i)) for i in range(4)))
+    a = np.array([0.125, 0.375, 0.625, 0.875, 0.3, 0.0])
+    b = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.6])
+    start = optimize.WarmStart(np.concatenate([a, b]), (4, 2), terminal)
+    assert start.fitted((4, 2)) is start
+    fitted = start.fitted((8, 2))
+    assert fitted.intervals_per_train == (8, 2) and fitted.terminal is terminal
+    centres = (np.arange(8) + 0.5) / 8
+    np.testing.assert_allclose(fitted.commands[:8], np.clip(centres, 0.125, 0.875))
+    np.testing.assert_allclose(fitted.commands[8:10], [0.3, 0.0])
+    np.testing.assert_allclose(fitted.commands[10:], [0.0] * 8 + [0.0, 0.6])
+
+
 def test_a_warm_start_at_the_optimum_stays_there_and_one_that_does_not_fit_is_refused():
     """Started from its own converged optimum and multipliers, L-BFGS-B
     ends converged at once, no higher; one from the optimum to the baseline
