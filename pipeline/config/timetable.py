@@ -59,6 +59,44 @@ def headway_problems(trains: list[Train], min_headway_s: float) -> list[str]:
     return problems
 
 
+def moving_headway_problems(trains: list[Train], min_headway_s: float) -> list[str]:
+    """Trains that move together (moves_with) whose one shift cannot keep
+    ``min_headway_s`` to every neighbour outside them on the same track: a
+    neighbour before one of them bounds the group's departure below, one
+    after another above, each member at its own offset (a free neighbour
+    at its most accommodating end). headway_problems checks each train's
+    window alone, which two bounds through different members can pass."""
+    index = {t.name: j for j, t in enumerate(trains)}
+    members: dict[int, list[int]] = {}
+    for j, train in enumerate(trains):
+        if train.moves_with is not None and train.moves_with in index:
+            members.setdefault(index[train.moves_with], []).append(j)
+    problems = []
+    for leader, followers in members.items():
+        group = {leader, *followers}
+        offset = {m: trains[m].initial_departure_s - trains[leader].initial_departure_s for m in group}
+        low, high = departure_range_s(trains[leader])
+        why_low = why_high = None
+        for a, b in following_pairs(trains):
+            if a in group and b not in group:  # b follows a member: the group by b's latest less the headway
+                bound = departure_range_s(trains[b])[1] - min_headway_s - offset[a]
+                if bound < high:
+                    high, why_high = bound, (b, a)
+            if b in group and a not in group:  # a member follows a: the group from a's earliest plus it
+                bound = departure_range_s(trains[a])[0] + min_headway_s - offset[b]
+                if bound > low:
+                    low, why_low = bound, (a, b)
+        if low > high + 1e-9:
+            reasons = [f"by {high:g} s for trains[{m}] to leave trains[{other}] timetable.min_headway_s "
+                       f"{min_headway_s:g} s" for other, m in [why_high] if why_high]
+            reasons += [f"at {low:g} s or later for trains[{m}] to follow trains[{other}] by it"
+                        for other, m in [why_low] if why_low]
+            problems.append(f"trains[{leader}].departure_s: it and the trains that move with it "
+                            f"({', '.join(f'trains[{m}]' for m in sorted(followers))}) must depart "
+                            f"{' and '.join(reasons)}: no departure of its window does both")
+    return problems
+
+
 def arrival_problems(trains: list[Train], latest_arrival_s: float) -> list[str]:
     """Trains that would arrive after ``latest_arrival_s`` at the latest departure their window allows."""
     problems = []
@@ -128,6 +166,7 @@ def timetable_problems(trains: list[Train], timetable: Timetable) -> list[str]:
     problems = fixed_arrival_problems(trains) + moves_with_problems(trains)
     if timetable.min_headway_s is not None:
         problems += headway_problems(trains, timetable.min_headway_s)
+        problems += moving_headway_problems(trains, timetable.min_headway_s)
     if timetable.latest_arrival_s is not None:
         problems += arrival_problems(trains, timetable.latest_arrival_s)
     return problems

@@ -175,6 +175,8 @@ def feasible_steps(case: CaseModel, at: Departures, name: str) -> tuple[int, int
             low = max(low, steps[headway.leader] + gap - offset[headway.follower])
         if headway.leader in offset and headway.follower not in offset:
             high = min(high, steps[headway.follower] - gap - offset[headway.leader])
+    if low > high:  # other free trains moved so that no shift keeps every headway: stay put
+        return steps[name], steps[name]
     return low, high
 
 

@@ -338,3 +338,33 @@ def test_a_headway_bounds_the_whole_pattern_by_its_nearest_train(write):
     case = study.case_of(study.load(path).scenarios[0])
     low, high = timetable.feasible_steps(case, (("out_01", case.step_of(20.0)),), "out_01")
     assert (low, high) == (case.step_of(0.0), case.step_of(20.0))
+
+
+def test_a_pattern_that_cannot_keep_a_headway_to_a_train_between_its_own_is_refused(write):
+    """out_01 free in [0, 40] s, out_02 60 s behind it, a fixed train from A
+    at 50 s between them and a 40 s headway: out_01 must leave by 10 s and
+    out_02 follow at 90 s or later, so out_01 at 30 s or later. Each window
+    alone could keep its headway; the pattern's one shift cannot."""
+    body = services("{earliest_s: 0.0, latest_s: 40.0, start_s: 20.0}").replace(
+        "trains:\n", "trains:\n  - {name: mid, origin_m: 0.0, destination_m: 2180.0, departure_s: 50.0}\n")
+    path = write(body + "timetable: {min_headway_s: 40.0}\n")
+    assert problems_of(path, "no departure") == [
+        f"{path}: trains[2].departure_s: it and the trains that move with it (trains[3]) must depart by 10 s for "
+        "trains[2] to leave trains[0] timetable.min_headway_s 40 s and at 30 s or later for trains[3] to follow "
+        "trains[0] by it: no departure of its window does both"]
+
+
+def test_a_pattern_hemmed_in_by_another_free_train_stays_where_it_is(write):
+    """out_01 free in [0, 40] s, out_02 60 s behind it, 'mid' free in
+    [0, 100] s from 50 s between them, a 20 s headway. With mid at 50 s the
+    pattern's first train may depart in [10, 30] s; with mid moved to 100 s
+    out_02 would have to leave at 120 s, out_01 at 60 s, past its window:
+    the search leaves out_01 where it stands."""
+    body = services("{earliest_s: 0.0, latest_s: 40.0, start_s: 20.0}").replace(
+        "trains:\n", "trains:\n  - {name: mid, origin_m: 0.0, destination_m: 2180.0, "
+        "departure_s: {earliest_s: 0.0, latest_s: 100.0, start_s: 50.0}}\n")
+    case = case_of(write(body + "timetable: {min_headway_s: 20.0}\n"))
+    here = ("out_01", case.step_of(20.0))
+    assert timetable.feasible_steps(case, (("mid", case.step_of(50.0)), here), "out_01") == (
+        case.step_of(10.0), case.step_of(30.0))
+    assert timetable.feasible_steps(case, (("mid", case.step_of(100.0)), here), "out_01") == (here[1],) * 2
