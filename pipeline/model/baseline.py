@@ -84,11 +84,26 @@ def tune(case: CaseModel) -> Baseline:
     on_time = (position <= case.optimizer.position_tolerance_m) & (speed <= case.optimizer.speed_tolerance_mps)
     if on_time.all():
         return Baseline(traj, driver, on_time, "converged", "every train arrives on time")
-    late = "; ".join(f"{case.trains[j].name} section {case.trains[j].section}: {case.trains[j].run_time_s:g} s "
-                     f"scheduled, {minimum_running_time_s(case, j):.1f} s at the least"
-                     for j in np.flatnonzero(~on_time))
-    return Baseline(traj, driver, on_time, "infeasible",
-                    f"late even holding the speed limit to the braking point: {late}")
+    missed = "; ".join(_missed_stop(case, j, position[j], speed[j]) for j in np.flatnonzero(~on_time))
+    return Baseline(traj, driver, on_time, "infeasible", f"the baseline driver misses a stop: {missed}")
+
+
+def _missed_stop(case: CaseModel, j: int, position_error_m: float, speed_mps: float) -> str:
+    """Why section j of the tuned driver is not on time: late, where the
+    section needs more than its schedule flat out; else where it ends.
+    Tuned on the whole line, every train's set point moves the others'
+    stops through the line's voltage, and a pass can leave one a few metres
+    off (the Yizhuang peak hour at dt 1 s: 2.8 m after the default passes,
+    on time after 4)."""
+    train, settings = case.trains[j], case.optimizer
+    least = minimum_running_time_s(case, j)
+    where = f"{train.name} section {train.section}: {train.run_time_s:g} s scheduled, {least:.1f} s at the least"
+    if least > train.run_time_s:
+        return f"{where}, late even holding the speed limit to the braking point"
+    return (f"{where}, but the tuned driver ends {position_error_m:.2f} m from its stop at {speed_mps:.2f} m/s, "
+            f"outside optimizer.position_tolerance_m ({settings.position_tolerance_m:g}) or speed_tolerance_mps "
+            f"({settings.speed_tolerance_mps:g}): raise baseline_driver.tuning_passes (the other trains' set "
+            f"points move its stop) or lower numerics.time_step_s")
 
 
 MAX_HORIZON_S = 6 * 3600.0  # the longest flat-out run looked for [s]
