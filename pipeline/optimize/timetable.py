@@ -285,8 +285,11 @@ def optimize_departures(case: CaseModel, inner: Inner, start: layout.Trajectory 
     optimisations that took. A case cut to trains none of whose
     departures is free (the runner's warm-up keeps the first) is
     optimised as it is."""
-    kept = {name: tuple(f for f in getattr(case, name) if f.train in case.departures_s)
+    present = case.departures_s
+    kept = {name: tuple(f for f in getattr(case, name) if f.train in present)
             for name in ("free_departures", "free_dwells", "free_run_times")}
+    kept["free_departures"] = tuple(f._replace(followers=tuple(t for t in f.followers if t in present))
+                                    for f in kept["free_departures"])
     if not any(kept.values()):
         return inner(dataclasses.replace(case, free_departures=(), free_dwells=(), free_run_times=()),
                      start=start, warm=warm)

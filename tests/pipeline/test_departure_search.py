@@ -180,6 +180,10 @@ def test_a_free_pattern_offset_moves_the_whole_pattern(tmp_path):
     assert result.case.departures_s == {"up_01": 0.0, "up_02": 360.0, "down_01": 137.0, "down_02": 497.0}
     assert all(0.0 <= d <= 360.0 for d, _ in calls)
     assert result.stop_reason.startswith("timetable chosen: down_01 137 s, the best of")
+    # Cut to the pattern's first train (its followers gone), the search moves it alone.
+    cut = dataclasses.replace(case, trains=tuple(t for t in case.trains if t.name == "down_01"))
+    inner, _ = made_up_inner(lambda d: 1500.0 + (d - 137.0) ** 2, variable=lambda case: case.departures_s["down_01"])
+    assert timetable.optimize_departures(cut, inner).case.departures_s == {"down_01": 137.0}
 
 
 def test_a_case_cut_to_fixed_trains_is_optimised_as_it_is(free_case):
