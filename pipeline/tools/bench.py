@@ -17,6 +17,10 @@ n_trains x n_steps (``--scale``, see :mod:`pipeline.tools.scale`), which also
 draws ``results/bench/scale.png``; whole L-BFGS-B optimisations against the
 same size, and the memory of 40 trains over 2 h (``--scale-optimisation``,
 see :mod:`pipeline.tools.scale_optimisation`, some 5 minutes).
+``--timetable``: each shipped study with a free timetable (departure_free,
+dwell_free, run_time_split, service_offset), its first start searched in
+one process, against one optimisation at that start's timetable held
+fixed: the search's cost in fixed optimisations (some 25 minutes).
 ``--runner-overhead [N ...]``: the runner's own cost per scenario, its
 memory, and the time to assemble the tables and write the report, on
 studies of 1000, 3000 and 10 000 small scenarios (or of each N given), each
@@ -163,6 +167,31 @@ def users_lines(records: list) -> None:
     whole_study(records, uncapped(ROOT / "studies" / "line_peak_hour.yaml"), "line_peak_hour, no iteration cap")
 
 
+TIMETABLE_STUDIES = ("departure_free", "dwell_free", "run_time_split", "service_offset")
+
+
+def timetable_searches(records: list) -> None:
+    """Each study of TIMETABLE_STUDIES: its first scenario's search, and the
+    run curves optimised at the timetable the search starts from, held
+    fixed, both from the baseline driver in this process, one after the
+    other."""
+    for name in TIMETABLE_STUDIES:
+        case = loading.load(ROOT / "studies" / f"{name}.yaml").scenarios[0].case
+        start = case.timetable_s
+        fixed_stats, fixed = timed(lambda case=case, start=start: optimize.optimize(case.with_timetable(start)), 1)
+        stats, searched = timed(lambda case=case: optimize.optimize(case), 1)
+        chosen = ", ".join(f"{k} {v:g} s" for k, v in searched.case.timetable_s.items()) or searched.stop_reason[:80]
+        records.append({
+            "case": f"{name}: search from {', '.join(f'{v:g} s' for v in start.values())}",
+            "method": str(case.optimizer.method), **stats, "iterations": searched.iterations,
+            "evaluations": searched.function_evaluations, "energy_MJ": searched.energy_MJ,
+            "converged": searched.converged, "inner_optimisations": searched.timetable_evaluations,
+            "fixed_wall_s": fixed_stats["wall_s"], "fixed_iterations": fixed.iterations,
+            "fixed_energy_MJ": fixed.energy_MJ, "fixed_converged": fixed.converged,
+            "wall_ratio": stats["wall_s"] / fixed_stats["wall_s"],
+            "iteration_ratio": searched.iterations / max(fixed.iterations, 1), "chosen": chosen})
+
+
 def print_table(records: list) -> None:
     columns = ("case", "method", "wall_s", "wall_min_s", "wall_max_s", "iterations", "evaluations",
                "energy_MJ", "converged")
@@ -190,6 +219,11 @@ def print_table(records: list) -> None:
         if "traced_GiB" in r:
             print(f"    {r['n_trains']} trains, {r['horizon_s']:g} s, dt {r['dt_s']:g} s: traced "
                   f"{r['traced_GiB']:.2f} GiB, resident high-water {r['resident_high_water_GiB']:.2f} GiB")
+        if "wall_ratio" in r:
+            print(f"    {r['inner_optimisations']} inner optimisations; the fixed start: {r['fixed_wall_s']:.4g} s, "
+                  f"{r['fixed_iterations']} iterations, {r['fixed_energy_MJ']:.4g} MJ "
+                  f"({'converged' if r['fixed_converged'] else 'not converged'}); search / fixed: "
+                  f"wall x{r['wall_ratio']:.1f}, iterations x{r['iteration_ratio']:.1f}")
         if "forward_share" in r:
             print(f"    forward {100 * r['forward_share']:.1f} %, gradient {100 * r['gradient_share']:.1f} %")
 
@@ -202,6 +236,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--phase-sweep", action="store_true", help="also phase_sweep at paper grade")
     parser.add_argument("--lines", action="store_true",
                         help="also the graded line, every TTOBench track and the peak hour uncapped")
+    parser.add_argument("--timetable", action="store_true",
+                        help="also each free-timetable study's search against one fixed optimisation")
     parser.add_argument("--scale", action="store_true", help="also cost and memory against n_trains x n_steps")
     parser.add_argument("--scale-optimisation", action="store_true",
                         help="also whole optimisations against n_trains x n_steps, and the largest case's memory")
@@ -220,6 +256,8 @@ def main(argv: list[str] | None = None) -> None:
         whole_study(records, phase_sweep_paper_grade(), "phase_sweep, paper grade", along="trains[1].departure_s")
     if args.lines:
         users_lines(records)
+    if args.timetable:
+        timetable_searches(records)
     if args.scale or (args.only_scale and not args.scale_optimisation):
         scale.bench(records)
     if args.scale_optimisation:
