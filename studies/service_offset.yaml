@@ -3,9 +3,9 @@ name: service_offset
 description: >
   The offset between a line's two directions chosen with the run curves
   (pipeline.optimize.timetable): the first five stations of the Beijing
-  Yizhuang line of line_peak_hour (S1-S5, 8.3 km, its substations at S1, S3
-  and S5 carrying the line), two trains each way six minutes apart, 30 s at
-  every stop. The down pattern's first departure is free in [0, 360] s, its
+  Yizhuang line of line_peak_hour (S1-S5, 8.3 km; the whole line's seven
+  substations in the circuit, those at S1, S3 and S5 nearest), two trains
+  each way six minutes apart, 30 s at every stop. The down pattern's first departure is free in [0, 360] s, its
   second train moving with it; searched from three starting offsets
   (docs/model.md sec. 7).
 base: base/yizhuang_line.yaml
