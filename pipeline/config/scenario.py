@@ -228,11 +228,19 @@ def passing_section(point: PassingPoint, parts: list[Section]) -> int | None:
 _WINDOW_NOUNS = {"run_time_s": "a running time", "dwell_s": "a dwell"}
 
 
+def absorbing_section(train: Train, stop: int) -> int:
+    """The section that gives or takes what a free dwell or running time at
+    ``stop`` moves: the first after it whose arrival is kept (its own
+    running time not free; the last section's arrival always is)."""
+    later = range(stop + 1, len(train.stops))
+    return next((k for k in later if train.stops[k].run_time_window is None), len(train.stops))
+
+
 def dwell_problems(trains: list[Train], stations: list[Station]) -> list[str]:
-    """Free running times and free dwells whose longest leaves the next
-    section no running time: the arrival at the next stop is kept, so what
-    they take above where they start comes out of that section's (both at
-    their longest, where a stop has both)."""
+    """Free running times and free dwells whose longest leaves the section
+    that absorbs them (absorbing_section) no running time: its arrival is
+    kept, so what they take above where they start comes out of its running
+    time (both at their longest, where a stop has both)."""
     problems = []
     for j, train in enumerate(trains):
         parts = sections(train, stations)
@@ -241,7 +249,9 @@ def dwell_problems(trains: list[Train], stations: list[Station]) -> list[str]:
                                                         ("dwell_s", stop.dwell_window)) if window is not None}
             if not windows:
                 continue
-            room = parts[i + 1].run_time_s
+            absorbing = absorbing_section(train, i)
+            which = "the next section" if absorbing == i + 1 else f"section {absorbing}"
+            room = parts[absorbing].run_time_s
             left = room - sum(window.max_s - window.initial_s for window in windows.values())
             if left > 0.0:
                 continue
@@ -249,7 +259,7 @@ def dwell_problems(trains: list[Train], stations: list[Station]) -> list[str]:
             if len(windows) == 1:
                 (key, window), = windows.items()
                 problems.append(
-                    f"{where}{key}.max_s: {_WINDOW_NOUNS[key]} of {window.max_s:g} s leaves the next section "
+                    f"{where}{key}.max_s: {_WINDOW_NOUNS[key]} of {window.max_s:g} s leaves {which} "
                     f"{left:g} s of running time ({room:g} s at its start {window.initial_s:g} s): lower max_s "
                     f"below {window.initial_s + room:g} s")
             else:
@@ -257,6 +267,6 @@ def dwell_problems(trains: list[Train], stations: list[Station]) -> list[str]:
                 longest = " and ".join(f"{_WINDOW_NOUNS[key]} of {w.max_s:g} s" for key, w in windows.items())
                 starts = " and ".join(f"{w.initial_s:g}" for w in windows.values())
                 problems.append(
-                    f"{where}{keys}: {longest} leave the next section {left:g} s of running time ({room:g} s at "
+                    f"{where}{keys}: {longest} leave {which} {left:g} s of running time ({room:g} s at "
                     f"their starts {starts} s): together they must take less than {room:g} s above their starts")
     return problems

@@ -140,8 +140,9 @@ def time_or_window(window: type[_Window], time: object = NonNegative) -> object:
 class DwellWindow(_Window):
     """A dwell left free: the optimiser chooses it on the time grid within
     [min_s, max_s], with the run curves (pipeline.optimize.timetable). The
-    arrival at the stop and at the next one are kept: the next section's
-    running time gives or takes what the dwell takes or gives."""
+    arrival at the stop is kept and the departure from it moves: the next
+    section whose arrival is kept (the next whose running time is not free
+    itself) gives or takes what the dwell takes or gives."""
     min_s: NonNegative = Field(description="The shortest dwell, a multiple of numerics.time_step_s [s].")
     max_s: NonNegative = Field(description="The longest dwell, a multiple of numerics.time_step_s [s].")
     start_s: NonNegative | None = Field(None, description=(
@@ -156,10 +157,10 @@ Dwell = time_or_window(DwellWindow)
 class RunTimeWindow(_Window):
     """A section's running time left free: the optimiser chooses it on the
     time grid within [min_s, max_s], with the run curves
-    (pipeline.optimize.timetable). The dwell at the stop and the arrival at
-    the next one are kept: the arrival here moves, the next section departs
-    as much later and its running time gives the difference, so the
-    journey's total stays."""
+    (pipeline.optimize.timetable). The dwell at the stop is kept: the
+    arrival here moves, the next section departs as much later, and the next
+    section whose arrival is kept (the next whose running time is not free
+    itself) gives the difference, so the journey's total stays."""
     min_s: Positive = Field(description="The shortest running time, a multiple of numerics.time_step_s [s].")
     max_s: Positive = Field(description="The longest running time, a multiple of numerics.time_step_s [s].")
     start_s: Positive | None = Field(None, description=(
@@ -177,12 +178,12 @@ class Stop(Strict):
     position_m: float | None = Field(None, description="Line position of the stop (or give station) [m].")
     run_time_s: RunTime | None = Field(None, description=(
         "Running time of the section ending here, from the previous departure (or give arrival_s); or a "
-        "window {min_s, max_s, start_s} the optimiser chooses it in, the next section's running time giving "
-        "or taking the difference [s]."))
+        "window {min_s, max_s, start_s} the optimiser chooses it in, the next section whose arrival is kept "
+        "giving or taking the difference [s]."))
     arrival_s: NonNegative | None = Field(None, description="Scheduled arrival time (or give run_time_s) [s].")
     dwell_s: Dwell = Field(0.0, description=(
         "Time standing at the stop, in the circuit; or a window {min_s, max_s, start_s} the optimiser "
-        "chooses it in, the next section's running time giving or taking the difference [s]."))
+        "chooses it in, the next section whose arrival is kept giving or taking the difference [s]."))
 
     @property
     def dwell_window(self) -> DwellWindow | None:

@@ -229,40 +229,38 @@ class CaseModel:
         optimises. A train departing elsewhere moves whole (its sections'
         departures, dwells and presence, by the same shift; its passing
         windows stay put), and the trains that move with it
-        (FreeDeparture.followers) by the same shift. A dwell moves the departure from its stop; a
-        running time moves the arrival at its stop and, the dwell held, the
-        departure from it. Either way the next section's running time gives
-        or takes the difference: the arrival at the next stop stays."""
-        dwells = {f.name: f for f in self.free_dwells}
-        runs = {f.name: f for f in self.free_run_times}
+        (FreeDeparture.followers) by the same shift. Along each train, in
+        running order, every section departs where the one before it
+        arrived plus its dwell; it runs for its running time where that is
+        free, and else to its arrival as timetabled (shifted with the
+        train), so the next fixed arrival gives or takes what a dwell or
+        running time before it moved."""
+        dwells = {f.name: (f.train, f.stop) for f in self.free_dwells}
+        runs = {f.name: (f.train, f.stop) for f in self.free_run_times}
         shift = {name: values_s[name] - old for name, old in self.departures_s.items() if name in values_s}
         shift |= {follower: shift[f.train] for f in self.free_departures if f.train in shift
                   for follower in f.followers}
-        # By (train, section): how much later it arrives, and how much
-        # longer it stands at its destination.
-        later = {(runs[name].train, runs[name].stop): value - self.run_time_of(runs[name])
-                 for name, value in values_s.items() if name in runs}
-        longer = {(dwells[name].train, dwells[name].stop): value - self.dwell_of(dwells[name])
-                  for name, value in values_s.items() if name in dwells}
         unknown = set(values_s) - set(shift) - set(dwells) - set(runs)
         if unknown:
             raise KeyError(f"no such train, free dwell or free running time: {sorted(unknown)}")
-
-        def moved(t: TrainModel) -> TrainModel:
+        dwell_at = {dwells[name]: value for name, value in values_s.items() if name in dwells}
+        run_of = {runs[name]: value for name, value in values_s.items() if name in runs}
+        touched = set(shift) | {train for train, _ in (*dwell_at, *run_of)}
+        new: dict[tuple[str, int], TrainModel] = {}
+        departure: dict[str, float] = {}  # where each touched train's next section departs
+        for t in self.trains:  # a train's sections in running order
+            if t.name not in touched:
+                continue
             by = shift.get(t.name, 0.0)
-            arrives = later.get((t.name, t.section), 0.0)  # its arrival at its destination
-            stands = longer.get((t.name, t.section), 0.0)  # its dwell there
-            # What the section before it moved its departure by: that
-            # section's arrival and the dwell after it.
-            departs = later.get((t.name, t.section - 1), 0.0) + longer.get((t.name, t.section - 1), 0.0)
-            if not (by or arrives or stands or departs):
-                return t
-            return dataclasses.replace(
-                t, departure_s=t.departure_s + by + departs, run_time_s=t.run_time_s + arrives - departs,
-                present_from_s=t.present_from_s + by + departs,
-                present_until_s=t.present_until_s + by + arrives + stands)
-        return dataclasses.replace(self, trains=tuple(moved(t) for t in self.trains), free_departures=(),
-                                   free_dwells=(), free_run_times=())
+            leaves = departure.get(t.name, t.departure_s + by)
+            run = run_of.get((t.name, t.section), t.arrival_s + by - leaves)
+            stands = dwell_at.get((t.name, t.section), t.dwell_s)
+            new[t.name, t.section] = dataclasses.replace(
+                t, departure_s=leaves, run_time_s=run, present_from_s=leaves,
+                present_until_s=leaves + run + stands)
+            departure[t.name] = leaves + run + stands
+        return dataclasses.replace(self, trains=tuple(new.get((t.name, t.section), t) for t in self.trains),
+                                   free_departures=(), free_dwells=(), free_run_times=())
 
     @property
     def time_s(self) -> np.ndarray:

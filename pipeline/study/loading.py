@@ -302,21 +302,21 @@ def schedule_too_short(case: CaseModel, names: list[str]) -> list[str]:
 
 def window_ends_too_short(case: CaseModel, names: list[str]) -> list[str]:
     """Free dwells and running times at whose ends a section has less time
-    than it needs alone, flat out (schedule_too_short there): at its
-    longest, a dwell or running time shortens the section after its stop;
-    at its shortest, a running time is its own section's. The search would
-    run timetables no run curve can keep."""
-    ends = [(free, "dwell_s", "max_s", 1) for free in case.free_dwells]
-    ends += [(free, "run_time_s", bound, after) for free in case.free_run_times
-             for bound, after in (("max_s", 1), ("min_s", 0))]
+    than it needs alone, flat out (schedule_too_short on every section the
+    end shortens, the other windows at their starts): at its longest, a
+    dwell or running time shortens the section that absorbs it; at its
+    shortest, a running time is its own section's. The search would run
+    timetables no run curve can keep."""
+    ends = [(free, "dwell_s", "max_s") for free in case.free_dwells]
+    ends += [(free, "run_time_s", bound) for free in case.free_run_times for bound in ("max_s", "min_s")]
     problems = []
-    for free, key, bound, after in ends:
+    for free, key, bound in ends:
         value = getattr(free, bound)
-        there = case.with_timetable({free.name: value})
-        section = next(t for t in there.trains if t.name == free.train and t.section == free.stop + after)
+        there = case.with_timetable({**case.timetable_s, free.name: value})
+        shorter = tuple(new for old, new in zip(case.trains, there.trains) if new.run_time_s < old.run_time_s)
         where = f"trains[{names.index(free.train)}].stops[{free.stop}].{key}.{bound}"
         problems += [f"{where}: at {value:g} s, {problem}"
-                     for problem in schedule_too_short(dataclasses.replace(there, trains=(section,)), names)]
+                     for problem in schedule_too_short(dataclasses.replace(there, trains=shorter), names)]
     return problems
 
 

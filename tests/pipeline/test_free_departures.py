@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import re
 
+import numpy as np
 import pytest
 
 from pipeline.model.case import FreeDeparture, FreeDwell, FreeRunTime, Headway
@@ -368,3 +369,46 @@ def test_a_pattern_hemmed_in_by_another_free_train_stays_where_it_is(write):
     assert timetable.feasible_steps(case, (("mid", case.step_of(50.0)), here), "out_01") == (
         case.step_of(10.0), case.step_of(30.0))
     assert timetable.feasible_steps(case, (("mid", case.step_of(100.0)), here), "out_01") == (here[1],) * 2
+
+
+def test_any_timetable_the_windows_allow_keeps_each_journey_whole(write):
+    """train_2 with two stops, each with a free running time and a free
+    dwell, and its departure free: at any values in the windows every
+    section departs where the one before it arrived plus its dwell, is in
+    the circuit from its departure until the next one's, and the journey's
+    end moves with the departure alone."""
+    stops = (", stops: [{position_m: 1500.0, run_time_s: {min_s: 60.0, max_s: 80.0, start_s: 70.0}, "
+             "dwell_s: {min_s: 10.0, max_s: 30.0, start_s: 20.0}}, "
+             "{position_m: 800.0, run_time_s: {min_s: 60.0, max_s: 80.0, start_s: 70.0}, "
+             "dwell_s: {min_s: 10.0, max_s: 30.0, start_s: 20.0}}]")
+    case = case_of(write(two_trains(extra_2=", departure_s: {earliest_s: 0.0, latest_s: 40.0, start_s: 20.0}"
+                                    + stops) + "train_defaults: {run_time_s: 260.0}\n"))
+    names = list(case.timetable_s)
+    assert len(names) == 5
+    rng = np.random.default_rng(7)
+    bounds = {f.train: (f.earliest_s, f.latest_s) for f in case.free_departures}
+    bounds |= {f.name: (f.min_s, f.max_s) for f in case.reshaping}
+    for _ in range(20):
+        values = {name: float(rng.integers(bounds[name][0], bounds[name][1] + 1)) for name in names}
+        parts = [t for t in case.with_timetable(values).trains if t.name == "train_2"]
+        assert parts[0].departure_s == values["train_2"]
+        assert parts[-1].arrival_s == values["train_2"] + 260.0
+        for i, (before, after) in enumerate(zip(parts, parts[1:])):
+            assert before.run_time_s == values[f"train_2 run time to stop {i}"]
+            assert before.dwell_s == values[f"train_2 dwell at stop {i}"]
+            assert after.departure_s == before.arrival_s + before.dwell_s == before.present_until_s
+            assert after.present_from_s == after.departure_s
+        assert all(t.run_time_s > 0.0 for t in parts)
+
+
+def test_a_dwell_before_a_free_running_time_is_absorbed_further_on(write):
+    """A free dwell at 1500 m, then a stop at 1000 m whose running time is
+    free: the section between keeps its running time, so the last section,
+    130 s at the starts, absorbs the dwell, and a dwell of 200 s leaves it
+    -50 s."""
+    stops = (", stops: [{position_m: 1500.0, run_time_s: 60.0, dwell_s: {min_s: 10.0, max_s: 200.0, start_s: 20.0}}, "
+             "{position_m: 1000.0, run_time_s: {min_s: 80.0, max_s: 100.0, start_s: 90.0}}]")
+    path = write(two_trains(extra_2=", departure_s: 0.0" + stops) + "train_defaults: {run_time_s: 300.0}\n")
+    assert problems_of(path, "dwell_s") == [
+        f"{path}: trains[1].stops[0].dwell_s.max_s: a dwell of 200 s leaves section 2 -50 s of running time "
+        "(130 s at its start 20 s): lower max_s below 150 s"]
