@@ -314,6 +314,8 @@ def window_ends_too_short(case: CaseModel, names: list[str]) -> list[str]:
         value = getattr(free, bound)
         there = case.with_timetable({**case.timetable_s, free.name: value})
         shorter = tuple(new for old, new in zip(case.trains, there.trains) if new.run_time_s < old.run_time_s)
+        if not shorter:  # the end is where the window starts
+            continue
         where = f"trains[{names.index(free.train)}].stops[{free.stop}].{key}.{bound}"
         problems += [f"{where}: at {value:g} s, {problem}"
                      for problem in schedule_too_short(dataclasses.replace(there, trains=shorter), names)]
