@@ -210,7 +210,7 @@ def simulate(trains, feeding, line, numerics, driver, traj):
                          np.empty((CIRCUIT_WORK_ROWS, n), number), scratch, np.empty(n_sub, number),
                          np.zeros(n_trains, dtype=np.int64), np.zeros(n_trains, dtype=np.bool_),
                          np.zeros(n_trains, dtype=np.int64), np.zeros(n_trains, dtype=np.bool_),
-                         np.empty((4, n_store), number))
+                         np.empty((4, n_store), number), np.empty(n, number))
 
 
 # Rows of simulate_into's per-train scratch.
@@ -219,11 +219,12 @@ SIMULATE_ROWS = 6
 
 @leaf_kernel
 def simulate_into(trains, feeding, line, numerics, driver, traj, voltage, last_voltage, order, work, scratch,
-                  sub_current, phase, reached, state, present, storage_scratch):
+                  sub_current, phase, reached, state, present, storage_scratch, voltage_before_last):
     """simulate() on work space the caller allocated (no allocation here, so
     it compiles without reference counting: see kernels._jit).
     ``last_voltage`` holds the last step's node voltages where a step starts
-    from no load. ``storage_scratch`` (4, S) holds the storages' SOC at the step's start,
+    from no load, ``voltage_before_last`` those of the step before the last.
+    ``storage_scratch`` (4, S) holds the storages' SOC at the step's start,
     the currents they draw and their two commands at the step."""
     n_trains = trains.mass_kg.shape[0]
     n_sub = feeding.substation_emf_V.shape[0]
@@ -260,6 +261,7 @@ def simulate_into(trains, feeding, line, numerics, driver, traj, voltage, last_v
     for j in range(n_trains):
         present[j] = False
     cold_start = True
+    last_was_warm = False
     for k in range(n_steps):
         for s in range(n_store):
             storage_soc[s] = traj.storage_soc[s, k]
@@ -295,6 +297,16 @@ def simulate_into(trains, feeding, line, numerics, driver, traj, voltage, last_v
         # before (docs/decisions.md, "Newton starts from no load"). A step
         # where nothing can take current has one solution, so it need not.
         from_no_load = cold_start and takes_current(state, train_a, trains, feeding)
+        # Two warm steps in a row: start on the line through their voltages,
+        # which the loads move along smoothly between command changes
+        # (docs/decisions.md, "Newton starts from no load").
+        extrapolate = not cold_start and last_was_warm
+        for node in range(voltage.shape[0]):
+            last = voltage[node]
+            if extrapolate:
+                voltage[node] = 2.0 * last - voltage_before_last[node]
+            voltage_before_last[node] = last
+        last_was_warm = not cold_start
         if from_no_load:
             for node in range(voltage.shape[0]):
                 last_voltage[node] = voltage[node]
@@ -397,6 +409,7 @@ def simulate_into(trains, feeding, line, numerics, driver, traj, voltage, last_v
         for j in range(n_trains):
             if state[j] == ABSENT:
                 voltage[n_sub + j] = no_load_voltage  # the start of its Newton when it comes in
+                voltage_before_last[n_sub + j] = no_load_voltage
                 continue
             e = voltage[n_sub + j]
             traj.voltage_V[j, k] = e
