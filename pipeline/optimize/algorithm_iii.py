@@ -12,6 +12,7 @@ import time
 
 import numpy as np
 
+from kernels import layout
 from kernels.best_response import best_responses
 from kernels.costate import price_current
 from pipeline.model import simulation
@@ -32,7 +33,6 @@ def algorithm3(case: CaseModel, start: WarmStart) -> OptimizationResult:
                          "use lbfgsb or exact_cg")
     settings = problem.settings
     terminal = problem.penalty
-    penalty = settings.overspeed_penalty_J_per_mps2_s
     n, steps = problem.shape
     u = start.commands[:problem.size] - start.commands[problem.size:]  # the paper's penalty, not start's terms
     traj = problem.run(_split(u))
@@ -41,23 +41,18 @@ def algorithm3(case: CaseModel, start: WarmStart) -> OptimizationResult:
     history = [start_energy]
     objective_history, voltage_history = [], []  # step (g), per outer iteration
     value_now = problem.objective(traj, terminal)
-    price = np.zeros((n, steps))
-    train_begin = np.array([part.start for part in problem.train_slices] + [problem.size], dtype=np.int64)
     g_previous, d_previous, step_previous = np.zeros(problem.size), np.zeros(problem.size), np.zeros(n)
     moved_by_train = np.zeros(n, dtype=bool)
     work = (np.zeros((n, steps)), np.zeros((n, steps)), np.zeros((n, steps)), np.zeros((n, steps)),
             np.zeros((n, steps + 1)), np.zeros((n, steps + 1)),
-            *(np.zeros(problem.size) for _ in range(4)))
+            *(np.zeros(problem.size) for _ in range(4)), np.zeros((n, steps)))
     dv = np.inf
     status, reason = "max_iterations", "max_iterations"
     iteration = 0
     for iteration in range(1, settings.max_iterations + 1):  # noqa: B007 (the count is reported)
         # (b)-(e): every train alone at the frozen voltages and prices, in parallel.
-        price_current(problem.trains, problem.feeding, traj, price)
         u_next = np.empty_like(u)
-        best_responses(u, train_begin, problem.interval_first, problem.interval_length, traj.voltage_V, price,
-                       traj.traction_scale, problem.trains, problem.line, problem.numerics, terminal, penalty,
-                       g_previous, d_previous, step_previous, u_next, moved_by_train, *work)
+        _respond(problem, u, traj, terminal, (g_previous, d_previous, step_previous), u_next, moved_by_train, work)
         moved = bool(moved_by_train.any())
         if settings.algorithm3_steps == "diminishing":
             # A fixed point at a fold of the circuit is cycled round by full steps.
@@ -73,7 +68,7 @@ def algorithm3(case: CaseModel, start: WarmStart) -> OptimizationResult:
         u, traj, value_now = u_next, traj_next, value_next
         # (g): voltages settled, J' no longer moving, terminal conditions met.
         if dv <= settings.voltage_tolerance_V and settled and problem.terminal_met(traj):
-            status, reason = "converged", "voltages and J' settled"
+            status, reason = "converged", _step_g_reason(problem, u, traj, terminal, value_now, work)
             break
         if settings.algorithm3_steps == "diminishing" and dv <= settings.voltage_tolerance_V and settled:
             # Settled off target: the penalty's residual; move its multipliers.
@@ -96,6 +91,43 @@ def algorithm3(case: CaseModel, start: WarmStart) -> OptimizationResult:
                    start=start_traj,
                    stationary=stationarity(x, grad, value_now), objective_history=tuple(objective_history),
                    voltage_history=tuple(voltage_history))
+
+
+def _respond(problem: Problem, u: np.ndarray, traj: layout.Trajectory, terminal: layout.Terminal,
+             cg_state: tuple, out_u: np.ndarray, out_moved: np.ndarray, work: tuple) -> None:
+    """Steps (b)-(e) at traj's voltages and prices (kernels.best_response):
+    each train's CG step from u into out_u; ``cg_state`` (last gradients,
+    directions and steps) carried on; work[6] left holding each interval's
+    projected gradient at u, the last entry of ``work`` the prices."""
+    *arrays, price = work
+    price_current(problem.trains, problem.feeding, traj, price)
+    train_begin = np.array([part.start for part in problem.train_slices] + [problem.size], dtype=np.int64)
+    best_responses(u, train_begin, problem.interval_first, problem.interval_length, traj.voltage_V, price,
+                   traj.traction_scale, problem.trains, problem.line, problem.numerics, terminal,
+                   problem.settings.overspeed_penalty_J_per_mps2_s, *cg_state, out_u, out_moved, *arrays)
+
+
+def _step_g_reason(problem: Problem, u: np.ndarray, traj: layout.Trajectory, terminal: layout.Terminal,
+                   value: float, work: tuple) -> str:
+    """The stop reason of a run that met step (g), the paper's rule and
+    Algorithm III's ``converged``. Step (g) measures change: an iteration
+    whose steps have become short meets it as well as one at its fixed
+    point (docs/decisions.md, "Algorithm III's diminishing steps"). So the
+    reason says which: whether every train, at the frozen voltages and
+    prices, is stationary by the exact methods' measure (no command moved
+    within [-1, 1] lowers its share by more than stationarity_rtol of J'
+    per unit, to first order)."""
+    rtol = problem.settings.stationarity_rtol
+    n = len(problem.train_slices)
+    restart = (np.zeros(problem.size), np.zeros(problem.size), np.zeros(n))
+    _respond(problem, u, traj, terminal, restart, np.empty_like(u), np.zeros(n, dtype=bool), work)
+    steps = np.abs(np.clip(u - work[6] / max(abs(value), 1e-300), -1.0, 1.0) - u)
+    by_train = [float(np.max(steps[part], initial=0.0)) for part in problem.train_slices]
+    worst = int(np.argmax(by_train))
+    if by_train[worst] <= rtol:
+        return "voltages and J' settled (step (g)) at a fixed point: every train stationary at the frozen voltages"
+    return (f"voltages and J' settled (step (g)), not at a fixed point: train {worst}'s projected gradient at the "
+            f"frozen voltages is {by_train[worst]:.2g} of J' ({by_train[worst] / rtol:.0f} x stationarity_rtol)")
 
 
 def _split(u: np.ndarray) -> np.ndarray:

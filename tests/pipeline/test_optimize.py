@@ -1,5 +1,6 @@
 """The optimisers on problems whose answer is known in shape and bound."""
 import dataclasses
+import re
 import typing
 from pathlib import Path
 
@@ -38,6 +39,16 @@ def test_one_train_on_a_stiff_supply_has_the_classic_structure(stiff, method):
     assert result.converged or (method == "exact_cg" and result.status == "stalled"), result.stop_reason
     # Converged says how: a small projected gradient, or a kink no probe crosses
     # downhill; and then that it is a local minimum by its curvature.
+    if result.converged and method == "algorithm3":
+        # Step (g) met; its message says whether at a fixed point. One train
+        # on a stiff supply: the frozen voltages are nearly the run's own, so
+        # the frozen projected gradient it names is the exact gradient's.
+        assert result.stop_reason.startswith("voltages and J' settled (step (g))"), result.stop_reason
+        named = re.search(r"is (\S+) of J'", result.stop_reason)
+        if named is None:
+            assert "at a fixed point" in result.stop_reason and result.stationarity <= settings.stationarity_rtol
+        else:
+            assert float(named.group(1)) == pytest.approx(result.stationarity, rel=0.05)
     if result.converged and method != "algorithm3":
         first_order, _, second_order = result.stop_reason.partition("; ")
         assert first_order in optimize.STATIONARY
@@ -425,8 +436,8 @@ def test_algorithm3_with_diminishing_steps_meets_step_g_where_the_plain_scheme_c
     """The paper case at t_s = 65 s, paper grade: the plain scheme cycles
     round a fold of the circuit (voltages jumping by 250-350 V) to its
     3000-iteration cap; diminishing steps with the terminal multipliers moved
-    meet step (g) and the terminal tolerances (measured: 800 iterations,
-    287.94 MJ)."""
+    meet step (g) and the terminal tolerances (measured: 1532 iterations,
+    287.58 MJ)."""
     (spec,) = [s for s in study.load(HERE.parents[1] / "studies" / "paper_cases.yaml").scenarios
                if s.resolved["optimizer"]["method"] == "algorithm3"
                and s.parameters["trains[1].departure_s"] == 65.0]
