@@ -62,15 +62,23 @@ def test_the_schedule_lowers_j_below_a_weak_voltage_laws_optimum(tmp_path):
     assert charge.max() > 0.05 and discharge.max() > 0.05  # the schedule does both
 
 
-def test_exact_cg_descends_from_the_voltage_laws_run_too(tmp_path):
+def test_exact_cg_descends_from_the_voltage_laws_optimum_too(tmp_path):
     """exact_cg on the same variables and bounds (the weak law of the test
-    above), a short budget: its second stage starts at the first's J and
-    lowers it."""
-    case = paper_case(tmp_path, "exact_cg", 60,
-                      **WEAK_LAW)
+    above): its second stage starts at the first's optimum and lowers J by
+    the schedule. With a budget that cuts the first stage short (60
+    iterations), where the first stage ends decides whether the second can
+    descend: since stop 41 (a change of the Newton start that moved every
+    path by round-off) the first ended at 343.75 MJ, 25 % above its optimum,
+    and the second stopped at once at a kink certificate (343.81 MJ, the
+    schedule unused). From the converged first stage (274.74 MJ, measured)
+    the schedule lowers J."""
+    case = paper_case(tmp_path, "exact_cg", 2000, **WEAK_LAW)
     result = optimize.optimize(case)
+    assert "voltage law first: converged" in result.stop_reason, result.stop_reason
     assert result.start_energy_MJ == pytest.approx(result.rule_storage_energy_MJ, rel=1e-9)
     assert result.energy_MJ < result.start_energy_MJ
+    charge, discharge = result.trajectory.storage_charge_command, result.trajectory.storage_discharge_command
+    assert max(charge.max(), discharge.max()) > 0.05  # the schedule is used
     problem = optimize.Problem(case)
     assert result.commands.size == 2 * problem.size + 2 * case.n_steps
     assert np.all((result.commands >= 0.0) & (result.commands <= 1.0))
