@@ -254,8 +254,14 @@ def simulate_into(trains, feeding, line, numerics, driver, traj, voltage, last_v
         train_b[j] = 0.0
         phase[j] = PHASE_POWER
         reached[j] = False
+    # Each train starts at rest at its origin, and is there again where it
+    # comes into the circuit (its steps before are held after the sweep, by fill_absent).
     traj.distance_m[:, 0] = 0.0
     traj.speed_mps[:, 0] = 0.0
+    for j in range(n_trains):
+        first = min(max(trains.present_from_step[j], 0), n_steps)
+        traj.distance_m[j, first] = 0.0
+        traj.speed_mps[j, first] = 0.0
     flagged = 0
     n_active = first_order(order, n_sub, n_trains, n_store)
     for j in range(n_trains):

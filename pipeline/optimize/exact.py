@@ -95,7 +95,7 @@ def _lbfgsb_inner(problem: Problem, x: np.ndarray, terminal: layout.Terminal, se
     scale = [1.0]
 
     def fun(z: np.ndarray) -> tuple[float, np.ndarray]:
-        traj = problem.run(z)
+        traj = problem.run(z, reuse=cache.pop("traj", None))  # the last point's: only the cache held it
         value = problem.objective(traj, terminal)
         grad = problem.gradient(traj, terminal)
         cache.update(z=z.copy(), traj=traj, value=value, grad=grad)

@@ -163,10 +163,21 @@ class Problem:
         """Per-step commands -> interval commands, each interval's mean."""
         return self.reduce(a, b) / np.tile(self.interval_length, 2)
 
-    def run(self, x: np.ndarray) -> layout.Trajectory:
+    def run(self, x: np.ndarray, reuse: layout.Trajectory | None = None) -> layout.Trajectory:
+        """The run at commands x; into ``reuse`` if given, a run of this
+        problem that nothing holds any more. Its commands are cleared, and
+        the forward sweep writes every other array over: on a whole line a
+        run's arrays are hundreds of MB, and fresh ones cost their pages'
+        first touch, a quarter of a forward run (docs/optimiser_speed.md)."""
         self.function_evaluations += 1
+        if reuse is None:
+            traj = self.case.empty_trajectory()
+        else:
+            traj = reuse
+            for commands in (traj.traction_command, traj.brake_command, traj.storage_charge_command,
+                             traj.storage_discharge_command):
+                commands.fill(0.0)
         # Written straight into the run's own arrays, not copied there.
-        traj = self.case.empty_trajectory()
         self._expand_into(x, traj.traction_command, traj.brake_command)
         self._storage_commands_into(x, traj.storage_charge_command, traj.storage_discharge_command)
         return simulation.replay(self.case, traj)

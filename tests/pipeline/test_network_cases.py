@@ -184,3 +184,18 @@ def test_braking_from_coasting_at_rest_is_priced_one_sided(tmp_path, feeding):
         step[problem.size + i] = h
         one_sided = (problem.objective(problem.run(x + step), terminal) - value) / h
         assert gradient[problem.size + i] == pytest.approx(one_sided, rel=1e-4)
+
+
+def test_a_run_written_over_an_old_one_is_a_fresh_run(perturbed):
+    """Problem.run(reuse=...) clears only the commands, so the forward sweep
+    must write every other array. The old run is filled with nan (-1 in the
+    counts) first: an entry the sweep leaves alone shows."""
+    _, problem, x, direction = perturbed
+    old = problem.run(np.clip(x + 0.3 * direction, 0.0, 1.0))
+    for array in old:
+        array.fill(-1 if array.dtype.kind == "i" else np.nan)
+    again = problem.run(x, reuse=old)
+    fresh = problem.run(x)
+    assert again is old
+    for name, written, new in zip(fresh._fields, again, fresh, strict=True):
+        np.testing.assert_array_equal(written, new, err_msg=name)
