@@ -47,6 +47,7 @@ def algorithm3(case: CaseModel, start: WarmStart) -> OptimizationResult:
             np.zeros((n, steps + 1)), np.zeros((n, steps + 1)),
             *(np.zeros(problem.size) for _ in range(4)), np.zeros((n, steps)))
     dv = np.inf
+    spare = None  # the last iteration's run, which the next writes over
     status, reason = "max_iterations", "max_iterations"
     iteration = 0
     for iteration in range(1, settings.max_iterations + 1):  # noqa: B007 (the count is reported)
@@ -58,13 +59,14 @@ def algorithm3(case: CaseModel, start: WarmStart) -> OptimizationResult:
             # A fixed point at a fold of the circuit is cycled round by full steps.
             u_next = u + min(1.0, settings.algorithm3_step_scale / iteration) * (u_next - u)
         # (f): the circuit for the new controls.
-        traj_next = problem.run(_split(u_next))
+        traj_next = problem.run(_split(u_next), reuse=spare)
         value_next = problem.objective(traj_next, terminal)
         dv = max_voltage_change(traj, traj_next, settings.voltage_check_min_current_A)
         settled = abs(value_now - value_next) <= settings.energy_rtol * abs(value_next)
         history.append(energy_MJ(problem, traj_next))
         objective_history.append(MJ * value_next)
         voltage_history.append(dv)
+        spare = traj if traj is not start_traj else None  # the result keeps the start's run
         u, traj, value_now = u_next, traj_next, value_next
         # (g): voltages settled, J' no longer moving, terminal conditions met.
         if dv <= settings.voltage_tolerance_V and settled and problem.terminal_met(traj):
