@@ -17,7 +17,7 @@ from kernels.best_response import best_responses
 from kernels.costate import price_current
 from pipeline.model import simulation
 from pipeline.model.case import CaseModel
-from pipeline.optimize.kinks import stationarity
+from pipeline.optimize.kinks import projected_steps, stationarity
 from pipeline.optimize.problem import MJ, Problem, WarmStart
 from pipeline.optimize.results import OptimizationResult, _result, energy_MJ, max_voltage_change
 
@@ -103,8 +103,7 @@ def _respond(problem: Problem, u: np.ndarray, traj: layout.Trajectory, terminal:
     projected gradient at u, the last entry of ``work`` the prices."""
     *arrays, price = work
     price_current(problem.trains, problem.feeding, traj, price)
-    train_begin = np.array([part.start for part in problem.train_slices] + [problem.size], dtype=np.int64)
-    best_responses(u, train_begin, problem.interval_first, problem.interval_length, traj.voltage_V, price,
+    best_responses(u, problem.train_begin, problem.interval_first, problem.interval_length, traj.voltage_V, price,
                    traj.traction_scale, problem.trains, problem.line, problem.numerics, terminal,
                    problem.settings.overspeed_penalty_J_per_mps2_s, *cg_state, out_u, out_moved, *arrays)
 
@@ -123,7 +122,7 @@ def _step_g_reason(problem: Problem, u: np.ndarray, traj: layout.Trajectory, ter
     n = len(problem.train_slices)
     restart = (np.zeros(problem.size), np.zeros(problem.size), np.zeros(n))
     _respond(problem, u, traj, terminal, restart, np.empty_like(u), np.zeros(n, dtype=bool), work)
-    steps = np.abs(np.clip(u - work[6] / max(abs(value), 1e-300), -1.0, 1.0) - u)
+    steps = projected_steps(u, work[6], value, -1.0, 1.0)
     by_train = [float(np.max(steps[part], initial=0.0)) for part in problem.train_slices]
     worst = int(np.argmax(by_train))
     if by_train[worst] <= rtol:

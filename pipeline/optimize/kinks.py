@@ -28,11 +28,11 @@ def projected_gradient(x: np.ndarray, g: np.ndarray, low: float = 0.0, high: flo
     return np.where(((x <= low + _AT_BOUND) & (g > 0.0)) | ((x >= high - _AT_BOUND) & (g < 0.0)), 0.0, g)
 
 
-def projected_steps(x: np.ndarray, g: np.ndarray, value: float) -> np.ndarray:
-    """|clip(x - g / |J'|, 0, 1) - x| per command: the projected gradient of
-    J' relative to |J'| (L-BFGS-B's own measure). Commands a hair off a
-    bound count by that hair. [-]"""
-    return np.abs(np.clip(x - g / max(abs(value), 1e-300), 0.0, 1.0) - x)
+def projected_steps(x: np.ndarray, g: np.ndarray, value: float, low: float = 0.0, high: float = 1.0) -> np.ndarray:
+    """|clip(x - g / |J'|, low, high) - x| per command: the projected
+    gradient of J' relative to |J'| (L-BFGS-B's own measure). Commands a
+    hair off a bound count by that hair. [-]"""
+    return np.abs(np.clip(x - g / max(abs(value), 1e-300), low, high) - x)
 
 
 def stationarity(x: np.ndarray, g: np.ndarray, value: float) -> float:

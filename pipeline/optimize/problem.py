@@ -84,6 +84,8 @@ class Problem:
             self.train_slices.append(slice(begin, len(starts)))
         self.size = len(starts)  # intervals; x holds a then b for each
         self.intervals_per_train = tuple(part.stop - part.start for part in self.train_slices)
+        # Train j's intervals are [train_begin[j], train_begin[j + 1]) (kernels.best_response).
+        self.train_begin = np.array([part.start for part in self.train_slices] + [self.size], dtype=np.int64)
         self.interval_train = np.array(owner)
         self.interval_length = np.array(lengths)
         self.interval_first = np.array(starts, dtype=np.int64)  # first step of each interval
