@@ -5,9 +5,11 @@ At the circuit's frozen voltages and prices each train j, independently of
 the others: (b) runs forward alone (kernels.costate.integrate_train_frozen),
 (c) sweeps its costates back with the circuit multipliers neglected
 (sweep_costate_frozen), (d) takes its gradient by its interval commands u in
-[-1, 1], and (e) takes one Polak-Ribiere+ conjugate-gradient step with
+[-1, 1], and (e) takes a Polak-Ribiere+ conjugate-gradient step with
 clipping-off: a backtracking Armijo search on clip(u + s d, -1, 1), then
 one step to the minimum of the parabola through phi(0), phi'(0), phi(s).
+The paper takes one such step per circuit solve; ``inner_steps`` repeats
+(b)-(e) at the same frozen circuit.
 """
 import numba
 
@@ -60,9 +62,9 @@ def _cost(j, trial, begin, end, first_step, length, a, b, voltage, price, tracti
 
 @parallel_kernel
 def best_responses(u, train_begin, first_step, length, voltage, price, traction_scale, trains, line, numerics,
-                   terminal, speed_penalty, g_previous, d_previous, step_previous, out_u, out_moved,
+                   terminal, speed_penalty, inner_steps, g_previous, d_previous, step_previous, out_u, out_moved,
                    a, b, grad_a, grad_b, distance, speed, g, d, trial, refined):
-    """One CG step of each train on its own share U_j of J' (eqn 18).
+    """``inner_steps`` CG steps of each train on its own share U_j of J' (eqn 18).
 
     Parameters
     ----------
@@ -78,6 +80,9 @@ def best_responses(u, train_begin, first_step, length, voltage, price, traction_
     traction_scale : (K,) float
     trains, line, numerics, terminal : kernels.layout named tuples
     speed_penalty : float
+    inner_steps : int
+        CG steps each train takes at the frozen voltages (the paper: 1); a
+        train stops early where its search finds no decrease.
     g_previous, d_previous : (I,) float
         Each train's last gradient and direction, read where
         step_previous[j] > 0 (else it restarts at steepest descent), and
@@ -103,75 +108,88 @@ def best_responses(u, train_begin, first_step, length, voltage, price, traction_
         for k in range(a.shape[1]):
             a[j, k] = 0.0
             b[j, k] = 0.0
-        value = _cost(j, u, begin, end, first_step, length, a[j], b[j], voltage, price, traction_scale, trains,
-                      line, numerics, terminal, speed_penalty, distance[j], speed[j])
-        sweep_costate_frozen(j, a[j], b[j], voltage[j], price[j], traction_scale, distance[j], speed[j], trains,
-                             line, numerics, terminal, speed_penalty, grad_a[j], grad_b[j])
-        largest = 0.0
+        for _ in range(inner_steps):
+            if not _cg_step(j, out_u, begin, end, first_step, length, voltage, price, traction_scale, trains,
+                            line, numerics, terminal, speed_penalty, g_previous, d_previous, step_previous,
+                            a, b, grad_a, grad_b, distance, speed, g, d, trial, refined):
+                break
+            out_moved[j] = True
+
+
+@inline_kernel
+def _cg_step(j, u, begin, end, first_step, length, voltage, price, traction_scale, trains, line, numerics,
+             terminal, speed_penalty, g_previous, d_previous, step_previous, a, b, grad_a, grad_b, distance,
+             speed, g, d, trial, refined):
+    """Train j's CG step from u[begin:end], written over it; whether its
+    search found a decrease (else step_previous[j] = 0, a restart)."""
+    value = _cost(j, u, begin, end, first_step, length, a[j], b[j], voltage, price, traction_scale, trains,
+                  line, numerics, terminal, speed_penalty, distance[j], speed[j])
+    sweep_costate_frozen(j, a[j], b[j], voltage[j], price[j], traction_scale, distance[j], speed[j], trains,
+                         line, numerics, terminal, speed_penalty, grad_a[j], grad_b[j])
+    largest = 0.0
+    for i in range(begin, end):
+        plus = 0.0
+        minus = 0.0
+        for k in range(first_step[i], first_step[i] + length[i]):
+            plus += grad_a[j, k]
+            minus -= grad_b[j, k]
+        g[i] = _descent_gradient(plus, minus, u[i])
+    # Polak-Ribiere+, restarted where it does not descend.
+    beta = 0.0
+    if step_previous[j] > 0.0:
+        denominator = 0.0
+        numerator = 0.0
         for i in range(begin, end):
-            plus = 0.0
-            minus = 0.0
-            for k in range(first_step[i], first_step[i] + length[i]):
-                plus += grad_a[j, k]
-                minus -= grad_b[j, k]
-            g[i] = _descent_gradient(plus, minus, u[i])
-        # Polak-Ribiere+, restarted where it does not descend.
-        beta = 0.0
-        if step_previous[j] > 0.0:
-            denominator = 0.0
-            numerator = 0.0
-            for i in range(begin, end):
-                denominator += g_previous[i] * g_previous[i]
-                numerator += g[i] * (g[i] - g_previous[i])
-            if denominator > 0.0:
-                beta = max(0.0, numerator / denominator)
+            denominator += g_previous[i] * g_previous[i]
+            numerator += g[i] * (g[i] - g_previous[i])
+        if denominator > 0.0:
+            beta = max(0.0, numerator / denominator)
+    slope = 0.0
+    for i in range(begin, end):
+        d[i] = -g[i] + beta * d_previous[i]
+        slope += g[i] * d[i]
+    if slope >= 0.0:
         slope = 0.0
         for i in range(begin, end):
-            d[i] = -g[i] + beta * d_previous[i]
+            d[i] = -g[i]
             slope += g[i] * d[i]
-        if slope >= 0.0:
-            slope = 0.0
-            for i in range(begin, end):
-                d[i] = -g[i]
-                slope += g[i] * d[i]
+    for i in range(begin, end):
+        largest = max(largest, abs(d[i]))
+    step = 2.0 * step_previous[j] if step_previous[j] > 0.0 else (1.0 / largest if largest > 0.0 else 0.0)
+    accepted = 0.0
+    refined_won = False
+    for _ in range(_HALVINGS):
+        if step <= 0.0:
+            break
+        decrease = 0.0
         for i in range(begin, end):
-            largest = max(largest, abs(d[i]))
-        step = 2.0 * step_previous[j] if step_previous[j] > 0.0 else (1.0 / largest if largest > 0.0 else 0.0)
-        accepted = 0.0
-        for _ in range(_HALVINGS):
-            if step <= 0.0:
-                break
-            decrease = 0.0
-            for i in range(begin, end):
-                trial[i] = min(1.0, max(-1.0, u[i] + step * d[i]))
-                decrease += g[i] * (trial[i] - u[i])
-            trial_value = _cost(j, trial, begin, end, first_step, length, a[j], b[j], voltage, price,
-                                traction_scale, trains, line, numerics, terminal, speed_penalty, distance[j],
-                                speed[j])
-            if trial_value <= value + _ARMIJO * decrease:
-                accepted = step
-                for i in range(begin, end):
-                    out_u[i] = trial[i]
-                curvature = trial_value - value - slope * step
-                if curvature > 0.0:
-                    better = -0.5 * slope * step * step / curvature
-                    if 0.1 * step < better < 10.0 * step and abs(better - step) > 0.05 * step:
-                        for i in range(begin, end):
-                            refined[i] = min(1.0, max(-1.0, u[i] + better * d[i]))
-                        refined_value = _cost(j, refined, begin, end, first_step, length, a[j], b[j], voltage,
-                                              price, traction_scale, trains, line, numerics, terminal,
-                                              speed_penalty, distance[j], speed[j])
-                        if refined_value < trial_value:
-                            accepted = better
-                            for i in range(begin, end):
-                                out_u[i] = refined[i]
-                break
-            step *= 0.5
-        if accepted > 0.0:
-            for i in range(begin, end):
-                g_previous[i] = g[i]
-                d_previous[i] = d[i]
-            step_previous[j] = accepted
-            out_moved[j] = True
-        else:
-            step_previous[j] = 0.0
+            trial[i] = min(1.0, max(-1.0, u[i] + step * d[i]))
+            decrease += g[i] * (trial[i] - u[i])
+        trial_value = _cost(j, trial, begin, end, first_step, length, a[j], b[j], voltage, price,
+                            traction_scale, trains, line, numerics, terminal, speed_penalty, distance[j],
+                            speed[j])
+        if trial_value <= value + _ARMIJO * decrease:
+            accepted = step
+            curvature = trial_value - value - slope * step
+            if curvature > 0.0:
+                better = -0.5 * slope * step * step / curvature
+                if 0.1 * step < better < 10.0 * step and abs(better - step) > 0.05 * step:
+                    for i in range(begin, end):
+                        refined[i] = min(1.0, max(-1.0, u[i] + better * d[i]))
+                    refined_value = _cost(j, refined, begin, end, first_step, length, a[j], b[j], voltage,
+                                          price, traction_scale, trains, line, numerics, terminal,
+                                          speed_penalty, distance[j], speed[j])
+                    if refined_value < trial_value:
+                        accepted = better
+                        refined_won = True
+            break
+        step *= 0.5
+    if accepted == 0.0:
+        step_previous[j] = 0.0
+        return False
+    for i in range(begin, end):
+        u[i] = refined[i] if refined_won else trial[i]
+        g_previous[i] = g[i]
+        d_previous[i] = d[i]
+    step_previous[j] = accepted
+    return True

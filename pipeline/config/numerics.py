@@ -72,6 +72,9 @@ class Optimizer(Strict):
         "scheme); diminishing takes the share min(1, algorithm3_step_scale / k) of it at iteration k, and "
         "updates the terminal multipliers whenever the voltages and J' have settled off target (an augmented "
         "Lagrangian around eqn 11's penalty) [-]."))
+    algorithm3_inner_steps: Annotated[int, Field(ge=1)] = Field(1, description=(
+        "CG steps each train takes at the frozen voltages in one outer iteration of Algorithm III (the "
+        "paper: 1) [-]."))
     algorithm3_step_scale: Positive = Field(500.0, description=(
         "The iteration from which diminishing steps shrink, as algorithm3_step_scale / k [-]."))
     # With no current anywhere the line's voltage is not determined.

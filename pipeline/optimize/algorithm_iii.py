@@ -23,9 +23,10 @@ from pipeline.optimize.results import OptimizationResult, _result, energy_MJ, ma
 
 
 def algorithm3(case: CaseModel, start: WarmStart) -> OptimizationResult:
-    """The paper's Algorithm III (see the module docstring): one CG step per
-    train at the frozen voltages and prices, then the circuit, until the
-    voltages, J' and the terminal errors settle (docs/model.md sec. 5)."""
+    """The paper's Algorithm III (see the module docstring): a CG step per
+    train at the frozen voltages and prices (algorithm3_inner_steps of
+    them), then the circuit, until the voltages, J' and the terminal errors
+    settle (docs/model.md sec. 5)."""
     started = time.perf_counter()
     problem = Problem(case)
     if problem.storage_size:
@@ -53,7 +54,8 @@ def algorithm3(case: CaseModel, start: WarmStart) -> OptimizationResult:
     for iteration in range(1, settings.max_iterations + 1):  # noqa: B007 (the count is reported)
         # (b)-(e): every train alone at the frozen voltages and prices, in parallel.
         u_next = np.empty_like(u)
-        _respond(problem, u, traj, terminal, (g_previous, d_previous, step_previous), u_next, moved_by_train, work)
+        _respond(problem, u, traj, terminal, (g_previous, d_previous, step_previous), u_next, moved_by_train, work,
+                 settings.algorithm3_inner_steps)
         moved = bool(moved_by_train.any())
         if settings.algorithm3_steps == "diminishing":
             # A fixed point at a fold of the circuit is cycled round by full steps.
@@ -96,16 +98,17 @@ def algorithm3(case: CaseModel, start: WarmStart) -> OptimizationResult:
 
 
 def _respond(problem: Problem, u: np.ndarray, traj: layout.Trajectory, terminal: layout.Terminal,
-             cg_state: tuple, out_u: np.ndarray, out_moved: np.ndarray, work: tuple) -> None:
+             cg_state: tuple, out_u: np.ndarray, out_moved: np.ndarray, work: tuple, inner_steps: int = 1) -> None:
     """Steps (b)-(e) at traj's voltages and prices (kernels.best_response):
-    each train's CG step from u into out_u; ``cg_state`` (last gradients,
-    directions and steps) carried on; work[6] left holding each interval's
-    projected gradient at u, the last entry of ``work`` the prices."""
+    each train's ``inner_steps`` CG steps from u into out_u; ``cg_state``
+    (last gradients, directions and steps) carried on; work[6] left holding
+    each interval's projected gradient at the last step's start (at u for
+    one step), the last entry of ``work`` the prices."""
     *arrays, price = work
     price_current(problem.trains, problem.feeding, traj, price)
     best_responses(u, problem.train_begin, problem.interval_first, problem.interval_length, traj.voltage_V, price,
                    traj.traction_scale, problem.trains, problem.line, problem.numerics, terminal,
-                   problem.settings.overspeed_penalty_J_per_mps2_s, *cg_state, out_u, out_moved, *arrays)
+                   problem.settings.overspeed_penalty_J_per_mps2_s, inner_steps, *cg_state, out_u, out_moved, *arrays)
 
 
 def _step_g_reason(problem: Problem, u: np.ndarray, traj: layout.Trajectory, terminal: layout.Terminal,

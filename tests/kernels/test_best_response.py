@@ -26,10 +26,12 @@ def intervals(trains, n_steps):
     return np.array(begin), np.array(first), np.array(length)
 
 
-def one_outer_step(threads):
-    """Steps (b)-(e) once on test_costate's rugged line from the driver's
-    interval means, on ``threads`` threads: the start, the new commands,
-    which trains moved, the CG memory, and U_j as a function of commands."""
+def one_outer_step(threads, inner_steps=1, calls=1):
+    """Steps (b)-(e) on test_costate's rugged line from the driver's interval
+    means, on ``threads`` threads, ``calls`` times in a row at the same
+    frozen voltages with ``inner_steps`` CG steps each: the start, the new
+    commands, which trains moved, the CG memory, and U_j as a function of
+    commands."""
     trains, feeding, traj = driven_run(LINES["rugged"], FEEDINGS["rugged"])
     line = LINES["rugged"]
     n, steps = traj.traction_command.shape
@@ -42,14 +44,15 @@ def one_outer_step(threads):
     price_current(trains, feeding, traj, price)
     size = u.size
     memory = [np.zeros(size), np.zeros(size), np.zeros(n)]
-    out_u, moved = np.empty(size), np.zeros(n, dtype=bool)
+    out_u, moved = u.copy(), np.zeros(n, dtype=bool)
     work = (*(np.zeros((n, steps)) for _ in range(4)), np.zeros((n, steps + 1)), np.zeros((n, steps + 1)),
             *(np.zeros(size) for _ in range(4)))
     if not AS_PYTHON:
         numba.set_num_threads(threads)
     try:
-        best_responses(u, begin, first, length, traj.voltage_V, price, traj.traction_scale, trains, line, NUMERICS,
-                       TERMINAL, SPEED_PENALTY, *memory, out_u, moved, *work)
+        for _ in range(calls):
+            best_responses(out_u.copy(), begin, first, length, traj.voltage_V, price, traj.traction_scale, trains,
+                           line, NUMERICS, TERMINAL, SPEED_PENALTY, inner_steps, *memory, out_u, moved, *work)
     finally:
         if not AS_PYTHON:
             numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
@@ -86,3 +89,14 @@ def test_each_train_that_moves_lowers_its_own_share_within_the_bounds():
     for j in range(moved.size):
         assert step[j] > 0.0
         assert own_share(j, new) < own_share(j, u)
+
+
+def test_steps_taken_in_one_call_are_the_steps_of_as_many_calls():
+    _, one_call, _, memory_one, own_share = one_outer_step(2, inner_steps=3)
+    u, three_calls, _, memory_three, _ = one_outer_step(2, calls=3)
+    np.testing.assert_array_equal(one_call, three_calls)
+    for a, b in zip(memory_one, memory_three):
+        np.testing.assert_array_equal(a, b)
+    _, first, _, _, _ = one_outer_step(2)
+    for j in range(memory_one[2].size):
+        assert own_share(j, one_call) < own_share(j, first) < own_share(j, u)

@@ -432,23 +432,27 @@ def test_soft_weights_that_lead_onto_a_jump_start_again_then_give_way_to_the_pap
         np.testing.assert_allclose(weights[k], paper.position_weight_J_per_m2 * 10.0 ** max(0, k - 5))
 
 
-def test_algorithm3_with_diminishing_steps_meets_step_g_where_the_plain_scheme_cycles():
-    """The paper case at t_s = 65 s, paper grade: the plain scheme cycles
+@pytest.mark.parametrize(("departure_s", "inner_steps"), [(65.0, 1), (40.0, 3)])
+def test_algorithm3_with_diminishing_steps_meets_step_g_where_the_plain_scheme_cycles(departure_s, inner_steps):
+    """The paper case at paper grade. At t_s = 65 s the plain scheme cycles
     round a fold of the circuit (voltages jumping by 250-350 V) to its
     3000-iteration cap; diminishing steps with the terminal multipliers moved
     meet step (g) and the terminal tolerances (measured: 1532 iterations,
-    287.58 MJ)."""
+    287.58 MJ). At 40 s those too run to the cap (337.04 MJ), and meet step
+    (g) with three CG steps per train at each frozen circuit
+    (algorithm3_inner_steps; measured: 1729 iterations, 334.71 MJ), though
+    still short of a fixed point, as the stop reason says."""
     (spec,) = [s for s in study.load(HERE.parents[1] / "studies" / "paper_cases.yaml").scenarios
                if s.resolved["optimizer"]["method"] == "algorithm3"
-               and s.parameters["trains[1].departure_s"] == 65.0]
-    case = spec.case.with_optimizer(algorithm3_steps="diminishing", max_iterations=3000)
+               and s.parameters["trains[1].departure_s"] == departure_s]
+    case = spec.case.with_optimizer(algorithm3_steps="diminishing", algorithm3_inner_steps=inner_steps,
+                                    max_iterations=3000)
     result = optimize.optimize(case)
     assert result.status == "converged", result.stop_reason
     assert result.max_voltage_change_V <= case.optimizer.voltage_tolerance_V
     assert result.terminal_position_error_m <= case.optimizer.position_tolerance_m
     assert result.terminal_speed_error_mps <= case.optimizer.speed_tolerance_mps
     assert result.iterations < 3000
-
 
 
 def test_a_saddle_the_curvature_check_finds_is_left_downhill(stiff, monkeypatch):
