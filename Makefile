@@ -51,7 +51,7 @@ study: $(STAMP)  ## run a study, then its report: make study STUDY=paper_cases [
 	$(PY) -m pipeline run studies/$(STUDY).yaml $(RUN_ARGS)
 	$(PY) -m pipeline report studies/$(STUDY).yaml $(filter --smoke,$(RUN_ARGS))
 
-bench: $(STAMP)  ## benchmarks -> results/bench/bench.json [BENCH_ARGS="--robustness --phase-sweep --lines --timetable --scale --scale-optimisation --runner-overhead"; the last: 10 000 scenarios, some 40 min]
+bench: $(STAMP)  ## benchmarks -> results/bench/bench.json [BENCH_ARGS="--robustness --phase-sweep --lines --timetable --algorithm3 --scale --scale-optimisation --runner-overhead"; the last: 10 000 scenarios, some 40 min]
 	$(PY) -m pipeline.tools.bench $(BENCH_ARGS)
 
 # --strict: a broken link, a page missing from the nav, an unknown anchor or an

@@ -21,6 +21,10 @@ see :mod:`pipeline.tools.scale_optimisation`, some 5 minutes).
 dwell_free, run_time_split, service_offset), its first start searched in
 one process, against one optimisation at that start's timetable held
 fixed: the search's cost in fixed optimisations (some 25 minutes).
+``--algorithm3``: Algorithm III with its convergence aids
+(ALGORITHM3_AIDS) on the three paper cases and the peak hour, each from the
+baseline driver in this process, against L-BFGS-B cold on the peak hour
+(some 20 minutes).
 ``--runner-overhead [N ...]``: the runner's own cost per scenario, its
 memory, and the time to assemble the tables and write the report, on
 studies of 1000, 3000 and 10 000 small scenarios (or of each N given), each
@@ -167,6 +171,31 @@ def users_lines(records: list) -> None:
     whole_study(records, uncapped(ROOT / "studies" / "line_peak_hour.yaml"), "line_peak_hour, no iteration cap")
 
 
+# Three CG steps per train at each frozen circuit, diminishing shares: the
+# setting that meets step (g) on every paper case (docs/decisions.md).
+ALGORITHM3_AIDS = {"method": "algorithm3", "algorithm3_inner_steps": 3, "algorithm3_steps": "diminishing"}
+
+
+def algorithm3_aided(records: list) -> None:
+    """Algorithm III with ALGORITHM3_AIDS on the paper cases and the peak
+    hour, and L-BFGS-B cold on the peak hour, each optimisation timed alone
+    (the driver tuned first); the stop reason says whether step (g) held at
+    a fixed point."""
+    paper = [s.case for s in loading.load(PAPER_CASES).scenarios if s.parameters["optimizer.method"] == "lbfgsb"]
+    peak = loading.load(ROOT / "studies" / "line_peak_hour.yaml").scenarios[0].case.with_optimizer(
+        max_iterations=20000)
+    runs = [(f"paper t_s = {c.trains[1].departure_s:g} s", c.with_optimizer(**ALGORITHM3_AIDS)) for c in paper]
+    runs += [("line_peak_hour", peak.with_optimizer(**ALGORITHM3_AIDS, max_iterations=3000)),
+             ("line_peak_hour", peak)]
+    for name, case in runs:
+        start = baseline.tune(case).trajectory
+        stats, result = timed(lambda case=case, start=start: optimize.optimize(case, start=start), 1)
+        method = "algorithm3, 3 steps, diminishing" if case.optimizer.method == "algorithm3" else case.optimizer.method
+        records.append({"case": name, "method": method, **stats, "iterations": result.iterations,
+                        "evaluations": result.function_evaluations, "energy_MJ": result.energy_MJ,
+                        "converged": result.converged, "stop_reason": result.stop_reason})
+
+
 TIMETABLE_STUDIES = ("departure_free", "dwell_free", "run_time_split", "service_offset")
 
 
@@ -238,6 +267,8 @@ def main(argv: list[str] | None = None) -> None:
                         help="also the graded line, every TTOBench track and the peak hour uncapped")
     parser.add_argument("--timetable", action="store_true",
                         help="also each free-timetable study's search against one fixed optimisation")
+    parser.add_argument("--algorithm3", action="store_true",
+                        help="also Algorithm III with its aids on the paper cases and the peak hour")
     parser.add_argument("--scale", action="store_true", help="also cost and memory against n_trains x n_steps")
     parser.add_argument("--scale-optimisation", action="store_true",
                         help="also whole optimisations against n_trains x n_steps, and the largest case's memory")
@@ -258,6 +289,8 @@ def main(argv: list[str] | None = None) -> None:
         users_lines(records)
     if args.timetable:
         timetable_searches(records)
+    if args.algorithm3:
+        algorithm3_aided(records)
     if args.scale or (args.only_scale and not args.scale_optimisation):
         scale.bench(records)
     if args.scale_optimisation:
